@@ -1,0 +1,112 @@
+"""The parameters of WaterWorld, in one validated dataclass shared by every face of the env."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class WaterWorldConfig:
+    """WaterWorld parameters (after the PyGame Learning Environment's defaults).
+
+    Units are pixels and game seconds. Fields left at ``None`` are derived from ``world_size`` as
+    PLE derives them. Every value is checked on construction; a bad one raises ``ValueError``
+    naming the field, its value and the allowed range.
+    """
+
+    world_size: float = 250.0
+    """side of the square world (px)"""
+    steps_per_second: int = 50
+    """game steps per second of game time; dt = 1 / steps_per_second (s)"""
+    num_creeps: int = 3
+    """creeps alive at any time"""
+    radius: float | None = None
+    """radius of every body (px); default round(0.047 * world_size)"""
+    agent_acceleration: float | None = None
+    """velocity added per step by an action (px/s, not scaled by dt, as PLE does); default
+    0.25 * world_size"""
+    agent_damping: float = 0.975
+    """factor applied to the agent's velocity on every step it does not hit a wall"""
+    creep_max_speed: float | None = None
+    """creep speeds are uniform in [0, creep_max_speed) (px/s); default 0.25 * world_size"""
+    green_probability: float = 0.5
+    """probability that a spawned creep is green"""
+    green_reward: float = 1.0
+    """reward for catching a green creep"""
+    red_reward: float = -1.0
+    """reward for catching a red creep"""
+
+    def __post_init__(self) -> None:
+        _require(self, "world_size", lambda v: v > 0, "a finite number > 0")
+        if not isinstance(self.steps_per_second, int) or isinstance(self.steps_per_second, bool):
+            _fail("steps_per_second", self.steps_per_second, "an integer >= 1")
+        _require(self, "steps_per_second", lambda v: v >= 1, "an integer >= 1")
+        if not isinstance(self.num_creeps, int) or isinstance(self.num_creeps, bool):
+            _fail("num_creeps", self.num_creeps, "an integer >= 1")
+        _require(self, "num_creeps", lambda v: v >= 1, "an integer >= 1")
+        # Derived defaults; object.__setattr__ because the dataclass is frozen.
+        if self.radius is None:
+            object.__setattr__(self, "radius", float(round(0.047 * self.world_size)))
+        if self.agent_acceleration is None:
+            object.__setattr__(self, "agent_acceleration", 0.25 * self.world_size)
+        if self.creep_max_speed is None:
+            object.__setattr__(self, "creep_max_speed", 0.25 * self.world_size)
+        # Creeps spawn in [1.5 r, W - 1.5 r]; that interval must not be empty.
+        _require(
+            self, "radius", lambda v: 0 < v < self.world_size / 3,
+            f"a number in (0, world_size / 3) = (0, {self.world_size / 3:g})",
+        )
+        _require(self, "agent_acceleration", lambda v: v > 0, "a finite number > 0")
+        _require(self, "agent_damping", lambda v: 0 < v <= 1, "a number in (0, 1]")
+        _require(self, "creep_max_speed", lambda v: v >= 0, "a finite number >= 0")
+        _require(self, "green_probability", lambda v: 0 < v <= 1, "a number in (0, 1]")
+        _require(self, "green_reward", lambda v: True, "a finite number")
+        _require(self, "red_reward", lambda v: True, "a finite number")
+
+    @property
+    def dt(self) -> float:
+        """Game seconds per step."""
+        return 1.0 / self.steps_per_second
+
+    @property
+    def observation_size(self) -> int:
+        """Length of the flat observation: agent x, y, vx, vy, then per creep x, y, vx, vy, kind."""
+        return 4 + 5 * self.num_creeps
+
+    @property
+    def max_agent_speed(self) -> float:
+        """An upper bound of the agent's speed per axis (px/s), for observation bounds."""
+        a, d = self.agent_acceleration, self.agent_damping
+        if d < 1:
+            # Fixed point of v <- d * (v + a), never reached from below.
+            return a * d / (1 - d)
+        # Without damping the speed grows until a wall stops it: crossing the world from rest
+        # takes n steps with a * dt * n^2 / 2 >= world_size, so the speed stays below a * (n + 1).
+        n = math.ceil(math.sqrt(2 * self.world_size / (a * self.dt)))
+        return a * (n + 1)
+
+    def replace(self, **changes: object) -> WaterWorldConfig:
+        """A copy with some fields changed (derived fields are derived again unless given)."""
+        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        for derived in ("radius", "agent_acceleration", "creep_max_speed"):
+            if "world_size" in changes and derived not in changes:
+                fields[derived] = None
+        fields.update(changes)
+        return WaterWorldConfig(**fields)
+
+
+def _fail(name: str, value: object, allowed: str) -> None:
+    raise ValueError(f"WaterWorldConfig.{name} must be {allowed}, got {name}={value!r}")
+
+
+def _require(
+    config: WaterWorldConfig, name: str, ok: Callable[[float], bool], allowed: str
+) -> None:
+    value = getattr(config, name)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        _fail(name, value, allowed)
+    if not ok(value):
+        _fail(name, value, allowed)
