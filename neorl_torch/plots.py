@@ -1,0 +1,218 @@
+"""Figures in the paper's style: proficiency (R/s) against minutes of game time, one curve per arm.
+
+matplotlib is imported inside the functions and drawn on its Agg canvas directly (no pyplot), so
+importing this module costs nothing and plotting never touches the caller's backend or pyplot's
+global figures.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from neorl_torch.metrics import (
+    DEFAULT_CUTOFF_PER_MINUTE,
+    DEFAULT_ORDER,
+    bin_minutes,
+    butterworth_smooth,
+    mean_interval,
+    reward_rate,
+)
+
+
+def _import_matplotlib() -> tuple[Any, Any, Any]:
+    """Returns matplotlib's ``Figure``, ``FigureCanvasAgg`` and colormap registry."""
+    try:
+        from matplotlib import colormaps
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError as error:  # a core dependency, but say how to get it back
+        raise ImportError(
+            "plotting needs matplotlib: pip install 'matplotlib>=3.8' (or reinstall neorl-torch)"
+        ) from error
+    return Figure, FigureCanvasAgg, colormaps
+
+
+def arm_colors(num_arms: int) -> list[tuple[float, float, float, float]]:
+    """Distinct colours for ``num_arms`` curves.
+
+    Up to 10 arms take ``tab10``. Up to 20 take ``tab20`` with its 10 dark shades first and their
+    light partners after, so the first 10 stay as distinct as ``tab10``. More arms sample
+    ``turbo`` evenly.
+
+    Args:
+        num_arms (int): number of curves, >= 0.
+
+    Returns:
+        list of RGBA tuples, one per arm.
+
+    Raises:
+        ValueError: if ``num_arms`` is negative or not an integer.
+    """
+    if isinstance(num_arms, bool) or not isinstance(num_arms, (int, np.integer)) or num_arms < 0:
+        raise ValueError(f"num_arms must be a non-negative integer, got num_arms={num_arms!r}")
+    _, _, colormaps = _import_matplotlib()
+    if num_arms <= 10:
+        cmap = colormaps["tab10"]
+        return [tuple(cmap(i)) for i in range(num_arms)]
+    if num_arms <= 20:
+        cmap = colormaps["tab20"]
+        order = list(range(0, 20, 2)) + list(range(1, 20, 2))
+        return [tuple(cmap(i)) for i in order[:num_arms]]
+    cmap = colormaps["turbo"]
+    return [tuple(cmap(x)) for x in np.linspace(0.05, 0.95, num_arms)]
+
+
+def _check_curves(curves: Any) -> dict[str, np.ndarray]:
+    if not isinstance(curves, Mapping) or len(curves) == 0:
+        raise ValueError(
+            "curves must be a non-empty mapping {arm name: binned rewards [R, nbins]}, "
+            f"got curves={curves!r}"
+        )
+    checked = {}
+    for name, binned in curves.items():
+        if not isinstance(name, str):
+            raise ValueError(f"curves keys must be arm names (str), got key {name!r}")
+        array = np.asarray(
+            binned.detach().cpu().numpy() if hasattr(binned, "detach") else binned,
+            dtype=np.float64,
+        )
+        if array.ndim != 2 or array.shape[0] == 0 or array.shape[1] == 0:
+            raise ValueError(
+                f"curves[{name!r}] must be a 2-D array [R, nbins] of binned rewards with at least "
+                f"one run and one bin, got shape {array.shape}"
+            )
+        if not np.all(np.isfinite(array)):
+            raise ValueError(f"curves[{name!r}] must contain only finite numbers, got NaN or inf")
+        checked[name] = array
+    return checked
+
+
+def _save_atomically(fig: Any, path: Path, dpi: int) -> None:
+    """Writes ``fig`` as PNG to a temporary file beside ``path``, then renames it onto ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # A unique name opened with O_EXCL; mode 0o666 lets the umask decide the permissions
+    # (tempfile.mkstemp would leave the figure readable by its owner only).
+    tmp_name = str(path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex}.tmp")
+    handle = os.open(tmp_name, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with os.fdopen(handle, "wb") as tmp:
+            fig.savefig(tmp, format="png", dpi=dpi)
+        os.replace(tmp_name, path)
+    except BaseException:
+        if os.path.exists(tmp_name):
+            os.remove(tmp_name)
+        raise
+
+
+def plot_proficiency(
+    curves: Mapping[str, Any],
+    bin_seconds: float,
+    path: str | os.PathLike[str],
+    title: str | None = None,
+    *,
+    smoothing: float | None = DEFAULT_CUTOFF_PER_MINUTE,
+    order: int = DEFAULT_ORDER,
+    confidence: float = 0.95,
+    dpi: int = 150,
+) -> Path:
+    """Plots proficiency against game time for several arms and saves it as a PNG.
+
+    For each arm, each run's binned rewards become a reward rate (R/s) and are smoothed with the
+    Butterworth low-pass of :func:`neorl_torch.metrics.butterworth_smooth`; the line is the mean
+    over runs and the shaded band the ``confidence`` Student-t interval over runs of the smoothed
+    curves. Smoothing each run before the interval (rather than smoothing the per-bin interval)
+    gives the interval of the smoothed mean itself; the line equals the smoothed mean because the
+    filter is linear. With one run the band is left out. The x-axis is game minutes since the agent
+    was created (bin centres), the y-axis proficiency in R/s, with a light line at 0.
+
+    The PNG is written to a temporary file in the same folder (created if missing) and renamed
+    onto ``path`` with ``os.replace``, so a reader never sees a half-written figure.
+
+    Args:
+        curves (Mapping[str, array [R, nbins]]): per arm name, the summed reward per bin of each
+            of its R runs (as from :func:`neorl_torch.metrics.bin_rewards`, not divided by
+            ``bin_seconds``). Arms may have different R and nbins. Drawn in the mapping's order.
+        bin_seconds (float): game seconds per bin (the paper: 0.2 s).
+        path (str or PathLike): where to write the PNG.
+        title (str, optional): figure title; none when None.
+        smoothing (float, optional): Butterworth cutoff in cycles per game-minute; None plots the
+            raw per-bin rates. Defaults to 1 cycle per minute.
+        order (int): Butterworth order. Defaults to 2.
+        confidence (float): confidence level of the band, in (0, 1). Defaults to 0.95.
+        dpi (int): resolution of the PNG. Defaults to 150.
+
+    Returns:
+        Path: the path written.
+
+    Raises:
+        ValueError: if ``curves`` is empty, not a mapping of names to finite [R, nbins] arrays, or
+            another argument is out of range.
+    """
+    arms = _check_curves(curves)
+    if isinstance(dpi, bool) or not isinstance(dpi, (int, np.integer)) or dpi <= 0:
+        raise ValueError(f"dpi must be a positive integer, got dpi={dpi!r}")
+    path = Path(path)
+    figure_cls, canvas_cls, _ = _import_matplotlib()
+
+    many = len(arms) > 6  # then the legend goes to the right of the axes, off the curves
+    fig = figure_cls(figsize=(9.0 if many else 7.0, 4.2), layout="constrained")
+    canvas_cls(fig)
+    ax = fig.add_subplot()
+    ax.axhline(0.0, color="0.75", linewidth=0.8, zorder=0)
+    colors = arm_colors(len(arms))
+    linestyles = ("-", "--", "-.", ":")
+    end = 0.0  # game minutes at the end of the longest arm
+    for index, (name, binned) in enumerate(arms.items()):
+        rates = reward_rate(binned, bin_seconds)  # [R, nbins] R/s
+        if smoothing is not None:
+            rates = butterworth_smooth(
+                rates, cutoff_per_minute=smoothing, bin_seconds=bin_seconds, order=order
+            )
+        mean, half = mean_interval(rates, confidence)
+        minutes = bin_minutes(rates.shape[1], bin_seconds)
+        color = colors[index]
+        ax.plot(
+            minutes,
+            mean,
+            color=color,
+            linestyle=linestyles[(index // 10) % len(linestyles)],
+            linewidth=1.4,
+            label=f"{name} (n={rates.shape[0]})",
+        )
+        if rates.shape[0] > 1:
+            ax.fill_between(
+                minutes, mean - half, mean + half, color=color, alpha=0.12 if many else 0.2, lw=0
+            )
+        end = max(end, minutes[-1] + 0.5 * bin_seconds / 60.0)
+
+    ax.set_xlabel("game time since the agent was created [min]")
+    ax.set_ylabel("proficiency [R/s]")
+    ax.set_xlim(0.0, end)
+    if title is not None:
+        ax.set_title(title)
+    band = f"shaded: {confidence:.0%} interval over runs"
+    if smoothing is None:
+        smooth = f"raw {bin_seconds:g} s bins"
+    else:
+        smooth = f"Butterworth low-pass, cutoff {smoothing:g} per game-minute"
+    placement = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0)} if many else {"loc": "best"}
+    ax.legend(
+        title=f"{smooth}\n{band}",
+        title_fontsize="x-small",
+        fontsize="x-small" if many else "small",
+        frameon=False,
+        alignment="left",
+        **placement,
+    )
+    ax.grid(True, color="0.92", linewidth=0.6)
+    _save_atomically(fig, path, int(dpi))
+    return path
+
+
+__all__ = ["arm_colors", "plot_proficiency"]
