@@ -161,7 +161,13 @@ class WaterWorldEnv(gym.Env):
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """One step of dt game seconds; never terminates (``terminated`` is always False)."""
-        events = self.engine.step(np.reshape(np.asarray(action), (1,)))
+        a = np.asarray(action)
+        if a.shape != ():
+            raise ValueError(
+                f"action must be one integer in 0..3 (0=N, 1=S, 2=E, 3=W), got shape {a.shape}: "
+                f"{action!r}"
+            )
+        events = self.engine.step(a.reshape(1))
         obs = self.engine.observation()[0]
         return obs, float(events.reward[0]), False, False, _events_info(events, 0)
 
@@ -223,13 +229,14 @@ class WaterWorldVectorEnv(VectorEnv):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset all worlds; an int seed reseeds the batch (world b like world_index=b)."""
+        # Checked before super().reset, which would reject a list of seeds with a vaguer error.
+        if seed is not None and not isinstance(seed, (int, np.integer)):
+            raise ValueError(
+                f"seed must be one int for the whole batch (world b draws from (seed, b)), "
+                f"got seed={seed!r}"
+            )
         super().reset(seed=seed)
         if seed is not None:
-            if not isinstance(seed, (int, np.integer)):
-                raise ValueError(
-                    f"seed must be one int for the whole batch (world b draws from (seed, b)), "
-                    f"got seed={seed!r}"
-                )
             self.engine.seed(int(seed))
         self.engine.reset()
         self._elapsed[:] = 0
