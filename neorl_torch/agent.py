@@ -1,0 +1,204 @@
+"""The neoRL agent: desire-weighted OVFs over NRES modalities, for R independent runs at once.
+
+Behaviour (DESIGN.md section 6): each modality makes its streams; each stream's desire over tiles
+weights the OVFs of those tiles; the agent acts greedily on the sum over modalities, streams,
+resolutions and tiles, ties broken at random, with a small exploration rate. Learning (section 5):
+every OVF of a modality learns off-policy from every transition of every stream of that modality,
+whatever the agent was doing; reward plays no part in it. Desire is an input and can be replaced at
+any moment without touching the OVFs.
+
+Randomness is counter-based per run (:mod:`neorl_torch.random`): a run behaves the same whichever
+runs share its batch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import nn
+
+from neorl_torch import keys
+from neorl_torch import random as counter_random
+from neorl_torch.nres.modalities import Modality
+from neorl_torch.ovf import OVFLayer
+
+#: Tensordict key of the agent's action values [R, A] (written by forward, for logging).
+ACTION_VALUE = "action_value"
+
+
+@dataclass
+class LearnStats:
+    """What one :meth:`NeoRLAgent.learn` call did, per modality.
+
+    Attributes:
+        abs_td_error (dict[str, Tensor [R]]): mean |delta| per run.
+        transitions (int): transitions per stream learned from (T of the batch).
+    """
+
+    abs_td_error: dict[str, torch.Tensor]
+    transitions: int
+
+
+class NeoRLAgent(TensorDictModuleBase):
+    """R independent neoRL agents over one or more modalities.
+
+    Args:
+        modalities (sequence of Modality): e.g. ``[PlaceCells(), ObjectVectorCells()]``.
+        num_runs (int): R.
+        coupling (str): ``"per-map"`` or ``"all-maps"`` (see :mod:`neorl_torch.ovf`).
+        alpha (float): TD step size, in (0, 1].
+        gamma (float): discount of the OVFs, in [0, 1).
+        epsilon (float): exploration rate: probability of a uniformly random action, in [0, 1].
+        desire (sequence of float): desire for each element kind (green, red), the anticipated
+            reward; default ``(1.0, -1.0)``.
+        seed (int): seed of the agents' randomness; run r draws from (seed, run_ids[r]).
+        run_ids (sequence of int, optional): run indices, default ``0..R-1``.
+        num_actions (int): A.
+        backend (str): OVF backend, ``"auto"``, ``"numba"`` or ``"torch"``.
+
+    Reads the world-state keys its modalities need and writes ``"action"`` (LongTensor [R]) and
+    ``"action_value"`` ([R, A]).
+    """
+
+    def __init__(
+        self,
+        modalities: Sequence[Modality],
+        num_runs: int,
+        coupling: str = "per-map",
+        alpha: float = 0.1,
+        gamma: float = 0.98,
+        epsilon: float = 0.02,
+        desire: Sequence[float] = (1.0, -1.0),
+        seed: int = 0,
+        run_ids: Sequence[int] | None = None,
+        num_actions: int = 4,
+        backend: str = "auto",
+    ) -> None:
+        super().__init__()
+        if not modalities:
+            raise ValueError("modalities must name at least one modality, got none")
+        names = [m.name for m in modalities]
+        if len(set(names)) != len(names):
+            raise ValueError(f"modality names must be distinct, got {names}")
+        _check_unit("alpha", alpha, low_open=True)
+        _check_unit("epsilon", epsilon)
+        if not (isinstance(gamma, (int, float)) and 0 <= gamma < 1):
+            raise ValueError(f"gamma must be a number in [0, 1), got gamma={gamma!r}")
+        self.modalities = tuple(modalities)
+        self.num_runs, self.num_actions = num_runs, num_actions
+        self.alpha, self.gamma, self.epsilon = float(alpha), float(gamma), float(epsilon)
+        self.layers = nn.ModuleDict(
+            {
+                m.name: OVFLayer(
+                    m.navigation_map, m.extra_maps, coupling=coupling, num_runs=num_runs,
+                    num_actions=num_actions, backend=backend,
+                )
+                for m in modalities
+            }
+        )
+        self.coupling = coupling
+        self.register_buffer("desire_by_kind", torch.zeros(num_runs, 2))
+        self.set_desire(desire)
+        run_ids = list(range(num_runs)) if run_ids is None else list(run_ids)
+        if len(run_ids) != num_runs:
+            raise ValueError(f"run_ids must have {num_runs} entries, got {len(run_ids)}")
+        self.register_buffer("_keys", counter_random.run_keys(seed, run_ids, "agent"))
+        self.register_buffer("_steps_taken", torch.zeros((), dtype=torch.long))
+        self.learning = True
+        in_keys = []
+        for m in modalities:
+            in_keys += [k for k in m.in_keys if k not in in_keys]
+        self.in_keys = in_keys
+        self.out_keys = [keys.ACTION, ACTION_VALUE]
+
+    # ------------------------------------------------------------------ desire
+    def set_desire(self, desire: Sequence[float] | torch.Tensor) -> None:
+        """Replace what the agents desire, at once, without touching the OVFs.
+
+        Args:
+            desire: per kind (green, red), ``[2]`` for all runs or ``[R, 2]`` per run. For
+                example ``(0.0, 1.0)`` makes red desirable and green indifferent; ``(0, 0)``
+                desires nothing (the agent then acts at random).
+        """
+        value = torch.as_tensor(desire, dtype=torch.float32)
+        if value.shape not in ((2,), (self.num_runs, 2)) or not torch.isfinite(value).all():
+            raise ValueError(
+                f"desire must be finite, [2] (green, red) or [R={self.num_runs}, 2], got "
+                f"{value.tolist() if value.numel() <= 8 else tuple(value.shape)}"
+            )
+        self.desire_by_kind.copy_(value.expand(self.num_runs, 2))
+
+    # ------------------------------------------------------------------ behaviour
+    @torch.no_grad()
+    def action_values(self, state: TensorDictBase) -> torch.Tensor:
+        """Desire-weighted action values [R, A] summed over modalities."""
+        total = torch.zeros(self.num_runs, self.num_actions)
+        for m in self.modalities:
+            tiles, desire = m.desire(state, self.desire_by_kind)
+            total += self.layers[m.name].action_values(m.features(state), tiles, desire)
+        return total
+
+    @torch.no_grad()
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Choose an action per run: greedy on the desire-weighted OVFs, ties at random."""
+        q = self.action_values(tensordict)
+        u = counter_random.uniform(self._keys, int(self._steps_taken), self.num_actions + 2)
+        self._steps_taken += 1
+        A = self.num_actions
+        best = q == q.amax(dim=-1, keepdim=True)
+        greedy = torch.argmax(best * (1.0 + u[:, :A]), dim=-1)
+        explore = u[:, A] < self.epsilon
+        random_action = (u[:, A + 1] * A).long().clamp_max(A - 1)
+        action = torch.where(explore, random_action, greedy)
+        tensordict.set(keys.ACTION, action)
+        tensordict.set(ACTION_VALUE, q)
+        return tensordict
+
+    # ------------------------------------------------------------------ learning
+    @torch.no_grad()
+    def learn(self, batch: TensorDictBase) -> LearnStats:
+        """Learn from a collector batch [R, T] (with ``"next"``), in time order.
+
+        Does nothing but report zeros while ``learning`` is False.
+        """
+        if batch.batch_dims != 2 or batch.batch_size[0] != self.num_runs:
+            raise ValueError(
+                f"learn needs a batch [R={self.num_runs}, T], got batch_size "
+                f"{tuple(batch.batch_size)}"
+            )
+        T = batch.batch_size[1]
+        errors = {}
+        if not self.learning:
+            return LearnStats({m.name: torch.zeros(self.num_runs) for m in self.modalities}, 0)
+        next_state = batch.get(keys.NEXT)
+        actions = batch.get(keys.ACTION)
+        for m in self.modalities:
+            phi = m.features(batch)
+            next_phi, valid = m.next_features(batch, next_state)
+            errors[m.name] = self.layers[m.name].td_update(
+                phi, actions, next_phi, valid, self.alpha, self.gamma
+            )
+        return LearnStats(errors, T)
+
+    def weight_bytes(self) -> int:
+        """Bytes of OVF weights held for all runs."""
+        return sum(layer.weights.numel() * layer.weights.element_size() for layer in self.layers.values())
+
+    def bytes_touched_per_agent_step(self) -> int:
+        """Bytes of weights one TD update reads and writes per agent-step (all streams)."""
+        return sum(
+            self.layers[m.name].bytes_touched_per_transition() * m.num_streams
+            for m in self.modalities
+        )
+
+
+def _check_unit(name: str, value: float, low_open: bool = False) -> None:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    ok = ok and (0 < value <= 1 if low_open else 0 <= value <= 1)
+    if not ok:
+        allowed = "(0, 1]" if low_open else "[0, 1]"
+        raise ValueError(f"{name} must be a number in {allowed}, got {name}={value!r}")

@@ -1,0 +1,243 @@
+"""Modalities: how a world state becomes NRES streams (DESIGN.md section 4).
+
+A modality turns a batch of world states into *streams*. A stream has a navigation point ``x``
+(which moves when the agent acts) and elements, points with an anticipated reward that make up the
+stream's desire over tiles. Every stream of a modality shares that modality's OVFs.
+
+The learner only ever sees what :class:`Modality` exposes: active feature indices of x and x', a
+validity mask for transitions, and (tile, desire) pairs. A new modality (a latent space from an
+encoder, say) subclasses :class:`Modality`; the OVF layer and the agent stay untouched.
+
+Shapes: states are TensorDicts with any leading batch shape ``B*`` (``[R]`` when acting, ``[R, T]``
+when learning from a collector batch); S is the number of streams.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+
+from neorl_torch import keys
+from neorl_torch.nres.tile_map import PAPER_RESOLUTIONS, MultiResolutionMap
+
+
+class Modality(ABC):
+    """Base class of modalities: world state -> streams, features and desires.
+
+    Subclasses set ``name``, ``navigation_map`` (whose tiles are the OVF targets) and optionally
+    ``extra_maps`` with :meth:`extra_points`, and implement the abstract methods.
+    """
+
+    name: str
+    navigation_map: MultiResolutionMap
+    extra_maps: tuple[MultiResolutionMap, ...] = ()
+
+    @property
+    @abstractmethod
+    def num_streams(self) -> int:
+        """S, the number of streams per world state."""
+
+    @property
+    @abstractmethod
+    def in_keys(self) -> tuple[str, ...]:
+        """TensorDict keys of the world state this modality reads."""
+
+    @abstractmethod
+    def navigation_points(self, state: TensorDictBase) -> torch.Tensor:
+        """Navigation point of each stream, [B*, S, 2]."""
+
+    @abstractmethod
+    def next_navigation_points(
+        self, state: TensorDictBase, next_state: TensorDictBase
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """x' of each stream's transition and whether it may be learned.
+
+        Returns:
+            points (Tensor, [B*, S, 2]) and valid (BoolTensor, [B*, S]).
+        """
+
+    @abstractmethod
+    def desire(
+        self, state: TensorDictBase, desire_by_kind: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Desire over the navigation map's tiles for each stream.
+
+        Args:
+            state: world states [R].
+            desire_by_kind (Tensor, [R, kinds]): desire for each kind of element, per run.
+
+        Returns:
+            tiles (LongTensor, [R, S, D]) and desire (Tensor, [R, S, D]); repeats add up.
+        """
+
+    def extra_points(self, state: TensorDictBase) -> list[torch.Tensor]:
+        """Points [B*, S, 2] for each extra map (none by default)."""
+        return []
+
+    # ------------------------------------------------------------------ features
+    def features(self, state: TensorDictBase) -> torch.Tensor:
+        """Active features of each stream's point, LongTensor [B*, S, n]."""
+        return self._features(self.navigation_points(state), self.extra_points(state))
+
+    def next_features(
+        self, state: TensorDictBase, next_state: TensorDictBase
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Active features at x' and the validity of each transition, [B*, S, n] and [B*, S]."""
+        points, valid = self.next_navigation_points(state, next_state)
+        return self._features(points, self.extra_points(next_state)), valid
+
+    def _features(self, points: torch.Tensor, extra: list[torch.Tensor]) -> torch.Tensor:
+        phi = [self.navigation_map.indices(points)]
+        offset = self.navigation_map.num_features
+        for m, p in zip(self.extra_maps, extra, strict=True):
+            phi.append(m.indices(p) + offset)
+            offset += m.num_features
+        return phi[0] if len(phi) == 1 else torch.cat(phi, dim=-1)
+
+    def __repr__(self) -> str:
+        extra = f", extra_maps={list(self.extra_maps)}" if self.extra_maps else ""
+        return f"{type(self).__name__}({self.navigation_map}{extra})"
+
+
+class _SelfMotion:
+    """Mixin: an optional velocity map of the agent's own velocity (speed cells)."""
+
+    def _init_velocity(
+        self, velocity_resolutions: Sequence[int] | None, velocity_range: float
+    ) -> None:
+        if velocity_resolutions is None:
+            self.extra_maps = ()
+            return
+        if not velocity_range > 0:
+            raise ValueError(f"velocity_range must be > 0 (px/s), got {velocity_range!r}")
+        self.extra_maps = (
+            MultiResolutionMap(velocity_resolutions, -velocity_range, velocity_range),
+        )
+
+    def extra_points(self, state: TensorDictBase) -> list[torch.Tensor]:
+        if not self.extra_maps:
+            return []
+        velocity = state.get(keys.AGENT_VELOCITY).unsqueeze(-2)  # [B*, 1, 2]
+        return [velocity.expand(*velocity.shape[:-2], self.num_streams, 2)]
+
+
+class PlaceCells(_SelfMotion, Modality):
+    """Place cells (PC): one stream, x = agent position in ``[0, W]^2``; elements = creeps.
+
+    Args:
+        world_size (float): W (px).
+        resolutions (sequence of int): tile map resolutions.
+        velocity_resolutions (sequence of int, optional): add a map of the agent's velocity
+            (speed cells) with these resolutions.
+        velocity_range (float): the velocity map covers ``[-range, range]^2`` (px/s).
+    """
+
+    name = "pc"
+
+    def __init__(
+        self,
+        world_size: float = 250.0,
+        resolutions: Sequence[int] = PAPER_RESOLUTIONS,
+        velocity_resolutions: Sequence[int] | None = None,
+        velocity_range: float = 1000.0,
+    ) -> None:
+        self.navigation_map = MultiResolutionMap(resolutions, 0.0, world_size)
+        self._init_velocity(velocity_resolutions, velocity_range)
+
+    @property
+    def num_streams(self) -> int:
+        return 1
+
+    @property
+    def in_keys(self) -> tuple[str, ...]:
+        return (keys.AGENT_POSITION, keys.AGENT_VELOCITY, keys.CREEP_POSITION, keys.CREEP_KIND,
+                keys.BOARD_RESET)
+
+    def navigation_points(self, state: TensorDictBase) -> torch.Tensor:
+        return state.get(keys.AGENT_POSITION).unsqueeze(-2)
+
+    def next_navigation_points(
+        self, state: TensorDictBase, next_state: TensorDictBase
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        # A board reset teleports the agent to the centre: that jump is not learned.
+        return self.navigation_points(next_state), ~next_state.get(keys.BOARD_RESET).unsqueeze(-1)
+
+    def desire(
+        self, state: TensorDictBase, desire_by_kind: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        creeps = state.get(keys.CREEP_POSITION)  # [R, C, 2]
+        value = torch.gather(desire_by_kind, 1, state.get(keys.CREEP_KIND))  # [R, C]
+        tiles, shares = self.navigation_map.corner_tiles(creeps)  # [R, C, M, 4]
+        R = creeps.shape[0]
+        weights = shares * value[:, :, None, None].to(shares.dtype)
+        return tiles.reshape(R, 1, -1), weights.reshape(R, 1, -1)
+
+
+class ObjectVectorCells(_SelfMotion, Modality):
+    """Object vector cells (OVC): one stream per creep, x = agent - creep in ``[-W, W]^2``.
+
+    The element of a stream is its creep, at the origin, with the creep's desire: the centre tile
+    at odd N, the 2 x 2 tiles around the origin at even N. When a stream's creep is caught, x'
+    uses the creep's position at contact; the jump to the respawned creep is never learned.
+
+    Args:
+        world_size (float): W (px).
+        num_creeps (int): C, streams per state.
+        resolutions, velocity_resolutions, velocity_range: as for :class:`PlaceCells`.
+    """
+
+    name = "ovc"
+
+    def __init__(
+        self,
+        world_size: float = 250.0,
+        num_creeps: int = 3,
+        resolutions: Sequence[int] = PAPER_RESOLUTIONS,
+        velocity_resolutions: Sequence[int] | None = None,
+        velocity_range: float = 1000.0,
+    ) -> None:
+        self.navigation_map = MultiResolutionMap(resolutions, -world_size, world_size)
+        self._num_creeps = num_creeps
+        self._init_velocity(velocity_resolutions, velocity_range)
+        tiles, shares = self.navigation_map.corner_tiles(torch.zeros(1, 2, dtype=torch.float64))
+        unit = torch.zeros(self.navigation_map.num_features).index_add_(
+            0, tiles.reshape(-1), shares.reshape(-1)
+        )
+        # The origin's tiles and their shares, without repeats: [U] each.
+        self._origin_tiles = unit.nonzero().squeeze(-1)
+        self._origin_shares = unit[self._origin_tiles]
+
+    @property
+    def num_streams(self) -> int:
+        return self._num_creeps
+
+    @property
+    def in_keys(self) -> tuple[str, ...]:
+        return (keys.AGENT_POSITION, keys.AGENT_VELOCITY, keys.CREEP_POSITION, keys.CREEP_KIND,
+                keys.CAUGHT, keys.CONTACT_POSITION, keys.BOARD_RESET)
+
+    def navigation_points(self, state: TensorDictBase) -> torch.Tensor:
+        agent = state.get(keys.AGENT_POSITION).unsqueeze(-2)
+        return agent - state.get(keys.CREEP_POSITION)
+
+    def next_navigation_points(
+        self, state: TensorDictBase, next_state: TensorDictBase
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        caught = next_state.get(keys.CAUGHT).unsqueeze(-1)
+        creep = torch.where(
+            caught, next_state.get(keys.CONTACT_POSITION), next_state.get(keys.CREEP_POSITION)
+        )
+        points = next_state.get(keys.AGENT_POSITION).unsqueeze(-2) - creep
+        valid = ~next_state.get(keys.BOARD_RESET).unsqueeze(-1).expand(caught.shape[:-1])
+        return points, valid
+
+    def desire(
+        self, state: TensorDictBase, desire_by_kind: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        value = torch.gather(desire_by_kind, 1, state.get(keys.CREEP_KIND))  # [R, C]
+        R, C = value.shape
+        tiles = self._origin_tiles.expand(R, C, -1)
+        return tiles, value.unsqueeze(-1).to(torch.float32) * self._origin_shares

@@ -1,0 +1,358 @@
+"""Orthogonal value functions (OVFs): one sparse linear layer per modality, for R runs at once.
+
+For every tile k of a modality's navigation map (all resolutions, K tiles in all) there is one
+OVF ``Q_k(x, a)``: how good action ``a`` is, from point ``x``, for making tile k active. With the
+active features ``phi(x)`` of the stream (one per resolution and feature map),
+
+    Q_k(x, a) = sum over f in phi(x) that OVF k reads of W[k, a, f].
+
+Which features an OVF reads is the *coupling*, a block mask over (OVF resolution, feature block):
+
+- ``"per-map"``: the OVFs of resolution N read only the features of resolution N (of every
+  feature map), so each resolution is a tabular learner, as in the paper's multi-resolution agent;
+- ``"all-maps"``: every OVF reads every active feature (tile coding).
+
+Storage: ``weights [R, P]``, one row per run. Feature block j (one resolution of one feature map)
+holds the weights of the OVFs that read it as ``[F_j, A, width_j]`` (features of the block,
+actions, OVFs ``k0_j .. k0_j + width_j``). A lookup for one point reads one row ``[A, width_j]``
+per active feature; a TD update adds into one row ``[width_j]`` per active feature. Nothing dense
+in the number of features is ever built.
+
+Learning is closed-form off-policy Q-learning (semi-gradient), no autograd: DESIGN.md section 5.
+Two backends compute the same thing: fused numba kernels (``"numba"``, the default where numba is
+installed; see ``neorl_torch._ovf_kernels``) and plain torch tensor code (``"torch"``), which is
+the readable reference the tests hold the kernels to.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from neorl_torch.nres.tile_map import MultiResolutionMap
+
+COUPLINGS = ("per-map", "all-maps")
+BACKENDS = ("auto", "numba", "torch")
+
+
+def numba_available() -> bool:
+    """Whether the fused kernels can be used (numba importable)."""
+    try:
+        import neorl_torch._ovf_kernels  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@dataclass(frozen=True)
+class Block:
+    """Feature block j: features ``[f0, f0 + size)`` of the stream's feature space, read by OVFs
+    ``[k0, k0 + width)``; its weights ``[size, A, width]`` start at ``offset`` of a run's row."""
+
+    f0: int
+    size: int
+    k0: int
+    width: int
+    offset: int
+
+
+class OVFLayer(nn.Module):
+    """The OVFs of one modality for R independent runs, as one block-sparse linear layer.
+
+    Args:
+        target_map (MultiResolutionMap): the navigation map; its K tiles are the OVFs' targets,
+            and its features are the first blocks of the stream's features.
+        extra_maps (sequence of MultiResolutionMap): further feature maps of the stream (for
+            example a velocity map), appended after the navigation map's features.
+        coupling (str): ``"per-map"`` or ``"all-maps"``.
+        num_runs (int): R, independent agents; each has its own weights.
+        num_actions (int): A.
+        backend (str): ``"auto"`` (numba if installed), ``"numba"`` or ``"torch"``.
+
+    A stream's active features ``phi`` are a LongTensor ``[..., n]``, n the number of resolutions
+    summed over the maps; entry j is the active feature of block j in the stream's feature space
+    (each map's ``MultiResolutionMap.indices`` plus the map's offset, see ``map_offsets``).
+
+    Examples:
+        >>> from neorl_torch.nres import MultiResolutionMap
+        >>> layer = OVFLayer(MultiResolutionMap((2, 3), 0.0, 1.0), num_runs=2)
+        >>> phi = layer.target_map.indices(torch.rand(2, 1, 2))
+        >>> layer.values(phi).shape
+        torch.Size([2, 1, 4, 13])
+    """
+
+    def __init__(
+        self,
+        target_map: MultiResolutionMap,
+        extra_maps: Sequence[MultiResolutionMap] = (),
+        coupling: str = "per-map",
+        num_runs: int = 1,
+        num_actions: int = 4,
+        backend: str = "auto",
+    ) -> None:
+        super().__init__()
+        if coupling not in COUPLINGS:
+            raise ValueError(f"coupling must be one of {COUPLINGS}, got coupling={coupling!r}")
+        for name, value in (("num_runs", num_runs), ("num_actions", num_actions)):
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {name}={value!r}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got backend={backend!r}")
+        if backend == "numba" and not numba_available():
+            raise ValueError("backend='numba' needs numba: pip install numba")
+        self.backend = ("numba" if numba_available() else "torch") if backend == "auto" else backend
+        M = target_map.num_resolutions
+        if coupling == "per-map":
+            for m in extra_maps:
+                if m.num_resolutions != M:
+                    raise ValueError(
+                        f"coupling='per-map' pairs resolution i of every feature map with "
+                        f"resolution i of the navigation map, so every map needs {M} "
+                        f"resolutions; got a map with resolutions={m.resolutions}"
+                    )
+        self.coupling = coupling
+        self.num_runs, self.num_actions = num_runs, num_actions
+        self.target_map = target_map
+        self.num_ovfs = K = target_map.num_features
+        k0s = target_map.offsets.tolist()
+
+        blocks, map_offsets = [], []
+        f_start, offset = 0, 0
+        for m in (target_map, *extra_maps):
+            map_offsets.append(f_start)
+            for i in range(m.num_resolutions):
+                size = int(m.sizes[i])
+                k0, width = (k0s[i], int(target_map.sizes[i])) if coupling == "per-map" else (0, K)
+                blocks.append(Block(f_start + int(m.offsets[i]), size, k0, width, offset))
+                offset += size * num_actions * width
+            f_start += m.num_features
+        self.blocks = tuple(blocks)
+        self.map_offsets = tuple(map_offsets)
+        self.num_features = f_start
+        self.num_slots = len(blocks)
+
+        reads = torch.zeros(K, dtype=torch.float32)
+        readers: list[list[int]] = [[] for _ in range(K)]
+        for j, b in enumerate(blocks):
+            reads[b.k0 : b.k0 + b.width] += 1
+            for k in range(b.k0, b.k0 + b.width):
+                readers[k].append(j)
+        L = max(len(r) for r in readers)
+        tile_blocks = torch.full((K, L), -1, dtype=torch.long)
+        for k, r in enumerate(readers):
+            tile_blocks[k, : len(r)] = torch.tensor(r)
+        self._overlapping = bool((reads > 1).any())
+        #: How many active features each OVF reads (n_k in alpha / n_k).
+        self.register_buffer("reads_per_ovf", reads, persistent=False)
+        self._tables = {
+            "f0": np.array([b.f0 for b in blocks], dtype=np.int64),
+            "width": np.array([b.width for b in blocks], dtype=np.int64),
+            "k0": np.array([b.k0 for b in blocks], dtype=np.int64),
+            "offset": np.array([b.offset for b in blocks], dtype=np.int64),
+            "inv_reads": (1.0 / reads).numpy(),
+            "tile_blocks": tile_blocks.numpy(),
+        }
+        self.register_buffer("_tile_blocks", tile_blocks, persistent=False)
+        self.register_buffer("weights", torch.zeros(num_runs, offset, dtype=torch.float32))
+
+    # ------------------------------------------------------------------ storage
+    def block_weights(self, j: int) -> torch.Tensor:
+        """Weights of feature block j, a view [R, F_j, A, width_j]."""
+        b = self.blocks[j]
+        region = self.weights[:, b.offset : b.offset + b.size * self.num_actions * b.width]
+        return region.view(self.num_runs, b.size, self.num_actions, b.width)
+
+    def num_parameters(self) -> int:
+        """Weights per run."""
+        return self.weights.shape[1]
+
+    def bytes_touched_per_transition(self) -> int:
+        """Bytes of weights one TD update reads and writes per stream transition.
+
+        It reads every OVF's values of all actions at ``x'`` (for the max) and reads and writes
+        every OVF's value of the taken action at ``x``: one row per active feature.
+        """
+        per_action = sum(b.width for b in self.blocks)
+        return self.weights.element_size() * per_action * (self.num_actions + 2)
+
+    def dense_weights(self) -> torch.Tensor:
+        """The layer as a dense tensor W [R, K, A, F] (zeros where the coupling masks); for tests."""
+        R, A = self.num_runs, self.num_actions
+        dense = torch.zeros(R, self.num_ovfs, A, self.num_features, dtype=self.weights.dtype)
+        for j, b in enumerate(self.blocks):
+            block = self.block_weights(j).permute(0, 3, 2, 1)  # [R, width, A, F_j]
+            dense[:, b.k0 : b.k0 + b.width, :, b.f0 : b.f0 + b.size] += block
+        return dense
+
+    def _check(self, phi: torch.Tensor, name: str, dims: int) -> None:
+        if (
+            not torch.is_tensor(phi)
+            or phi.dtype != torch.long
+            or phi.dim() != dims
+            or phi.shape[0] != self.num_runs
+            or phi.shape[-1] != self.num_slots
+        ):
+            raise ValueError(
+                f"{name} must be a LongTensor of {dims} dims [R={self.num_runs}, ..., "
+                f"n={self.num_slots}] of active features, got "
+                f"{getattr(phi, 'dtype', type(phi).__name__)} shape {tuple(getattr(phi, 'shape', ()))}"
+            )
+
+    # ------------------------------------------------------------------ lookup
+    def values(self, phi: torch.Tensor) -> torch.Tensor:
+        """All OVFs' action values at the given points (for value maps and tests).
+
+        Args:
+            phi (LongTensor, [R, Q, n]): active features of Q points per run.
+
+        Returns:
+            Tensor, [R, Q, A, K]: ``Q_k(x, a)``.
+        """
+        self._check(phi, "phi", 3)
+        R, Q = phi.shape[:2]
+        runs = torch.arange(R, device=phi.device).view(R, 1).expand(R, Q)
+        q = torch.zeros(R, Q, self.num_actions, self.num_ovfs, dtype=self.weights.dtype)
+        for j, b in enumerate(self.blocks):
+            q[..., b.k0 : b.k0 + b.width] += self.block_weights(j)[runs, phi[..., j] - b.f0]
+        return q
+
+    def action_values(
+        self, phi: torch.Tensor, tiles: torch.Tensor, desire: torch.Tensor
+    ) -> torch.Tensor:
+        """Desire-weighted sum of OVFs: ``sum over streams and entries of desire * Q_tile(x, a)``.
+
+        Only entries with non-zero desire are evaluated (numba backend).
+
+        Args:
+            phi (LongTensor, [R, S, n]): active features of each stream's point.
+            tiles (LongTensor, [R, S, D]): tiles with desire (repeats add up).
+            desire (Tensor, [R, S, D]): the desire of each entry.
+
+        Returns:
+            Tensor, [R, A] float32.
+        """
+        self._check(phi, "phi", 3)
+        if tiles.shape[:2] != phi.shape[:2] or desire.shape != tiles.shape:
+            raise ValueError(
+                f"tiles and desire must both be [R, S, D] with phi's [R, S] = "
+                f"{tuple(phi.shape[:2])}, got tiles {tuple(tiles.shape)} and desire "
+                f"{tuple(desire.shape)}"
+            )
+        if self.backend == "numba":
+            from neorl_torch import _ovf_kernels
+
+            out = torch.empty(self.num_runs, self.num_actions, dtype=torch.float32)
+            t = self._tables
+            _ovf_kernels.desire_weighted_values(
+                self.weights.numpy(), phi.contiguous().numpy(), tiles.contiguous().numpy(),
+                desire.to(torch.float32).contiguous().numpy(), t["f0"], t["width"], t["k0"],
+                t["offset"], t["tile_blocks"], self.num_actions, out.numpy(),
+            )
+            return out
+        q = self._values_at(phi, tiles)  # [R, S, D, A]
+        return torch.einsum("rsda,rsd->ra", q, desire.to(q.dtype))
+
+    def _values_at(self, phi: torch.Tensor, tiles: torch.Tensor) -> torch.Tensor:
+        """Q [R, S, D, A] of the OVFs ``tiles`` [R, S, D] at points phi [R, S, n] (torch)."""
+        R, S, D = tiles.shape
+        q = torch.zeros(R, S, D, self.num_actions, dtype=self.weights.dtype)
+        runs = torch.arange(R).view(R, 1, 1).expand(R, S, D)
+        for j, b in enumerate(self.blocks):
+            local = tiles - b.k0
+            inside = (local >= 0) & (local < b.width)
+            feature = (phi[..., j] - b.f0).unsqueeze(-1).expand(R, S, D)
+            w = self.block_weights(j)[runs, feature, :, local.clamp(0, b.width - 1)]
+            q += w * inside.unsqueeze(-1)
+        return q
+
+    # ------------------------------------------------------------------ learning
+    @torch.no_grad()
+    def td_update(
+        self,
+        phi: torch.Tensor,
+        actions: torch.Tensor,
+        next_phi: torch.Tensor,
+        valid: torch.Tensor,
+        alpha: float,
+        gamma: float,
+    ) -> torch.Tensor:
+        """Q-learning of every OVF from T consecutive transitions per run and stream, in order.
+
+        For each step t: ``c_k = 1`` if ``x'`` lies in tile k (then the OVF terminates);
+        ``delta_k = c_k + gamma (1 - c_k) max_b Q_k(x', b) - Q_k(x, a)``;
+        ``W[k, a, f] += alpha / n_k * delta_k`` for each of the n_k active features OVF k reads.
+        All streams of a run learn from the weights as they were before step t, and their
+        increments add up; step t + 1 sees the result of step t.
+
+        Args:
+            phi (LongTensor, [R, T, S, n]): active features at ``x``.
+            actions (LongTensor, [R, T]): action taken in each run (shared by its streams).
+            next_phi (LongTensor, [R, T, S, n]): active features at ``x'``; its first M entries
+                (the navigation map's) are the tiles ``x'`` lies in.
+            valid (BoolTensor, [R, T, S]): transitions to learn from (False across a reset).
+            alpha (float): step size.
+            gamma (float): discount.
+
+        Returns:
+            Tensor, [R] float64: mean |delta| over valid transitions and OVFs (nan if none).
+        """
+        self._check(phi, "phi", 4)
+        self._check(next_phi, "next_phi", 4)
+        R, T, S = phi.shape[:3]
+        if next_phi.shape != phi.shape or actions.shape != (R, T) or valid.shape != (R, T, S):
+            raise ValueError(
+                f"td_update needs phi and next_phi [R, T, S, n], actions [R, T], valid "
+                f"[R, T, S]; got {tuple(phi.shape)}, {tuple(next_phi.shape)}, "
+                f"{tuple(actions.shape)}, {tuple(valid.shape)}"
+            )
+        error = torch.zeros(R, dtype=torch.float64)
+        if self.backend == "numba":
+            from neorl_torch import _ovf_kernels
+
+            t = self._tables
+            _ovf_kernels.td_batch(
+                self.weights.numpy(), phi.contiguous().numpy(), actions.contiguous().numpy(),
+                next_phi.contiguous().numpy(), valid.contiguous().numpy(), np.float32(alpha),
+                np.float32(gamma), t["f0"], t["width"], t["k0"], t["offset"], t["inv_reads"],
+                self.num_actions, self.num_ovfs, self.target_map.num_resolutions,
+                self._overlapping, error.numpy(),
+            )
+        else:
+            for step in range(T):
+                error += self._td_step(
+                    phi[:, step], actions[:, step], next_phi[:, step], valid[:, step], alpha, gamma
+                )
+        count = valid.sum(dim=(1, 2)).to(torch.float64) * self.num_ovfs
+        return error / count
+
+    def _td_step(
+        self,
+        phi: torch.Tensor,
+        actions: torch.Tensor,
+        next_phi: torch.Tensor,
+        valid: torch.Tensor,
+        alpha: float,
+        gamma: float,
+    ) -> torch.Tensor:
+        """One step of :meth:`td_update` in torch; returns the sum of |delta| per run [R]."""
+        R, S = phi.shape[:2]
+        M = self.target_map.num_resolutions
+        runs = torch.arange(R).view(R, 1).expand(R, S)
+        act = actions.view(R, 1).expand(R, S)
+        q_next = self.values(next_phi)  # [R, S, A, K]
+        target = gamma * q_next.amax(dim=2)
+        target.scatter_(-1, next_phi[..., :M], 1.0)
+        q_now = torch.zeros_like(target)
+        for j, b in enumerate(self.blocks):
+            q_now[..., b.k0 : b.k0 + b.width] += self.block_weights(j)[runs, phi[..., j] - b.f0, act]
+        delta = (target - q_now) * valid.unsqueeze(-1)
+        step = alpha * (1.0 / self.reads_per_ovf) * delta
+        for j, b in enumerate(self.blocks):
+            self.block_weights(j).index_put_(
+                (runs, phi[..., j] - b.f0, act), step[..., b.k0 : b.k0 + b.width], accumulate=True
+            )
+        return delta.abs().sum(dim=(1, 2)).to(torch.float64)
