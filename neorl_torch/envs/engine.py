@@ -296,10 +296,10 @@ class WaterWorldEngine:
         wall_hits, _ = self._advance(_PHASE_AGENT)
         agent_wall = wall_hits[:, 0]  # [B, 4]
         moved = self._moved[:, 0, :2]
-        # pymunk reports a wall only on strict overlap; the rule also stops an agent whose centre
-        # lands exactly on the bound (p' >= W - r, p' <= r).
-        hit_hi = agent_wall[:, [_RIGHT, _BOTTOM]] | (moved >= self._hi_global)  # [B, 2] per axis
-        hit_lo = agent_wall[:, [_LEFT, _TOP]] | (moved <= self._lo_global)
+        # pymunk reports a wall only on strict overlap; the rule (p' >= W - r, p' <= r) also stops
+        # an agent whose centre lands exactly on the bound, which only equality can tell.
+        hit_hi = agent_wall[:, [_RIGHT, _BOTTOM]] | (moved == self._hi_global)  # [B, 2] per axis
+        hit_lo = agent_wall[:, [_LEFT, _TOP]] | (moved == self._lo_global)
         agents[:, :2] = np.where(hit_hi, self._hi_global, np.where(hit_lo, self._lo_global, moved))
         agents[:, 2:] = np.where(hit_hi | hit_lo, 0.0, agents[:, 2:] * cfg.agent_damping)
 
@@ -326,7 +326,7 @@ class WaterWorldEngine:
         # A creep reflects when it would pass W - r (strict, as pymunk's overlap) or fall to <= r
         # (equality included, which pymunk's strict overlap misses).
         hit_hi = creep_wall[..., [_RIGHT, _BOTTOM]]  # [B, C, 2]
-        hit_lo = creep_wall[..., [_LEFT, _TOP]] | (moved <= self._lo_global[:, None])
+        hit_lo = creep_wall[..., [_LEFT, _TOP]] | (moved == self._lo_global[:, None])
         creeps[:, :, :2] = np.where(
             hit_hi, self._hi_global[:, None], np.where(hit_lo, self._lo_global[:, None], moved)
         )
