@@ -16,7 +16,34 @@ import numpy as np
 from numba import njit, prange
 
 
-@njit(parallel=True, cache=True)
+# No NaN or inf ever enters the weights, so max and min may be vectorised freely; nothing is
+# reassociated, so every weight gets bit-for-bit the arithmetic of the torch reference.
+_FAST = {"nnan", "ninf", "nsz"}
+
+
+@njit(inline="always", fastmath=_FAST)
+def _row_max(w, base, width, num_actions, gamma, out):  # pragma: no cover - compiled
+    """out[c] = gamma * max over actions b of w[base + b * width + c] (one feature's rows)."""
+    r0 = w[base : base + width]
+    if num_actions == 4:
+        # Four whole rows at once: LLVM vectorises this; a loop over b would not (aliasing).
+        r1 = w[base + width : base + 2 * width]
+        r2 = w[base + 2 * width : base + 3 * width]
+        r3 = w[base + 3 * width : base + 4 * width]
+        for c in range(width):
+            out[c] = gamma * max(max(r0[c], r1[c]), max(r2[c], r3[c]))
+        return
+    for c in range(width):
+        out[c] = r0[c]
+    for b in range(1, num_actions):
+        rb = w[base + b * width : base + (b + 1) * width]
+        for c in range(width):
+            out[c] = max(out[c], rb[c])
+    for c in range(width):
+        out[c] *= gamma
+
+
+@njit(parallel=True, cache=True, fastmath=_FAST)
 def td_batch(
     W, phi, actions, next_phi, valid, alpha, gamma,
     f0, width, k0, offset, inv_reads, num_actions, num_ovfs, num_nav, overlapping, abs_error,
@@ -29,7 +56,8 @@ def td_batch(
         actions (int64 [R, T]); valid (bool [R, T, S]).
         overlapping (bool): some OVF reads several blocks (all-maps, extra maps); otherwise
             each block's row holds its OVFs' whole value and the max is taken row by row.
-        abs_error (float64 [R], out): sum of |delta| over valid transitions and OVFs.
+        abs_error (float64 [R], out): sum of |delta| over the valid transitions of the last
+            step and all OVFs (the error is tracked on one step per call, to stay cheap).
     """
     R, T, S, n = phi.shape
     A, K = num_actions, num_ovfs
@@ -51,45 +79,44 @@ def td_batch(
                         wj, kj = width[j], k0[j]
                         base = offset[j] + (next_phi[r, t, s, j] - f0[j]) * A * wj
                         for b in range(A):
-                            row = base + b * wj
+                            q = q_next[b, kj : kj + wj]
+                            row = w[base + b * wj : base + (b + 1) * wj]
                             for c in range(wj):
-                                q_next[b, kj + c] += w[row + c]
-                    for k in range(K):
-                        best = q_next[0, k]
-                        for b in range(1, A):
-                            best = max(best, q_next[b, k])
-                        d[k] = gamma * best
+                                q[c] += row[c]
+                    _row_max(q_next.reshape(A * K), 0, K, A, gamma, d)
                 else:
                     for j in range(n):
                         wj, kj = width[j], k0[j]
                         base = offset[j] + (next_phi[r, t, s, j] - f0[j]) * A * wj
-                        for c in range(wj):
-                            best = w[base + c]
-                            for b in range(1, A):
-                                best = max(best, w[base + b * wj + c])
-                            d[kj + c] = gamma * best
+                        _row_max(w, base, wj, A, gamma, d[kj : kj + wj])
                 for i in range(num_nav):
                     d[next_phi[r, t, s, i]] = 1.0  # x' reached tile k: the OVF ends
                 for j in range(n):
                     wj, kj = width[j], k0[j]
                     base = offset[j] + ((phi[r, t, s, j] - f0[j]) * A + a) * wj
+                    row = w[base : base + wj]
+                    dj = d[kj : kj + wj]
                     for c in range(wj):
-                        d[kj + c] -= w[base + c]
+                        dj[c] -= row[c]
             for s in range(S):
                 if not valid[r, t, s]:
                     continue
                 d = delta[s]
-                for k in range(K):
-                    err += abs(d[k])
+                if t == T - 1:
+                    for k in range(K):
+                        err += abs(d[k])
                 for j in range(n):
                     wj, kj = width[j], k0[j]
                     base = offset[j] + ((phi[r, t, s, j] - f0[j]) * A + a) * wj
+                    row = w[base : base + wj]
+                    dj = d[kj : kj + wj]
+                    ij = inv_reads[kj : kj + wj]
                     for c in range(wj):
-                        w[base + c] += alpha * inv_reads[kj + c] * d[kj + c]
+                        row[c] += alpha * ij[c] * dj[c]
         abs_error[r] = err
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=_FAST)
 def desire_weighted_values(
     W, phi, tiles, desire, f0, width, k0, offset, tile_blocks, num_actions, out,
 ):  # pragma: no cover - compiled

@@ -235,6 +235,25 @@ class RewardBinner:
             self._chunks = [self._bins_cache]
         return self._bins_cache
 
+    def state_dict(self) -> dict[str, Any]:
+        """The binner's state (bins, pending partial sum and steps), for checkpoints."""
+        return {"bins": self.bins.copy(), "partial": self._partial.copy(), "pending": self._pending}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`, so later chunks bin exactly as without the interruption."""
+        bins = np.asarray(state["bins"], dtype=np.float64)
+        if bins.ndim != 2 or bins.shape[0] != self.num_runs:
+            raise ValueError(
+                f"binner state must hold bins [R={self.num_runs}, nbins], got {bins.shape}"
+            )
+        self.reset()
+        if bins.shape[1]:
+            self._chunks = [bins.copy()]
+            self._bins_cache = None
+            self._num_bins = bins.shape[1]
+        self._partial = np.asarray(state["partial"], dtype=np.float64).copy()
+        self._pending = int(state["pending"])
+
     def update(self, rewards: Any) -> np.ndarray:
         """Adds a chunk of per-step rewards and returns the bins it completed.
 

@@ -220,6 +220,26 @@ class OVFLayer(nn.Module):
             q[..., b.k0 : b.k0 + b.width] += self.block_weights(j)[runs, phi[..., j] - b.f0]
         return q
 
+    def values_of_run(self, run: int, phi: torch.Tensor) -> torch.Tensor:
+        """All OVFs' action values of one run at many points (for value maps).
+
+        Args:
+            run (int): which run's weights.
+            phi (LongTensor, [Q, n]): active features of Q points.
+
+        Returns:
+            Tensor, [Q, A, K].
+        """
+        if phi.dim() != 2 or phi.shape[-1] != self.num_slots or phi.dtype != torch.long:
+            raise ValueError(
+                f"phi must be a LongTensor [Q, n={self.num_slots}], got {phi.dtype} "
+                f"shape {tuple(phi.shape)}"
+            )
+        q = torch.zeros(phi.shape[0], self.num_actions, self.num_ovfs, dtype=self.weights.dtype)
+        for j, b in enumerate(self.blocks):
+            q[..., b.k0 : b.k0 + b.width] += self.block_weights(j)[run][phi[:, j] - b.f0]
+        return q
+
     def action_values(
         self, phi: torch.Tensor, tiles: torch.Tensor, desire: torch.Tensor
     ) -> torch.Tensor:
@@ -298,7 +318,8 @@ class OVFLayer(nn.Module):
             gamma (float): discount.
 
         Returns:
-            Tensor, [R] float64: mean |delta| over valid transitions and OVFs (nan if none).
+            Tensor, [R] float64: mean |delta| over the last step's valid transitions and all
+            OVFs (nan if none); one step per call keeps the statistic cheap.
         """
         self._check(phi, "phi", 4)
         self._check(next_phi, "next_phi", 4)
@@ -323,10 +344,11 @@ class OVFLayer(nn.Module):
             )
         else:
             for step in range(T):
-                error += self._td_step(
+                step_error = self._td_step(
                     phi[:, step], actions[:, step], next_phi[:, step], valid[:, step], alpha, gamma
                 )
-        count = valid.sum(dim=(1, 2)).to(torch.float64) * self.num_ovfs
+            error = step_error
+        count = valid[:, -1].sum(dim=1).to(torch.float64) * self.num_ovfs
         return error / count
 
     def _td_step(

@@ -3,7 +3,7 @@
 A run's draws depend only on its key and a step counter, never on the other runs batched with
 it, so run r gives the same results alone, in a batch of 20, or split across processes. The
 mixing function is the 32-bit "lowbias32" integer hash (Chris Wellons, hash-prospector), applied
-in int64 arithmetic so that torch's integer ops can evaluate it for all runs at once.
+to all runs at once with numpy's wrapping uint32 arithmetic.
 """
 
 from __future__ import annotations
@@ -14,13 +14,13 @@ import torch
 _M32 = 0xFFFFFFFF
 
 
-def _mix32(x: torch.Tensor) -> torch.Tensor:
-    """lowbias32 on int64 values in [0, 2^32) (products wrap modulo 2^64, the low bits hold)."""
-    x = x ^ (x >> 16)
-    x = (x * 0x7FEB352D) & _M32
-    x = x ^ (x >> 15)
-    x = (x * 0x846CA68B) & _M32
-    return x ^ (x >> 16)
+def _mix32(x: np.ndarray) -> np.ndarray:
+    """lowbias32 on uint32 arrays (numpy's uint32 arithmetic wraps modulo 2^32, as intended)."""
+    x = x ^ (x >> np.uint32(16))
+    x = x * np.uint32(0x7FEB352D)
+    x = x ^ (x >> np.uint32(15))
+    x = x * np.uint32(0x846CA68B)
+    return x ^ (x >> np.uint32(16))
 
 
 def run_keys(seed: int, run_ids: torch.Tensor | list[int], purpose: str = "") -> torch.Tensor:
@@ -39,7 +39,7 @@ def run_keys(seed: int, run_ids: torch.Tensor | list[int], purpose: str = "") ->
 
 
 def uniform(keys: torch.Tensor, counter: int, n: int) -> torch.Tensor:
-    """n uniform draws in [0, 1) per run for step ``counter``.
+    """Draw n uniforms in [0, 1) per run for step ``counter``.
 
     Args:
         keys (LongTensor, [R]): run keys from :func:`run_keys`.
@@ -49,8 +49,9 @@ def uniform(keys: torch.Tensor, counter: int, n: int) -> torch.Tensor:
     Returns:
         Tensor, [R, n] float64.
     """
-    c = _mix32(torch.tensor((counter * 0x9E3779B9 + 0x632BE5AB) & _M32, dtype=torch.long))
-    h = _mix32(keys ^ c)  # [R]
-    lanes = (torch.arange(n, dtype=torch.long) * 0x85EBCA6B + 0x27D4EB2F) & _M32
-    x = _mix32(h.unsqueeze(-1) ^ lanes)
-    return x.to(torch.float64) * (1.0 / 4294967296.0)
+    with np.errstate(over="ignore"):
+        c = _mix32(np.uint32((counter * 0x9E3779B9 + 0x632BE5AB) & _M32))
+        h = _mix32(keys.numpy().astype(np.uint32) ^ c)  # [R]
+        lanes = (np.arange(n, dtype=np.uint32) * np.uint32(0x85EBCA6B)) + np.uint32(0x27D4EB2F)
+        x = _mix32(h[:, None] ^ lanes[None, :])
+    return torch.from_numpy(x.astype(np.float64) * (1.0 / 4294967296.0))

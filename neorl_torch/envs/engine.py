@@ -465,6 +465,40 @@ class WaterWorldEngine:
         per_creep[..., 4] = 1.0 - 2.0 * self._creep_kind
         return obs
 
+    def state_dict(self) -> dict:
+        """Everything that determines the worlds' future: bodies, creep motion, random streams."""
+        return {
+            "bodies": self._bodies.copy(),
+            "creep_direction": self._creep_direction.copy(),
+            "creep_speed": self._creep_speed.copy(),
+            "creep_jitter": self._creep_jitter.copy(),
+            "creep_kind": self._creep_kind.copy(),
+            "rng": [rng.bit_generator.state for rng in self._rngs],
+            "has_reset": self._has_reset,
+            "world_ids": self.world_ids.copy(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict`; the engine must have the same config and world ids."""
+        if not np.array_equal(state["world_ids"], self.world_ids):
+            raise ValueError(
+                f"engine state is for world_ids {state['world_ids'].tolist()}, this engine has "
+                f"{self.world_ids.tolist()}"
+            )
+        if state["bodies"].shape != self._bodies.shape:
+            raise ValueError(
+                f"engine state holds bodies {state['bodies'].shape}, this engine "
+                f"{self._bodies.shape} (different num_creeps?)"
+            )
+        self._bodies[:] = state["bodies"]
+        self._creep_direction[:] = state["creep_direction"]
+        self._creep_speed[:] = state["creep_speed"]
+        self._creep_jitter[:] = state["creep_jitter"]
+        self._creep_kind[:] = state["creep_kind"]
+        for rng, rng_state in zip(self._rngs, state["rng"], strict=True):
+            rng.bit_generator.state = rng_state
+        self._has_reset = bool(state["has_reset"])
+
     def render(self, world: int = 0, size: int | None = None) -> np.ndarray:
         """An RGB frame of one world, [size, size, 3] uint8; ``size`` defaults to world_size px."""
         W = self.config.world_size

@@ -138,11 +138,24 @@ class WaterWorldTorchEnv(EnvBase):
         mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(-1).cpu().numpy()
-        self.engine.reset(mask)
+        if getattr(self, "_resume_pending", False) and mask is None:
+            self._resume_pending = False  # a restored world state stands in for the reset
+        else:
+            self.engine.reset(mask)
         state = self._state(None)
         state[keys.DONE] = torch.zeros(self.batch_size[0], 1, dtype=torch.bool, device=self.device)
         state[keys.TERMINATED] = state[keys.DONE].clone()
         return TensorDict._new_unsafe(state, batch_size=self.batch_size, device=self.device)
+
+    def world_state(self) -> dict:
+        """The engine's state (bodies, creeps, random streams), for checkpoints."""
+        return self.engine.state_dict()
+
+    def load_world_state(self, state: dict) -> None:
+        """Restore :meth:`world_state`. The next full ``reset()`` (a collector's first) then
+        hands out the restored worlds instead of fresh ones, so collection resumes exactly."""
+        self.engine.load_state_dict(state)
+        self._resume_pending = True
 
     def _set_seed(self, seed: int | None) -> None:
         self.engine.seed(seed)

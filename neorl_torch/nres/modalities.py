@@ -170,9 +170,9 @@ class PlaceCells(_SelfMotion, Modality):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         creeps = state.get(keys.CREEP_POSITION)  # [R, C, 2]
         value = torch.gather(desire_by_kind, 1, state.get(keys.CREEP_KIND))  # [R, C]
-        tiles, shares = self.navigation_map.corner_tiles(creeps)  # [R, C, M, 4]
+        tiles, shares = self.navigation_map.element_tiles(creeps)  # [R, C, D']
         R = creeps.shape[0]
-        weights = shares * value[:, :, None, None].to(shares.dtype)
+        weights = shares * value.unsqueeze(-1).to(shares.dtype)
         return tiles.reshape(R, 1, -1), weights.reshape(R, 1, -1)
 
 

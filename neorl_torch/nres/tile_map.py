@@ -83,7 +83,11 @@ class MultiResolutionMap:
         self.sizes = torch.tensor(sizes)
         self.offsets = torch.tensor([0, *sizes[:-1]]).cumsum(0)
         self.num_features = int(sum(sizes))
-        self._n = torch.tensor(resolutions, dtype=torch.float64)  # [M]
+        n = torch.tensor(resolutions, dtype=torch.float64)
+        self._span = self.hi - self.lo  # [2]
+        self._n_col = n[:, None]  # [M, 1]
+        self._n_max = self._n_col - 1  # [M, 1], highest tile index per axis
+        self._stride = torch.stack([torch.ones_like(n), n], dim=-1).long()  # [M, 2]: (1, N)
 
     @property
     def num_resolutions(self) -> int:
@@ -97,9 +101,14 @@ class MultiResolutionMap:
     def _scaled(self, points: torch.Tensor) -> torch.Tensor:
         """Continuous tile coordinates u = (x - lo) / (hi - lo) * N, [..., M, 2] float64."""
         check_points(points)
-        p = points.to(torch.float64)
-        unit = (p - self.lo.to(p.device)) / (self.hi - self.lo).to(p.device)  # [..., 2]
-        return unit.unsqueeze(-2) * self._n.to(p.device)[:, None]  # [..., M, 2]
+        if points.device != self.lo.device:
+            self._to(points.device)
+        unit = (points.to(torch.float64) - self.lo) / self._span  # [..., 2]
+        return unit.unsqueeze(-2) * self._n_col  # [..., M, 2]
+
+    def _to(self, device: torch.device) -> None:
+        for name in ("lo", "hi", "_span", "_n_col", "_n_max", "_stride", "offsets"):
+            setattr(self, name, getattr(self, name).to(device))
 
     def indices(self, points: torch.Tensor) -> torch.Tensor:
         """Active feature of each resolution.
@@ -110,10 +119,8 @@ class MultiResolutionMap:
         Returns:
             LongTensor, [..., M]: ``offset_N + i_y * N + i_x`` per resolution.
         """
-        u = self._scaled(points)
-        n = self._n.to(u.device).long()
-        i = torch.minimum(u.floor().clamp_min(0).long(), (n - 1)[:, None])  # [..., M, 2]
-        return self.offsets.to(u.device) + i[..., 1] * n + i[..., 0]
+        i = self._scaled(points).floor_().clamp_(min=0).clamp_(max=self._n_max).long()
+        return (i * self._stride).sum(dim=-1).add_(self.offsets)
 
     def corner_tiles(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The tiles a point touches, with equal shares, for spreading a desire over tiles.
@@ -129,15 +136,28 @@ class MultiResolutionMap:
             shares (Tensor, [..., M, 4] float32): each 1/4; repeats add up.
         """
         u = self._scaled(points)
-        n = self._n.to(u.device).long()[:, None]
-        upper = torch.minimum(u.floor().clamp_min(0).long(), n - 1)  # [..., M, 2]
-        on_edge = (u == u.floor()) & (u > 0) & (u < n)  # interior grid line
+        upper = u.floor().clamp_(min=0).clamp_(max=self._n_max).long()  # [..., M, 2]
+        on_edge = (u == u.floor()) & (u > 0) & (u < self._n_col)  # interior grid line
         lower = torch.where(on_edge, upper - 1, upper)
         ix = torch.stack([lower[..., 0], upper[..., 0], lower[..., 0], upper[..., 0]], dim=-1)
         iy = torch.stack([lower[..., 1], lower[..., 1], upper[..., 1], upper[..., 1]], dim=-1)
-        tiles = self.offsets.to(u.device)[:, None] + iy * n + ix
+        n = self._stride[:, 1:]  # [M, 1]: N of each resolution
+        tiles = self.offsets[:, None] + iy * n + ix
         shares = torch.full(tiles.shape, 0.25, dtype=torch.float32, device=tiles.device)
         return tiles, shares
+
+    def element_tiles(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Tiles and shares of points for desire, compactly: [..., M] with share 1 when no point
+        lies on an interior grid line (the usual case), else :meth:`corner_tiles` flattened to
+        [..., 4 M]. Both spread every point's desire exactly as DESIGN section 6 says."""
+        u = self._scaled(points)
+        floor = u.floor()
+        if bool(((u == floor) & (u > 0) & (u < self._n_col)).any()):
+            tiles, shares = self.corner_tiles(points)
+            return tiles.flatten(-2), shares.flatten(-2)
+        i = floor.clamp_(min=0).clamp_(max=self._n_max).long()
+        tiles = (i * self._stride).sum(dim=-1).add_(self.offsets)
+        return tiles, torch.ones(tiles.shape, dtype=torch.float32, device=tiles.device)
 
     def tile_centres(self) -> torch.Tensor:
         """Tensor [F, 2] float64: the centre of every feature's tile."""

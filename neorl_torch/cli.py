@@ -1,0 +1,101 @@
+"""The ``neorl-torch`` command line: train, study, plot.
+
+Examples:
+    neorl-torch train --config configs/pc-ovc.yaml
+    neorl-torch study configs/quickstart.yaml
+    neorl-torch plot results/quickstart
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def _train(args: argparse.Namespace) -> int:
+    from neorl_torch.config import load_train_config
+    from neorl_torch.metrics import BIN_SECONDS, summarize
+    from neorl_torch.training import NeoRLTrainer
+
+    overrides = {}
+    if args.runs is not None:
+        overrides["runs"] = args.runs
+    if args.minutes is not None:
+        overrides["minutes"] = args.minutes
+    if args.seed is not None:
+        overrides["seed"] = args.seed
+    config = load_train_config(args.config, overrides)
+    out = Path(args.out) if args.out else Path("runs") / config.name
+    trainer = NeoRLTrainer(config, out, progress=not args.no_progress)
+    result = trainer.train(resume=not args.fresh)
+    np.savez(out / "rewards.npz", rewards=result.rewards, green=result.green, red=result.red)
+    summary = summarize(result.rewards, BIN_SECONDS)
+    print(
+        f"{config.name}: {config.runs} runs x {config.minutes:g} game-min; final proficiency "
+        f"{summary.final_mean:.3f} +- {summary.final_half_width:.3f} R/s (95 % interval), "
+        f"90 % of it after {summary.minutes_to_fraction:.2f} game-min; "
+        f"{result.agent_steps_per_second:,.0f} agent-steps/s"
+    )
+    print(f"results: {out}   TensorBoard: tensorboard --logdir {out / 'tb'}")
+    return 0
+
+
+def _study(args: argparse.Namespace) -> int:
+    from neorl_torch.study import run_study_command
+
+    return run_study_command(args)
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from neorl_torch.study import plot_command
+
+    return plot_command(args)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``neorl-torch`` command."""
+    parser = argparse.ArgumentParser(prog="neorl-torch", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    train = sub.add_parser("train", help="train R independent neoRL runs of one config")
+    train.add_argument("--config", required=True, help="a YAML file in configs/")
+    train.add_argument("--out", help="output folder (default runs/<name>)")
+    train.add_argument("--runs", type=int, help="override the config's number of runs")
+    train.add_argument("--minutes", type=float, help="override the game minutes per run")
+    train.add_argument("--seed", type=int, help="override the seed")
+    train.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint")
+    train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.set_defaults(func=_train)
+
+    study = sub.add_parser("study", help="run every arm of a study config, resumably")
+    study.add_argument("config", help="a study YAML file in configs/")
+    study.add_argument("--out", help="output folder (default results/<name>)")
+    study.add_argument("--workers", type=int, help="worker processes (default: CPU cores)")
+    study.add_argument("--runs", type=int, help="override the runs of every arm")
+    study.add_argument("--minutes", type=float, help="override the game minutes of every arm")
+    study.add_argument("--no-progress", action="store_true", help="no progress bar")
+    study.set_defaults(func=_study)
+
+    plot = sub.add_parser("plot", help="redraw a study's figure and table from its saved runs")
+    plot.add_argument("folder", help="a study output folder")
+    plot.set_defaults(func=_plot)
+
+    args = parser.parse_args(argv)
+    from neorl_torch.config import ConfigError
+
+    try:
+        return args.func(args)
+    except ConfigError as error:
+        print(f"neorl-torch: config error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("neorl-torch: interrupted; finished work is saved, run the same command to resume",
+              file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,333 @@
+"""Training neoRL agents: R independent runs in one batched WaterWorld, fed by a torchrl Collector.
+
+Data flow per collector batch (``batch_seconds`` of game time, 0.2 s by default): the collector
+steps the batched env with the agent as its policy and yields a TensorDict ``[R, T]``; the OVFs
+learn from it at once, in time order; rewards are binned per run; TensorBoard gets the batch's
+proficiency, catch rates, TD error and speed. Checkpoints hold the agents, the worlds (bodies and
+random streams) and the bins so far, written atomically; a resumed run continues exactly where the
+interrupted one was and gives the same results.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+
+from neorl_torch import keys
+from neorl_torch.agent import NeoRLAgent
+from neorl_torch.config import AgentConfig, TrainConfig, to_dict
+from neorl_torch.envs.config import WaterWorldConfig
+from neorl_torch.envs.engine import KIND_GREEN, KIND_RED
+from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
+from neorl_torch.metrics import BIN_SECONDS, RewardBinner, steps_per_bin_for
+from neorl_torch.nres.modalities import Modality, ObjectVectorCells, PlaceCells
+
+CHECKPOINT = "checkpoint.pt"
+CHECKPOINT_VERSION = 1
+
+
+def build_modalities(agent: AgentConfig, world: WaterWorldConfig) -> list[Modality]:
+    """The modalities an agent config names, sized for the world."""
+    common = {
+        "world_size": world.world_size,
+        "resolutions": agent.resolutions,
+        "velocity_resolutions": agent.velocity_resolutions,
+        "velocity_range": agent.velocity_range,
+    }
+    made = []
+    for name in agent.modalities:
+        if name == "pc":
+            made.append(PlaceCells(**common))
+        elif name == "ovc":
+            made.append(ObjectVectorCells(num_creeps=world.num_creeps, **common))
+        else:  # validated in AgentConfig; kept for new names added there
+            raise ValueError(f"unknown modality {name!r}")
+    return made
+
+
+def build_agent(
+    agent: AgentConfig, world: WaterWorldConfig, run_ids: Sequence[int], seed: int
+) -> NeoRLAgent:
+    """R = len(run_ids) neoRL agents as the config describes."""
+    return NeoRLAgent(
+        build_modalities(agent, world),
+        num_runs=len(run_ids),
+        coupling=agent.coupling,
+        alpha=agent.alpha,
+        gamma=agent.gamma,
+        epsilon=agent.epsilon,
+        desire=agent.desire,
+        seed=seed,
+        run_ids=list(run_ids),
+        backend=agent.backend,
+    )
+
+
+@dataclass
+class TrainResult:
+    """What a training produced.
+
+    Attributes:
+        rewards (ndarray, [R, nbins]): reward per run summed in each 0.2 s bin of game time.
+        green, red (ndarray, [R, nbatches]): catches per run and collector batch.
+        agent_steps_per_second (float): R x steps / wall seconds of collection and learning.
+        wall_seconds (float): wall time of this call (after a resume: of this part only).
+        resumed_from_step (int): game steps done before this call (0 for a fresh start).
+    """
+
+    rewards: np.ndarray
+    green: np.ndarray
+    red: np.ndarray
+    agent_steps_per_second: float
+    wall_seconds: float
+    resumed_from_step: int
+
+
+class NeoRLTrainer:
+    """Train R neoRL runs of one config, with TensorBoard logs and resumable checkpoints.
+
+    Args:
+        config (TrainConfig): the setup (validated).
+        out_dir (Path): folder for the checkpoint and ``tb/`` logs; None writes nothing.
+        run_ids (sequence of int, optional): which runs of the setup to train (default
+            ``0..runs-1``); run r draws from (seed, r) whatever else shares the batch.
+        tensorboard (bool): write TensorBoard logs.
+        progress (bool): show a progress bar in game minutes.
+        on_phase (callable, optional): ``on_phase(trainer, step)`` is called before every
+            batch, e.g. to switch desire on after a latent-learning phase.
+    """
+
+    def __init__(
+        self,
+        config: TrainConfig,
+        out_dir: str | Path | None = None,
+        run_ids: Sequence[int] | None = None,
+        tensorboard: bool = True,
+        progress: bool = True,
+        on_phase: Callable[[NeoRLTrainer, int], None] | None = None,
+    ) -> None:
+        config.validate()
+        self.config = config
+        self.world = config.world_config()
+        self.run_ids = list(range(config.runs)) if run_ids is None else list(run_ids)
+        self.out_dir = Path(out_dir) if out_dir is not None else None
+        self.tensorboard = tensorboard and self.out_dir is not None
+        self.progress = progress
+        self.on_phase = on_phase
+        torch.set_num_threads(config.threads)
+        _set_numba_threads(config.threads)
+        R = len(self.run_ids)
+        self.env = WaterWorldTorchEnv(R, self.world, seed=config.seed, world_ids=self.run_ids)
+        self.agent = build_agent(config.agent, self.world, self.run_ids, config.seed)
+        self.steps_per_batch = config.steps_per_batch
+        self.total_steps = config.total_steps
+        self.step = 0
+        bin_steps = steps_per_bin_for(BIN_SECONDS, self.world.dt)
+        self.binner = RewardBinner(R, bin_steps)
+        self._green: list[np.ndarray] = []
+        self._red: list[np.ndarray] = []
+
+    # ------------------------------------------------------------------ checkpoints
+    @property
+    def checkpoint_path(self) -> Path | None:
+        """Where the checkpoint lives (None without out_dir)."""
+        return None if self.out_dir is None else self.out_dir / CHECKPOINT
+
+    def _checkpoint_state(self) -> dict[str, Any]:
+        return {
+            "version": CHECKPOINT_VERSION,
+            "config": to_dict(self.config),
+            "run_ids": self.run_ids,
+            "step": self.step,
+            "agent": self.agent.state_dict(),
+            "world": self.env.world_state(),
+            "binner": self.binner.state_dict(),
+            "green": np.concatenate(self._green, axis=1) if self._green else None,
+            "red": np.concatenate(self._red, axis=1) if self._red else None,
+        }
+
+    def save_checkpoint(self) -> None:
+        """Write the checkpoint atomically (a temp file, then a rename)."""
+        path = self.checkpoint_path
+        if path is None:
+            return
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+        torch.save(self._checkpoint_state(), tmp)
+        os.replace(tmp, path)
+
+    def _load_checkpoint(self) -> dict[str, Any] | None:
+        path = self.checkpoint_path
+        if path is None or not path.exists():
+            return None
+        state = torch.load(path, weights_only=False)
+        if state.get("version") != CHECKPOINT_VERSION:
+            raise ValueError(f"checkpoint {path} has version {state.get('version')}, expected 1")
+        if state["config"] != to_dict(self.config) or state["run_ids"] != self.run_ids:
+            raise ValueError(
+                f"checkpoint {path} was written for another config or other runs; remove it or "
+                f"use another output folder"
+            )
+        return state
+
+    # ------------------------------------------------------------------ the loop
+    def train(self, resume: bool = True) -> TrainResult:
+        """Run (or finish) the training; returns the per-run reward bins."""
+        from torchrl.collectors import Collector
+
+        state = self._load_checkpoint() if resume else None
+        if state is not None:
+            # The collector's first reset hands out the restored worlds.
+            self.env.load_world_state(state["world"])
+        R, T = len(self.run_ids), self.steps_per_batch
+        collector = Collector(
+            self.env,
+            self.agent,
+            frames_per_batch=R * T,
+            total_frames=-1,
+            auto_register_policy_transforms=False,
+            track_traj_ids=False,
+        )
+        # The collector ran the policy once to learn its outputs: restore the agent after that,
+        # so a resumed run draws exactly what the uninterrupted one would have.
+        start_step = 0
+        if state is not None:
+            self.agent.load_state_dict(state["agent"])
+            start_step = self.step = state["step"]
+            self.binner.load_state_dict(state["binner"])
+            self._green = [state["green"]] if state["green"] is not None else []
+            self._red = [state["red"]] if state["red"] is not None else []
+        logger = None
+        if self.tensorboard:
+            from neorl_torch.tb import TBLogger
+
+            logger = TBLogger(self.out_dir / "tb", purge_step=start_step or None)
+            if start_step == 0:
+                logger.hyperparameters(to_dict(self.config))
+        bar = _progress(self.config.minutes, start_step / 60 / self.world.steps_per_second,
+                        self.progress, self.config.name)
+        t_start = time.perf_counter()
+        t_checkpoint = t_start
+        t_log, steps_at_log = t_start, self.step
+        log_every = max(1, round(self.config.log_every_seconds * self.world.steps_per_second / T))
+        map_every = self.config.value_map_every_minutes * 60 * self.world.steps_per_second
+        next_map = (self.step // map_every + 1) * map_every if map_every > 0 else None
+        window: dict[str, list[np.ndarray]] = {"reward": [], "green": [], "red": [], "td": []}
+        try:
+            batches = iter(collector)
+            while self.step < self.total_steps:
+                if self.on_phase is not None:
+                    self.on_phase(self, self.step)
+                batch = next(batches)
+                learned = self.agent.learn(batch)
+                reward, green, red = _batch_outcome(batch)
+                self.binner.update(reward)
+                self._green.append(green.sum(axis=1, keepdims=True))
+                self._red.append(red.sum(axis=1, keepdims=True))
+                self.step += T
+                bar.update(T / 60 / self.world.steps_per_second)
+                if logger is not None:
+                    window["reward"].append(reward.sum(axis=1))
+                    window["green"].append(green.sum(axis=1))
+                    window["red"].append(red.sum(axis=1))
+                    window["td"].append(
+                        np.array([e.nanmean().item() for e in learned.abs_td_error.values()])
+                    )
+                    if (self.step // T) % log_every == 0:
+                        now = time.perf_counter()
+                        self._log_scalars(logger, window, now - t_log, self.step - steps_at_log)
+                        t_log, steps_at_log = now, self.step
+                        window = {key: [] for key in window}
+                    if next_map is not None and self.step >= next_map:
+                        self._log_value_map(logger, batch[:, -1].get(keys.NEXT))
+                        next_map += map_every
+                if time.perf_counter() - t_checkpoint >= self.config.checkpoint_every_seconds:
+                    self.save_checkpoint()
+                    t_checkpoint = time.perf_counter()
+        finally:
+            collector.shutdown()
+            bar.close()
+            if logger is not None:
+                logger.close()
+        wall = time.perf_counter() - t_start
+        self.save_checkpoint()
+        done = self.step - start_step
+        return TrainResult(
+            rewards=self.binner.bins,
+            green=np.concatenate(self._green, axis=1),
+            red=np.concatenate(self._red, axis=1),
+            agent_steps_per_second=R * done / wall if wall > 0 else float("nan"),
+            wall_seconds=wall,
+            resumed_from_step=start_step,
+        )
+
+    def _log_scalars(
+        self, logger: Any, window: dict[str, list[np.ndarray]], wall: float, steps: int
+    ) -> None:
+        seconds = steps / self.world.steps_per_second
+        R = len(self.run_ids)
+        metrics = {
+            "charts/proficiency": np.sum(window["reward"], axis=0).mean() / seconds,
+            "charts/green_per_s": np.sum(window["green"], axis=0).mean() / seconds,
+            "charts/red_per_s": np.sum(window["red"], axis=0).mean() / seconds,
+            "time/agent_steps_per_s": R * steps / wall if wall > 0 else float("nan"),
+        }
+        td = np.nanmean(np.stack(window["td"]), axis=0)
+        for m, value in zip(self.agent.modalities, td, strict=True):
+            metrics[f"losses/abs_td_error/{m.name}"] = value
+        logger.scalars(metrics, self.step)
+
+    def _log_value_map(self, logger: Any, state: TensorDictBase) -> None:
+        from neorl_torch.tb import value_map_image
+        from neorl_torch.value_map import value_map
+
+        values = value_map(self.agent, state, self.world.world_size, run=0)
+        image = value_map_image(
+            values.numpy(),
+            state.get(keys.CREEP_POSITION)[0].numpy(),
+            state.get(keys.CREEP_KIND)[0].numpy(),
+            state.get(keys.AGENT_POSITION)[0].numpy(),
+            self.world.world_size,
+        )
+        logger.image(f"value_map/run{self.run_ids[0]}", image, self.step)
+
+
+def _batch_outcome(batch: TensorDictBase) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-step reward, green and red catches of a batch, each [R, T]."""
+    nxt = batch.get(keys.NEXT)
+    reward = nxt.get(keys.REWARD).squeeze(-1).numpy().astype(np.float64)
+    caught = nxt.get(keys.CAUGHT)
+    kind = nxt.get(keys.CONTACT_KIND)
+    green = (caught & (kind == KIND_GREEN)).sum(-1).numpy()
+    red = (caught & (kind == KIND_RED)).sum(-1).numpy()
+    return reward, green, red
+
+
+def _progress(total_minutes: float, done_minutes: float, enabled: bool, name: str) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(
+        total=round(total_minutes, 4),
+        initial=round(done_minutes, 4),
+        unit="game-min",
+        desc=name,
+        disable=not enabled,
+        bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} game-min "
+        "[{elapsed}<{remaining}]",
+    )
+
+
+def _set_numba_threads(threads: int) -> None:
+    try:
+        import numba
+    except ImportError:
+        return
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
