@@ -15,7 +15,6 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-
 # No NaN or inf ever enters the weights, so max and min may be vectorised freely; nothing is
 # reassociated, so every weight gets bit-for-bit the arithmetic of the torch reference.
 _FAST = {"nnan", "ninf", "nsz"}

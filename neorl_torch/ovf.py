@@ -51,7 +51,8 @@ def numba_available() -> bool:
 @dataclass(frozen=True)
 class Block:
     """Feature block j: features ``[f0, f0 + size)`` of the stream's feature space, read by OVFs
-    ``[k0, k0 + width)``; its weights ``[size, A, width]`` start at ``offset`` of a run's row."""
+    ``[k0, k0 + width)``; its weights ``[size, A, width]`` start at ``offset`` of a run's row.
+    """
 
     f0: int
     size: int

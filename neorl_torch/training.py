@@ -99,7 +99,8 @@ class NeoRLTrainer:
         out_dir (Path): folder for the checkpoint and ``tb/`` logs; None writes nothing.
         run_ids (sequence of int, optional): which runs of the setup to train (default
             ``0..runs-1``); run r draws from (seed, r) whatever else shares the batch.
-        tensorboard (bool): write TensorBoard logs.
+        tensorboard (bool): write TensorBoard logs (to ``tb_dir``, default ``out_dir/tb``).
+        tb_dir (Path, optional): TensorBoard folder, when not ``out_dir/tb``.
         progress (bool): show a progress bar in game minutes.
         on_phase (callable, optional): ``on_phase(trainer, step)`` is called before every
             batch, e.g. to switch desire on after a latent-learning phase.
@@ -113,13 +114,16 @@ class NeoRLTrainer:
         tensorboard: bool = True,
         progress: bool = True,
         on_phase: Callable[[NeoRLTrainer, int], None] | None = None,
+        tb_dir: str | Path | None = None,
     ) -> None:
         config.validate()
         self.config = config
         self.world = config.world_config()
         self.run_ids = list(range(config.runs)) if run_ids is None else list(run_ids)
         self.out_dir = Path(out_dir) if out_dir is not None else None
-        self.tensorboard = tensorboard and self.out_dir is not None
+        if tb_dir is None and self.out_dir is not None:
+            tb_dir = self.out_dir / "tb"
+        self.tb_dir = Path(tb_dir) if tensorboard and tb_dir is not None else None
         self.progress = progress
         self.on_phase = on_phase
         torch.set_num_threads(config.threads)
@@ -206,10 +210,10 @@ class NeoRLTrainer:
             self._green = [state["green"]] if state["green"] is not None else []
             self._red = [state["red"]] if state["red"] is not None else []
         logger = None
-        if self.tensorboard:
+        if self.tb_dir is not None:
             from neorl_torch.tb import TBLogger
 
-            logger = TBLogger(self.out_dir / "tb", purge_step=start_step or None)
+            logger = TBLogger(self.tb_dir, purge_step=start_step or None)
             if start_step == 0:
                 logger.hyperparameters(to_dict(self.config))
         bar = _progress(self.config.minutes, start_step / 60 / self.world.steps_per_second,

@@ -153,7 +153,8 @@ class WaterWorldTorchEnv(EnvBase):
 
     def load_world_state(self, state: dict) -> None:
         """Restore :meth:`world_state`. The next full ``reset()`` (a collector's first) then
-        hands out the restored worlds instead of fresh ones, so collection resumes exactly."""
+        hands out the restored worlds instead of fresh ones, so collection resumes exactly.
+        """
         self.engine.load_state_dict(state)
         self._resume_pending = True
 

@@ -53,7 +53,7 @@ class Modality(ABC):
     def next_navigation_points(
         self, state: TensorDictBase, next_state: TensorDictBase
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """x' of each stream's transition and whether it may be learned.
+        """X' of each stream's transition and whether it may be learned.
 
         Returns:
             points (Tensor, [B*, S, 2]) and valid (BoolTensor, [B*, S]).

@@ -149,7 +149,8 @@ class MultiResolutionMap:
     def element_tiles(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Tiles and shares of points for desire, compactly: [..., M] with share 1 when no point
         lies on an interior grid line (the usual case), else :meth:`corner_tiles` flattened to
-        [..., 4 M]. Both spread every point's desire exactly as DESIGN section 6 says."""
+        [..., 4 M]. Both spread every point's desire exactly as DESIGN section 6 says.
+        """
         u = self._scaled(points)
         floor = u.floor()
         if bool(((u == floor) & (u > 0) & (u < self._n_col)).any()):
