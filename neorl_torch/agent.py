@@ -101,6 +101,13 @@ class NeoRLAgent(TensorDictModuleBase):
             }
         )
         self.coupling = coupling
+        # Anticipated reward per tile (sum and count of rewards on arriving in the tile), for the
+        # modalities whose desire is learned rather than given by elements.
+        for m in modalities:
+            if m.desire_source == "anticipated":
+                K = m.navigation_map.num_features
+                self.register_buffer(f"reward_sum_{m.name}", torch.zeros(num_runs, K, dtype=torch.float64))
+                self.register_buffer(f"reward_count_{m.name}", torch.zeros(num_runs, K, dtype=torch.float64))
         self.register_buffer("desire_by_kind", torch.zeros(num_runs, 2))
         self.set_desire(desire)
         run_ids = list(range(num_runs)) if run_ids is None else list(run_ids)
@@ -133,12 +140,33 @@ class NeoRLAgent(TensorDictModuleBase):
         self.desire_by_kind.copy_(value.expand(self.num_runs, 2))
 
     # ------------------------------------------------------------------ behaviour
+    def anticipated_reward(self, name: str) -> torch.Tensor:
+        """A modality's learned anticipated reward per tile, [R, K]: the mean reward received on
+        arriving in the tile (0 where none was seen)."""
+        total = getattr(self, f"reward_sum_{name}")
+        count = getattr(self, f"reward_count_{name}")
+        return (total / count.clamp_min(1.0)).to(torch.float32)
+
+    def desire(self, modality: Modality, state: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """(tiles [R, S, D], desire [R, S, D]) of a modality's streams.
+
+        Element desires weight each element by ``desire_by_kind`` of its kind; an anticipated
+        desire is the learned per-tile reward times ``desire_by_kind[:, 0]`` (the desire for
+        reward: 0 switches purposive behaviour off, as in a latent-learning phase).
+        """
+        if modality.desire_source == "elements":
+            return modality.desire(state, self.desire_by_kind)
+        K, S = modality.navigation_map.num_features, modality.num_streams
+        value = self.anticipated_reward(modality.name) * self.desire_by_kind[:, :1]  # [R, K]
+        tiles = torch.arange(K).expand(self.num_runs, S, K)
+        return tiles, value.unsqueeze(1).expand(self.num_runs, S, K)
+
     @torch.no_grad()
     def action_values(self, state: TensorDictBase) -> torch.Tensor:
         """Desire-weighted action values [R, A] summed over modalities."""
         total = torch.zeros(self.num_runs, self.num_actions)
         for m in self.modalities:
-            tiles, desire = m.desire(state, self.desire_by_kind)
+            tiles, desire = self.desire(m, state)
             total += self.layers[m.name].action_values(m.features(state), tiles, desire)
         return total
 
@@ -182,11 +210,26 @@ class NeoRLAgent(TensorDictModuleBase):
             errors[m.name] = self.layers[m.name].td_update(
                 phi, actions, next_phi, valid, self.alpha, self.gamma
             )
+            if m.desire_source == "anticipated":
+                self._learn_anticipated(m, next_phi, valid, next_state.get(keys.REWARD))
         return LearnStats(errors, T)
+
+    def _learn_anticipated(
+        self, modality: Modality, next_phi: torch.Tensor, valid: torch.Tensor, reward: torch.Tensor
+    ) -> None:
+        """Count the reward of every valid transition on the tiles x' lies in (all resolutions)."""
+        M = modality.navigation_map.num_resolutions
+        R = self.num_runs
+        tiles = next_phi[..., :M].reshape(R, -1)  # [R, T * S * M]
+        weight = valid.unsqueeze(-1).expand(*valid.shape, M).reshape(R, -1).to(torch.float64)
+        value = reward.reshape(*reward.shape[:2], 1, 1).to(torch.float64)  # [R, T, 1, 1]
+        value = value.expand(*valid.shape, M).reshape(R, -1) * weight
+        getattr(self, f"reward_sum_{modality.name}").scatter_add_(1, tiles, value)
+        getattr(self, f"reward_count_{modality.name}").scatter_add_(1, tiles, weight)
 
     def weight_bytes(self) -> int:
         """Bytes of OVF weights held for all runs."""
-        return sum(layer.weights.numel() * layer.weights.element_size() for layer in self.layers.values())
+        return sum(w.weights.numel() * w.weights.element_size() for w in self.layers.values())
 
     def bytes_touched_per_agent_step(self) -> int:
         """Bytes of weights one TD update reads and writes per agent-step (all streams)."""

@@ -19,6 +19,11 @@ CONTACT_POSITION = "contact_position"
 CONTACT_KIND = "contact_kind"
 BOARD_RESET = "board_reset"
 
+#: Sub-tensordict of the next state: values at the end of the step *before* a restart (tasks
+#: that restart the agent on success, like the water maze, put e.g. the arrival position and
+#: image here, so the transition into the goal can be learned even though the agent was moved).
+PRE_RESET = "pre_reset"
+
 ACTION = "action"
 REWARD = "reward"
 DONE = "done"

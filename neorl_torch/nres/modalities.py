@@ -34,6 +34,10 @@ class Modality(ABC):
     name: str
     navigation_map: MultiResolutionMap
     extra_maps: tuple[MultiResolutionMap, ...] = ()
+    #: Where the stream's desire comes from: ``"elements"`` (points with an anticipated reward,
+    #: :meth:`desire`) or ``"anticipated"`` (a per-tile estimate of the reward received on
+    #: entering the tile, which the agent learns: :class:`~neorl_torch.agent.NeoRLAgent`).
+    desire_source: str = "elements"
 
     @property
     @abstractmethod
@@ -77,6 +81,23 @@ class Modality(ABC):
         """Points [B*, S, 2] for each extra map (none by default)."""
         return []
 
+    @staticmethod
+    def arrival(next_state: TensorDictBase, key: str) -> tuple[torch.Tensor, torch.Tensor]:
+        """The value of ``key`` where the step ended, and whether the transition may be learned.
+
+        If the task restarted the agent and reported the pre-restart value under
+        ``("pre_reset", key)``, that value is where the transition arrived and it is valid;
+        otherwise the next state's value is used and a board reset makes it invalid.
+
+        Returns:
+            value (Tensor, [B*, ...]) and valid (BoolTensor, [B*]).
+        """
+        reset = next_state.get(keys.BOARD_RESET)
+        if (keys.PRE_RESET, key) in next_state.keys(include_nested=True):
+            arrived = next_state.get((keys.PRE_RESET, key))
+            return arrived, torch.ones_like(reset)
+        return next_state.get(key), ~reset
+
     # ------------------------------------------------------------------ features
     def features(self, state: TensorDictBase) -> torch.Tensor:
         """Active features of each stream's point, LongTensor [B*, S, n]."""
@@ -118,6 +139,7 @@ class _SelfMotion:
         )
 
     def extra_points(self, state: TensorDictBase) -> list[torch.Tensor]:
+        """The agent's velocity for every stream, when a velocity map is on."""
         if not self.extra_maps:
             return []
         velocity = state.get(keys.AGENT_VELOCITY).unsqueeze(-2)  # [B*, 1, 2]
@@ -143,31 +165,39 @@ class PlaceCells(_SelfMotion, Modality):
         resolutions: Sequence[int] = PAPER_RESOLUTIONS,
         velocity_resolutions: Sequence[int] | None = None,
         velocity_range: float = 1000.0,
+        desire_source: str = "elements",
     ) -> None:
         self.navigation_map = MultiResolutionMap(resolutions, 0.0, world_size)
         self._init_velocity(velocity_resolutions, velocity_range)
+        self.desire_source = _check_desire_source(desire_source)
 
     @property
     def num_streams(self) -> int:
+        """One stream: the agent's own position."""
         return 1
 
     @property
     def in_keys(self) -> tuple[str, ...]:
-        return (keys.AGENT_POSITION, keys.AGENT_VELOCITY, keys.CREEP_POSITION, keys.CREEP_KIND,
-                keys.BOARD_RESET)
+        """Agent position and velocity, board resets; the creeps when they make the desire."""
+        own = (keys.AGENT_POSITION, keys.AGENT_VELOCITY, keys.BOARD_RESET)
+        return own + ((keys.CREEP_POSITION, keys.CREEP_KIND) if self.desire_source == "elements"
+                      else ())
 
     def navigation_points(self, state: TensorDictBase) -> torch.Tensor:
+        """The agent's position, [B*, 1, 2]."""
         return state.get(keys.AGENT_POSITION).unsqueeze(-2)
 
     def next_navigation_points(
         self, state: TensorDictBase, next_state: TensorDictBase
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        # A board reset teleports the agent to the centre: that jump is not learned.
-        return self.navigation_points(next_state), ~next_state.get(keys.BOARD_RESET).unsqueeze(-1)
+        """Where the agent arrived; a board reset (a jump to the centre) is not learned."""
+        arrived, valid = self.arrival(next_state, keys.AGENT_POSITION)
+        return arrived.unsqueeze(-2), valid.unsqueeze(-1)
 
     def desire(
         self, state: TensorDictBase, desire_by_kind: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each creep's desire (by its kind) on the tiles it lies in, at every resolution."""
         creeps = state.get(keys.CREEP_POSITION)  # [R, C, 2]
         value = torch.gather(desire_by_kind, 1, state.get(keys.CREEP_KIND))  # [R, C]
         tiles, shares = self.navigation_map.element_tiles(creeps)  # [R, C, D']
@@ -212,20 +242,24 @@ class ObjectVectorCells(_SelfMotion, Modality):
 
     @property
     def num_streams(self) -> int:
+        """One stream per creep."""
         return self._num_creeps
 
     @property
     def in_keys(self) -> tuple[str, ...]:
+        """Agent, creeps, the step's catch events and board resets."""
         return (keys.AGENT_POSITION, keys.AGENT_VELOCITY, keys.CREEP_POSITION, keys.CREEP_KIND,
                 keys.CAUGHT, keys.CONTACT_POSITION, keys.BOARD_RESET)
 
     def navigation_points(self, state: TensorDictBase) -> torch.Tensor:
+        """Agent minus creep for every creep, [B*, C, 2]."""
         agent = state.get(keys.AGENT_POSITION).unsqueeze(-2)
         return agent - state.get(keys.CREEP_POSITION)
 
     def next_navigation_points(
         self, state: TensorDictBase, next_state: TensorDictBase
     ) -> tuple[torch.Tensor, torch.Tensor]:
+        """x' with a caught creep taken where it was touched; invalid across a board reset."""
         caught = next_state.get(keys.CAUGHT).unsqueeze(-1)
         creep = torch.where(
             caught, next_state.get(keys.CONTACT_POSITION), next_state.get(keys.CREEP_POSITION)
@@ -237,7 +271,17 @@ class ObjectVectorCells(_SelfMotion, Modality):
     def desire(
         self, state: TensorDictBase, desire_by_kind: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each stream's creep's desire on the origin's tiles."""
         value = torch.gather(desire_by_kind, 1, state.get(keys.CREEP_KIND))  # [R, C]
         R, C = value.shape
         tiles = self._origin_tiles.expand(R, C, -1)
         return tiles, value.unsqueeze(-1).to(torch.float32) * self._origin_shares
+
+
+DESIRE_SOURCES = ("elements", "anticipated")
+
+
+def _check_desire_source(value: str) -> str:
+    if value not in DESIRE_SOURCES:
+        raise ValueError(f"desire_source must be one of {DESIRE_SOURCES}, got {value!r}")
+    return value
