@@ -22,6 +22,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_env.py
+	$(PY) benchmarks/bench_agent.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -1,0 +1,153 @@
+"""The study runner: per-run files, resume without redoing or losing runs, config checks."""
+
+import json
+import re
+
+import numpy as np
+import pytest
+
+from neorl_torch import arms
+from neorl_torch.arms import ArmResult
+from neorl_torch.config import ConfigError
+from neorl_torch.study import _run_path, load_study, plot_command, run_study
+
+CALLS: list[tuple[str, list[int]]] = []
+INTERRUPT_AFTER: list[int] = []
+
+
+def fake_run(request):
+    """A deterministic stand-in arm: reward of run r in bin j is (r + 1) * (j % 3)."""
+    CALLS.append((request.arm, list(request.run_ids)))
+    if INTERRUPT_AFTER and len(CALLS) > INTERRUPT_AFTER[0]:
+        raise KeyboardInterrupt
+    nbins = int(round(request.minutes * 60 / 0.2))
+    rewards = np.array([[(r + 1) * (j % 3) for j in range(nbins)] for r in request.run_ids], float)
+    if request.progress is not None:
+        request.progress(request.minutes)
+    return ArmResult(rewards=rewards, agent_steps_per_second=1000.0, wall_seconds=0.5)
+
+
+@pytest.fixture(autouse=True)
+def fake_kind(monkeypatch):
+    monkeypatch.setitem(arms.ARM_KINDS, "fake", f"{__name__}:fake_run")
+    CALLS.clear()
+    INTERRUPT_AFTER.clear()
+
+
+def _study_file(tmp_path, runs=4, extra=""):
+    path = tmp_path / "s.yaml"
+    path.write_text(
+        f"name: s\nruns: {runs}\nminutes: 0.1\nseed: 1\nchunk_runs: 2\n{extra}"
+        "arms:\n  - {name: A, kind: fake}\n  - {name: B/2, kind: fake}\n"
+    )
+    return path
+
+
+def test_study_writes_runs_tables_and_figure(tmp_path):
+    study = load_study(_study_file(tmp_path))
+    out = tmp_path / "out"
+    rows = run_study(study, out, workers=1, progress=False)
+    assert sorted(CALLS) == [("A", [0, 1]), ("A", [2, 3]), ("B/2", [0, 1]), ("B/2", [2, 3])]
+    assert (out / "runs" / "B-2" / "run_0003.npz").exists()
+    for name in ("summary.csv", "summary.md", "proficiency.png", "study.json"):
+        assert (out / name).stat().st_size > 0
+    # Run r gets (r+1) * (j % 3) per bin: the last 10 % of 30 bins (bins 27..29) average to 1
+    # per bin, i.e. (r+1) * 5 R/s; the mean over runs 0..3 is 2.5 * 5 = 12.5 R/s.
+    assert rows[0]["runs"] == 4
+    assert rows[0]["final_proficiency"] == pytest.approx(12.5)
+
+
+def test_rerun_skips_finished_runs(tmp_path):
+    study = load_study(_study_file(tmp_path))
+    out = tmp_path / "out"
+    run_study(study, out, workers=1, progress=False)
+    stamp = _run_path(out, study.arms[0], 1).stat().st_mtime_ns
+    CALLS.clear()
+    run_study(study, out, workers=1, progress=False)
+    assert CALLS == []
+    assert _run_path(out, study.arms[0], 1).stat().st_mtime_ns == stamp
+
+
+def test_interrupted_study_resumes_without_redoing_or_losing_runs(tmp_path):
+    study = load_study(_study_file(tmp_path))
+    out = tmp_path / "out"
+    INTERRUPT_AFTER.append(2)  # the third chunk is interrupted (Ctrl-C)
+    with pytest.raises(KeyboardInterrupt):
+        run_study(study, out, workers=1, progress=False)
+    finished = {p.relative_to(out) for p in out.glob("runs/*/run_*.npz")}
+    assert len(finished) == 4  # two chunks of two runs, written as they ended
+    stamps = {p: (out / p).stat().st_mtime_ns for p in finished}
+    INTERRUPT_AFTER.clear()
+    CALLS.clear()
+    run_study(study, out, workers=1, progress=False)
+    assert len(CALLS) == 2  # only the two chunks that were not done
+    assert all((out / p).stat().st_mtime_ns == t for p, t in stamps.items())
+    assert len(list(out.glob("runs/*/run_*.npz"))) == 8
+
+
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "wrong_bins"])
+def test_corrupt_or_partial_run_file_is_detected_and_redone(tmp_path, damage):
+    study = load_study(_study_file(tmp_path))
+    out = tmp_path / "out"
+    run_study(study, out, workers=1, progress=False)
+    path = _run_path(out, study.arms[1], 2)
+    if damage == "truncate":
+        path.write_bytes(path.read_bytes()[:100])
+    elif damage == "garbage":
+        path.write_bytes(b"not an npz file")
+    else:
+        with np.load(path) as data:
+            np.savez(path, rewards=data["rewards"][:-1], meta=data["meta"])
+    CALLS.clear()
+    run_study(study, out, workers=1, progress=False)
+    assert CALLS == [("B/2", [2])]
+    with np.load(path) as data:
+        assert data["rewards"].shape == (30,)
+
+
+def test_changed_config_for_the_same_folder_is_refused_naming_the_change(tmp_path):
+    out = tmp_path / "out"
+    run_study(load_study(_study_file(tmp_path)), out, workers=1, progress=False)
+    changed = load_study(_study_file(tmp_path, extra="env: {num_creeps: 4}\n"))
+    with pytest.raises(ConfigError, match=re.escape("env.num_creeps: 3 -> 4")):
+        run_study(changed, out, workers=1, progress=False)
+
+
+def test_plot_redraws_from_saved_runs_alone(tmp_path):
+    out = tmp_path / "out"
+    run_study(load_study(_study_file(tmp_path)), out, workers=1, progress=False)
+    for name in ("summary.csv", "summary.md", "proficiency.png"):
+        (out / name).unlink()
+    CALLS.clear()
+    plot_command(type("Args", (), {"folder": str(out)})())
+    assert CALLS == []
+    assert (out / "proficiency.png").exists()
+    assert "| A | 4 |" in (out / "summary.md").read_text()
+
+
+@pytest.mark.parametrize(
+    ("yaml_text", "message"),
+    [
+        ("name: s\narms: [{name: A, kind: fake}]\nrnus: 3\n", "unknown key rnus"),
+        ("name: s\narms: [{name: A, kind: fake, parms: {}}]\n", "unknown key arms[0].parms"),
+        ("name: s\narms: [{name: A, kind: ppo}]\n", "arm 'A': kind must be one of"),
+        ("name: s\narms: [{name: A, kind: fake}, {name: A, kind: fake}]\n",
+         "arm names must be distinct"),
+        ("name: s\narms: [{name: A, kind: neorl, params: {agent: {gama: 0.9}}}]\n",
+         "unknown key arm 'A' params.agent.gama"),
+        ("name: s\nminutes: -1\narms: [{name: A, kind: fake}]\n", "minutes must be a number > 0"),
+    ],
+)
+def test_study_config_errors_name_the_bad_key(tmp_path, yaml_text, message):
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml_text)
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        load_study(path)
+
+
+@pytest.mark.parametrize(
+    "name", ["quickstart", "generality", "compositionality", "neorl-vs-dqn", "latent-learning"]
+)
+def test_shipped_study_configs_load(name):
+    study = load_study(f"configs/{name}.yaml")
+    assert study.arms and json.dumps(study.resolved())

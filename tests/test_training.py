@@ -1,0 +1,111 @@
+"""The training loop: collector batches feed the OVFs, TensorBoard tags, exact resume."""
+
+import re
+
+import numpy as np
+import pytest
+import torch
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from neorl_torch.config import AgentConfig, ConfigError, TrainConfig, load_train_config
+from neorl_torch.training import NeoRLTrainer
+
+
+def _config(**changes):
+    base = dict(
+        name="t", runs=2, minutes=0.1, seed=3, checkpoint_every_seconds=0.0,
+        value_map_every_minutes=0.05, agent=AgentConfig(modalities=["pc", "ovc"]),
+    )
+    base.update(changes)
+    return TrainConfig(**base)
+
+
+class _Stop(Exception):
+    pass
+
+
+def test_training_learns_ovfs_and_bins_rewards_per_0_2_seconds(tmp_path):
+    trainer = NeoRLTrainer(_config(), tmp_path, progress=False, tensorboard=False)
+    result = trainer.train()
+    # 0.1 game minutes = 6 s = 30 bins of 0.2 s per run.
+    assert result.rewards.shape == (2, 30)
+    assert trainer.step == 300
+    for layer in trainer.agent.layers.values():
+        assert layer.weights.abs().sum() > 0  # the OVFs learned something from the batches
+
+
+def test_tensorboard_event_files_hold_the_documented_tags(tmp_path):
+    NeoRLTrainer(_config(), tmp_path, progress=False).train()
+    events = EventAccumulator(str(tmp_path / "tb"), size_guidance={"scalars": 0, "images": 0})
+    events.Reload()
+    scalars = set(events.Tags()["scalars"])
+    for tag in ("charts/proficiency", "charts/green_per_s", "charts/red_per_s",
+                "losses/abs_td_error/pc", "losses/abs_td_error/ovc", "time/agent_steps_per_s"):
+        assert tag in scalars, tag
+    # One point per 0.2 s batch, against game steps.
+    steps = [e.step for e in events.Scalars("charts/proficiency")]
+    assert steps == list(range(10, 301, 10))
+    images = events.Images("value_map/run0")
+    assert len(images) == 2 and images[0].width == 200 and images[0].height == 200
+    assert any(tag.startswith("hyperparameters") for tag in events.Tags()["tensors"])
+
+
+def test_stopped_run_resumes_from_checkpoint_with_the_same_results(tmp_path):
+    config = _config(value_map_every_minutes=0.0)
+    full = NeoRLTrainer(config, tmp_path / "full", progress=False, tensorboard=False).train()
+
+    def stop_at(trainer, step):
+        if step == 170:  # not a multiple of the 10-step bins' start: mid-run
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        NeoRLTrainer(config, tmp_path / "cut", progress=False, tensorboard=False,
+                     on_phase=stop_at).train()
+    resumed_trainer = NeoRLTrainer(config, tmp_path / "cut", progress=False, tensorboard=False)
+    resumed = resumed_trainer.train()
+    assert resumed.resumed_from_step == 170
+    np.testing.assert_array_equal(resumed.rewards, full.rewards)
+    np.testing.assert_array_equal(resumed.green, full.green)
+    full_state = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=False)["agent"]
+    for key, value in resumed_trainer.agent.state_dict().items():
+        assert torch.equal(value, full_state[key]), key
+
+
+def test_checkpoint_of_another_config_is_refused(tmp_path):
+    NeoRLTrainer(_config(minutes=0.02), tmp_path, progress=False, tensorboard=False).train()
+    other = NeoRLTrainer(_config(minutes=0.02, seed=4), tmp_path, progress=False,
+                         tensorboard=False)
+    with pytest.raises(ValueError, match="another config"):
+        other.train()
+
+
+def test_config_file_with_unknown_key_is_an_error_naming_it(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text("name: x\nagent:\n  alpha: 0.1\n  alhpa: 0.2\n")
+    with pytest.raises(ConfigError, match=re.escape("unknown key agent.alhpa")):
+        load_train_config(path)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("runs: 0", "runs must be an integer >= 1, got runs=0"),
+        ("agent: {alpha: 1.5}", "agent.alpha must be a number in (0, 1], got agent.alpha=1.5"),
+        ("agent: {coupling: dense}", "agent.coupling must be one of ['per-map', 'all-maps']"),
+        ("agent: {modalities: [pc, gps]}", "agent.modalities must be distinct names"),
+        ("env: {world_size: -3}", "env: WaterWorldConfig.world_size must be a finite number > 0"),
+        ("env: {size: 3}", "unknown key(s) env.size"),
+        ("batch_seconds: 0.21", "batch_seconds must be a whole number of game steps"),
+        ("minutes: fast", "minutes must be float, got 'fast'"),
+    ],
+)
+def test_bad_config_values_are_errors_naming_the_key(tmp_path, text, message):
+    path = tmp_path / "c.yaml"
+    path.write_text(text + "\n")
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        load_train_config(path)
+
+
+def test_shipped_training_config_loads():
+    config = load_train_config("configs/pc-ovc.yaml")
+    assert config.agent.modalities == ["pc", "ovc"] and config.total_steps == 15 * 60 * 50
