@@ -10,7 +10,7 @@ agent:
   modalities: [pc, ovc]
   resolutions: [2, 3, 5, 7, 11, 13]
   coupling: per-map
-  alpha: 0.1
-  gamma: 0.98
+  alpha: 0.05
+  gamma: 0.99
   epsilon: 0.02
   desire: [1.0, -1.0]      # anticipated reward of green, red

@@ -38,9 +38,9 @@ class AgentConfig:
     """tile map resolutions N (N x N tiles each)"""
     coupling: str = "per-map"
     """"per-map" (each resolution a tabular learner) or "all-maps" (tile coding)"""
-    alpha: float = 0.1
+    alpha: float = 0.05
     """TD step size"""
-    gamma: float = 0.98
+    gamma: float = 0.99
     """discount of every OVF, per game step"""
     epsilon: float = 0.02
     """exploration rate: probability of a uniformly random action per step"""
