@@ -16,7 +16,9 @@ import numpy as np
 from numba import njit, prange
 
 # No NaN or inf ever enters the weights, so max and min may be vectorised freely; nothing is
-# reassociated, so every weight gets bit-for-bit the arithmetic of the torch reference.
+# reassociated. Where every OVF reads one block (per-map without extra maps) each weight gets
+# bit-for-bit the arithmetic of the torch reference; where OVFs sum several blocks the order of
+# the sums differs and results agree to float32 rounding (about 1e-7).
 _FAST = {"nnan", "ninf", "nsz"}
 
 

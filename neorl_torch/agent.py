@@ -86,7 +86,7 @@ class NeoRLAgent(TensorDictModuleBase):
             raise ValueError(f"modality names must be distinct, got {names}")
         _check_unit("alpha", alpha, low_open=True)
         _check_unit("epsilon", epsilon)
-        if not (isinstance(gamma, (int, float)) and 0 <= gamma < 1):
+        if isinstance(gamma, bool) or not (isinstance(gamma, (int, float)) and 0 <= gamma < 1):
             raise ValueError(f"gamma must be a number in [0, 1), got gamma={gamma!r}")
         self.modalities = tuple(modalities)
         self.num_runs, self.num_actions = num_runs, num_actions

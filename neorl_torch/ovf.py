@@ -331,6 +331,8 @@ class OVFLayer(nn.Module):
                 f"[R, T, S]; got {tuple(phi.shape)}, {tuple(next_phi.shape)}, "
                 f"{tuple(actions.shape)}, {tuple(valid.shape)}"
             )
+        if T == 0:
+            raise ValueError("td_update needs at least one step (T >= 1), got an empty batch")
         error = torch.zeros(R, dtype=torch.float64)
         if self.backend == "numba":
             from neorl_torch import _ovf_kernels

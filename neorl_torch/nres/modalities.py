@@ -254,12 +254,18 @@ class ObjectVectorCells(_SelfMotion, Modality):
     def navigation_points(self, state: TensorDictBase) -> torch.Tensor:
         """Agent minus creep for every creep, [B*, C, 2]."""
         agent = state.get(keys.AGENT_POSITION).unsqueeze(-2)
-        return agent - state.get(keys.CREEP_POSITION)
+        creeps = state.get(keys.CREEP_POSITION)
+        if creeps.shape[-2] != self._num_creeps:
+            raise ValueError(
+                f"ObjectVectorCells was built for num_creeps={self._num_creeps}, the state has "
+                f"{creeps.shape[-2]} creeps"
+            )
+        return agent - creeps
 
     def next_navigation_points(
         self, state: TensorDictBase, next_state: TensorDictBase
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """x' with a caught creep taken where it was touched; invalid across a board reset."""
+        """The x' of each stream: a caught creep where it was touched; none across a reset."""
         caught = next_state.get(keys.CAUGHT).unsqueeze(-1)
         creep = torch.where(
             caught, next_state.get(keys.CONTACT_POSITION), next_state.get(keys.CREEP_POSITION)
