@@ -11,6 +11,8 @@ import json
 import sys
 import time
 
+import numpy as np
+
 from neorl_torch.config import AgentConfig, TrainConfig
 from neorl_torch.metrics import mean_interval
 from neorl_torch.training import NeoRLTrainer
@@ -20,7 +22,8 @@ def main() -> None:
     settings, out = json.loads(sys.argv[1]), sys.argv[2]
     for setting in settings:
         agent = dict(setting)
-        runs, minutes, seed = agent.pop("runs", 20), agent.pop("minutes", 15.0), agent.pop("seed", 0)
+        runs, minutes = agent.pop("runs", 20), agent.pop("minutes", 15.0)
+        seed = agent.pop("seed", 0)
         config = TrainConfig(
             name="tune", runs=runs, minutes=minutes, seed=seed, agent=AgentConfig(**agent),
             value_map_every_minutes=0, checkpoint_every_seconds=1e9,
@@ -30,7 +33,7 @@ def main() -> None:
         rate = result.rewards / 0.2
         bins = int(60 / 0.2)
 
-        def window(a: int, b: int) -> float:
+        def window(a: int, b: int, rate: np.ndarray = rate, bins: int = bins) -> float:
             return float(rate[:, a * bins : b * bins].mean())
 
         last = mean_interval(rate[:, 10 * bins : 15 * bins].mean(axis=1))

@@ -52,9 +52,22 @@ def td_batch(
     """Q-learning over T consecutive steps of S streams for every run, in time order.
 
     Args:
-        W (float32 [R, P]): weights, updated in place.
-        phi, next_phi (int64 [R, T, S, n]): active features at x and x'.
-        actions (int64 [R, T]); valid (bool [R, T, S]).
+        W (float32 [R, P]): weights, one row per run, updated in place.
+        phi (int64 [R, T, S, n]): active features at x, one per feature block.
+        actions (int64 [R, T]): action taken in each run at each step (shared by its streams).
+        next_phi (int64 [R, T, S, n]): active features at x'; its first ``num_nav`` entries (the
+            navigation map's) are the tiles x' lies in.
+        valid (bool [R, T, S]): transitions to learn from (False across a reset).
+        alpha (float32): step size.
+        gamma (float32): discount.
+        f0 (int64 [n]): first feature of each block in the stream's feature space.
+        width (int64 [n]): number of OVFs that read each block.
+        k0 (int64 [n]): first OVF that reads each block.
+        offset (int64 [n]): where each block's weights start in a run's row.
+        inv_reads (float32 [K]): ``1 / n_k``, n_k the number of active features OVF k reads.
+        num_actions (int): A.
+        num_ovfs (int): K.
+        num_nav (int): M, the navigation map's resolutions (leading entries of ``next_phi``).
         overlapping (bool): some OVF reads several blocks (all-maps, extra maps); otherwise
             each block's row holds its OVFs' whole value and the max is taken row by row.
         abs_error (float64 [R], out): sum of |delta| over the valid transitions of the last
@@ -126,9 +139,17 @@ def desire_weighted_values(
     Entries with zero desire are skipped: only desired OVFs are evaluated.
 
     Args:
-        W (float32 [R, P]); phi (int64 [R, S, n]); tiles (int64 [R, S, D]);
-        desire (float32 [R, S, D]); tile_blocks (int64 [K, L]): blocks reading OVF k, -1 padded.
-        out (float32 [R, A], out).
+        W (float32 [R, P]): weights, one row per run.
+        phi (int64 [R, S, n]): active features of each stream's point, one per feature block.
+        tiles (int64 [R, S, D]): the OVFs (tiles) with desire; repeats add up.
+        desire (float32 [R, S, D]): the desire of each entry.
+        f0 (int64 [n]): first feature of each block in the stream's feature space.
+        width (int64 [n]): number of OVFs that read each block.
+        k0 (int64 [n]): first OVF that reads each block.
+        offset (int64 [n]): where each block's weights start in a run's row.
+        tile_blocks (int64 [K, L]): blocks reading OVF k, -1 padded.
+        num_actions (int): A.
+        out (float32 [R, A], out): the desire-weighted action values.
     """
     R, S, D = tiles.shape
     A = num_actions

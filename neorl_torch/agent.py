@@ -106,8 +106,12 @@ class NeoRLAgent(TensorDictModuleBase):
         for m in modalities:
             if m.desire_source == "anticipated":
                 K = m.navigation_map.num_features
-                self.register_buffer(f"reward_sum_{m.name}", torch.zeros(num_runs, K, dtype=torch.float64))
-                self.register_buffer(f"reward_count_{m.name}", torch.zeros(num_runs, K, dtype=torch.float64))
+                self.register_buffer(
+                    f"reward_sum_{m.name}", torch.zeros(num_runs, K, dtype=torch.float64)
+                )
+                self.register_buffer(
+                    f"reward_count_{m.name}", torch.zeros(num_runs, K, dtype=torch.float64)
+                )
         self.register_buffer("desire_by_kind", torch.zeros(num_runs, 2))
         self.set_desire(desire)
         run_ids = list(range(num_runs)) if run_ids is None else list(run_ids)
@@ -141,13 +145,17 @@ class NeoRLAgent(TensorDictModuleBase):
 
     # ------------------------------------------------------------------ behaviour
     def anticipated_reward(self, name: str) -> torch.Tensor:
-        """A modality's learned anticipated reward per tile, [R, K]: the mean reward received on
-        arriving in the tile (0 where none was seen)."""
+        """A modality's learned anticipated reward per tile, [R, K].
+
+        It is the mean reward received on arriving in the tile (0 where none was seen).
+        """
         total = getattr(self, f"reward_sum_{name}")
         count = getattr(self, f"reward_count_{name}")
         return (total / count.clamp_min(1.0)).to(torch.float32)
 
-    def desire(self, modality: Modality, state: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+    def desire(
+        self, modality: Modality, state: TensorDictBase
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """(tiles [R, S, D], desire [R, S, D]) of a modality's streams.
 
         Element desires weight each element by ``desire_by_kind`` of its kind; an anticipated

@@ -120,8 +120,10 @@ def _neorl_config(params: dict[str, Any], where: str) -> Any:
 
 
 def validate_neorl(params: dict[str, Any], where: str) -> None:
-    """Check a neoRL arm's parameters: ``agent`` (AgentConfig fields), ``batch_seconds``,
-    ``desire_after_minutes`` (latent learning: desire nothing until then).
+    """Check a neoRL arm's parameters.
+
+    They are ``agent`` (AgentConfig fields), ``batch_seconds`` and ``desire_after_minutes``
+    (latent learning: desire nothing until then).
     """
     from neorl_torch.config import ConfigError
 

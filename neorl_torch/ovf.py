@@ -50,8 +50,10 @@ def numba_available() -> bool:
 
 @dataclass(frozen=True)
 class Block:
-    """Feature block j: features ``[f0, f0 + size)`` of the stream's feature space, read by OVFs
-    ``[k0, k0 + width)``; its weights ``[size, A, width]`` start at ``offset`` of a run's row.
+    """Feature block j of the stream's feature space.
+
+    It holds features ``[f0, f0 + size)``, read by OVFs ``[k0, k0 + width)``; its weights
+    ``[size, A, width]`` start at ``offset`` of a run's row.
     """
 
     f0: int
@@ -181,7 +183,10 @@ class OVFLayer(nn.Module):
         return self.weights.element_size() * per_action * (self.num_actions + 2)
 
     def dense_weights(self) -> torch.Tensor:
-        """The layer as a dense tensor W [R, K, A, F] (zeros where the coupling masks); for tests."""
+        """The layer as a dense tensor W [R, K, A, F] (zeros where the coupling masks).
+
+        For tests.
+        """
         R, A = self.num_runs, self.num_actions
         dense = torch.zeros(R, self.num_ovfs, A, self.num_features, dtype=self.weights.dtype)
         for j, b in enumerate(self.blocks):
@@ -200,7 +205,8 @@ class OVFLayer(nn.Module):
             raise ValueError(
                 f"{name} must be a LongTensor of {dims} dims [R={self.num_runs}, ..., "
                 f"n={self.num_slots}] of active features, got "
-                f"{getattr(phi, 'dtype', type(phi).__name__)} shape {tuple(getattr(phi, 'shape', ()))}"
+                f"{getattr(phi, 'dtype', type(phi).__name__)} shape "
+                f"{tuple(getattr(phi, 'shape', ()))}"
             )
 
     # ------------------------------------------------------------------ lookup
@@ -373,7 +379,9 @@ class OVFLayer(nn.Module):
         target.scatter_(-1, next_phi[..., :M], 1.0)
         q_now = torch.zeros_like(target)
         for j, b in enumerate(self.blocks):
-            q_now[..., b.k0 : b.k0 + b.width] += self.block_weights(j)[runs, phi[..., j] - b.f0, act]
+            q_now[..., b.k0 : b.k0 + b.width] += self.block_weights(j)[
+                runs, phi[..., j] - b.f0, act
+            ]
         delta = (target - q_now) * valid.unsqueeze(-1)
         step = alpha * (1.0 / self.reads_per_ovf) * delta
         for j, b in enumerate(self.blocks):

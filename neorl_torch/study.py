@@ -230,7 +230,7 @@ def _arm_fingerprint(study: StudySpec, arm: ArmSpec) -> str:
 
 def expected_bins(study: StudySpec, arm: ArmSpec) -> int:
     """0.2 s bins of a complete run of the arm."""
-    return int(round(study.arm_minutes(arm) * 60 / BIN_SECONDS + 1e-9))
+    return round(study.arm_minutes(arm) * 60 / BIN_SECONDS + 1e-9)
 
 
 def write_run(path: Path, rewards: np.ndarray, meta: dict[str, Any],
@@ -300,7 +300,9 @@ def plan_jobs(study: StudySpec, out: Path, workers: int) -> tuple[list[_Job], in
     for arm in study.arms:
         runs, fingerprint = study.arm_runs(arm), _arm_fingerprint(study, arm)
         nbins = expected_bins(study, arm)
-        todo = [r for r in range(runs) if read_run(_run_path(out, arm, r), fingerprint, nbins) is None]
+        todo = [
+            r for r in range(runs) if read_run(_run_path(out, arm, r), fingerprint, nbins) is None
+        ]
         done += runs - len(todo)
         chunk = study.chunk_runs or min(MAX_CHUNK_RUNS, max(1, math.ceil(runs / max(workers, 1))))
         for start in range(0, len(todo), chunk):
@@ -474,7 +476,9 @@ def write_summary(study: StudySpec, out: Path) -> list[dict[str, Any]]:
                 final_proficiency=summary.final_mean,
                 interval95=summary.final_half_width,
                 minutes_to_90=summary.minutes_to_fraction,
-                agent_steps_per_s=float(np.mean([m["agent_steps_per_second"] for m in chunks.values()])),
+                agent_steps_per_s=float(
+                    np.mean([m["agent_steps_per_second"] for m in chunks.values()])
+                ),
                 wall_seconds=float(sum(m["chunk_wall_seconds"] for m in chunks.values())),
             )
         rows.append(row)

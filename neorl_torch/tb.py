@@ -80,7 +80,8 @@ def value_map_image(
 
     Args:
         values (ndarray, [G, G]): value per grid cell (rows y, columns x).
-        creep_position (ndarray, [C, 2]), creep_kind (ndarray, [C]): the snapshot's creeps.
+        creep_position (ndarray, [C, 2]): positions of the snapshot's creeps.
+        creep_kind (ndarray, [C]): kinds of the snapshot's creeps (0 green, otherwise red).
         agent_position (ndarray, [2]): where the agent was.
         world_size (float): W (px).
         size (int): image side (pixels).
@@ -99,17 +100,24 @@ def value_map_image(
     scale = size / world_size
     radius = 0.35 * world_size / grid + 2 / scale
     for centre, colour in [
-        *((p, render.GREEN if k == 0 else render.RED) for p, k in zip(creep_position, creep_kind, strict=True)),
+        *(
+            (p, render.GREEN if k == 0 else render.RED)
+            for p, k in zip(creep_position, creep_kind, strict=True)
+        ),
         (agent_position, render.AGENT),
     ]:
         _disc(image, np.asarray(centre) * scale, radius * scale, colour)
     return image
 
 
-def _disc(image: np.ndarray, centre: np.ndarray, radius: float, colour: tuple[int, int, int]) -> None:
+def _disc(
+    image: np.ndarray, centre: np.ndarray, radius: float, colour: tuple[int, int, int]
+) -> None:
     size = image.shape[0]
     ys, xs = np.ogrid[:size, :size]
     inside = (xs + 0.5 - centre[0]) ** 2 + (ys + 0.5 - centre[1]) ** 2 <= radius**2
-    edge = inside & ((xs + 0.5 - centre[0]) ** 2 + (ys + 0.5 - centre[1]) ** 2 >= (radius - 1.5) ** 2)
+    edge = inside & (
+        (xs + 0.5 - centre[0]) ** 2 + (ys + 0.5 - centre[1]) ** 2 >= (radius - 1.5) ** 2
+    )
     image[inside] = colour
     image[edge] = (255, 255, 255)

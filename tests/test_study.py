@@ -20,7 +20,7 @@ def fake_run(request):
     CALLS.append((request.arm, list(request.run_ids)))
     if INTERRUPT_AFTER and len(CALLS) > INTERRUPT_AFTER[0]:
         raise KeyboardInterrupt
-    nbins = int(round(request.minutes * 60 / 0.2))
+    nbins = round(request.minutes * 60 / 0.2)
     rewards = np.array([[(r + 1) * (j % 3) for j in range(nbins)] for r in request.run_ids], float)
     if request.progress is not None:
         request.progress(request.minutes)

@@ -502,7 +502,7 @@ class WaterWorldEngine:
     def render(self, world: int = 0, size: int | None = None) -> np.ndarray:
         """An RGB frame of one world, [size, size, 3] uint8; ``size`` defaults to world_size px."""
         W = self.config.world_size
-        size = int(math.ceil(W)) if size is None else int(size)
+        size = math.ceil(W) if size is None else int(size)
         centres = np.concatenate([self.creep_position[world], self.agent_position[world][None]])
         kinds = [render.GREEN if k == KIND_GREEN else render.RED for k in self._creep_kind[world]]
         colours = np.array([*kinds, render.AGENT], dtype=np.uint8)

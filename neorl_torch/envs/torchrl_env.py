@@ -67,7 +67,9 @@ class WaterWorldTorchEnv(EnvBase):
         r, W = cfg.radius, cfg.world_size
         v_agent, v_creep = cfg.max_agent_speed, cfg.creep_max_speed
         low = torch.tensor([r, r, -v_agent, -v_agent] + [r, r, -v_creep, -v_creep, -1.0] * C)
-        high = torch.tensor([W - r, W - r, v_agent, v_agent] + [W - r, W - r, v_creep, v_creep, 1.0] * C)
+        high = torch.tensor(
+            [W - r, W - r, v_agent, v_agent] + [W - r, W - r, v_creep, v_creep, 1.0] * C
+        )
 
         def box(lo: float, hi: float, *shape: int) -> Bounded:
             return Bounded(lo, hi, shape=(B, *shape), dtype=torch.float32, device=self.device)
@@ -82,16 +84,24 @@ class WaterWorldTorchEnv(EnvBase):
                 keys.AGENT_VELOCITY: box(-v_agent, v_agent, 2),
                 keys.CREEP_POSITION: box(r, W - r, C, 2),
                 keys.CREEP_VELOCITY: box(-v_creep, v_creep, C, 2),
-                keys.CREEP_KIND: Categorical(2, shape=(B, C), dtype=torch.int64, device=self.device),
+                keys.CREEP_KIND: Categorical(
+                    2, shape=(B, C), dtype=torch.int64, device=self.device
+                ),
                 keys.CAUGHT: Categorical(2, shape=(B, C), dtype=torch.bool, device=self.device),
                 keys.CONTACT_POSITION: box(r, W - r, C, 2),
-                keys.CONTACT_KIND: Categorical(2, shape=(B, C), dtype=torch.int64, device=self.device),
-                keys.BOARD_RESET: Categorical(2, shape=(B,), dtype=torch.bool, device=self.device),
+                keys.CONTACT_KIND: Categorical(
+                    2, shape=(B, C), dtype=torch.int64, device=self.device
+                ),
+                keys.BOARD_RESET: Categorical(
+                    2, shape=(B,), dtype=torch.bool, device=self.device
+                ),
             },
             shape=(B,),
             device=self.device,
         )
-        self.action_spec = Categorical(NUM_ACTIONS, shape=(B,), dtype=torch.int64, device=self.device)
+        self.action_spec = Categorical(
+            NUM_ACTIONS, shape=(B,), dtype=torch.int64, device=self.device
+        )
         self.reward_spec = Unbounded(shape=(B, 1), dtype=torch.float32, device=self.device)
 
     def _state(self, events: StepEvents | None) -> dict[str, torch.Tensor]:
@@ -152,8 +162,10 @@ class WaterWorldTorchEnv(EnvBase):
         return self.engine.state_dict()
 
     def load_world_state(self, state: dict) -> None:
-        """Restore :meth:`world_state`. The next full ``reset()`` (a collector's first) then
-        hands out the restored worlds instead of fresh ones, so collection resumes exactly.
+        """Restore :meth:`world_state`.
+
+        The next full ``reset()`` (a collector's first) then hands out the restored worlds instead
+        of fresh ones, so collection resumes exactly.
         """
         self.engine.load_state_dict(state)
         self._resume_pending = True

@@ -70,7 +70,11 @@ class LatentModality(Modality):
         if not isinstance(encoder, nn.Module):
             raise ValueError(f"encoder must be a torch.nn.Module, got {type(encoder).__name__}")
         dims = tuple(dims)
-        if len(dims) != 2 or any(not isinstance(d, int) or d < 0 for d in dims) or dims[0] == dims[1]:
+        if (
+            len(dims) != 2
+            or any(not isinstance(d, int) or d < 0 for d in dims)
+            or dims[0] == dims[1]
+        ):
             raise ValueError(f"dims must be two distinct non-negative integers, got dims={dims!r}")
         if latent_width is not None and max(dims) >= latent_width:
             raise ValueError(
@@ -175,7 +179,11 @@ class LatentModality(Modality):
     @property
     def in_keys(self) -> tuple[str, ...]:
         """The observation, board resets, and element observations for element desire."""
-        extra = (self.element_key, self.element_reward_key) if self.desire_source == "elements" else ()
+        extra = (
+            (self.element_key, self.element_reward_key)
+            if self.desire_source == "elements"
+            else ()
+        )
         return (self.observation_key, keys.BOARD_RESET, *extra)
 
     def navigation_points(self, state: TensorDictBase) -> torch.Tensor:

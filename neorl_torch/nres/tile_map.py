@@ -129,7 +129,7 @@ class MultiResolutionMap:
         tiles touches both (1/2 each), on a corner of four tiles all four (1/4 each).
 
         Args:
-            points (Tensor, [..., 2]).
+            points (Tensor, [..., 2]): points (x, y); NaN raises ``ValueError``.
 
         Returns:
             tiles (LongTensor, [..., M, 4]): feature indices (repeats allowed).
@@ -147,9 +147,11 @@ class MultiResolutionMap:
         return tiles, shares
 
     def element_tiles(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Tiles and shares of points for desire, compactly: [..., M] with share 1 when no point
-        lies on an interior grid line (the usual case), else :meth:`corner_tiles` flattened to
-        [..., 4 M]. Both spread every point's desire exactly as DESIGN section 6 says.
+        """Tiles and shares of points for desire, compactly.
+
+        They are [..., M] with share 1 when no point lies on an interior grid line (the usual
+        case), else :meth:`corner_tiles` flattened to [..., 4 M]. Both spread every point's desire
+        exactly as DESIGN section 6 says.
         """
         u = self._scaled(points)
         floor = u.floor()
