@@ -10,6 +10,7 @@ interrupted one was and gives the same results.
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -104,6 +105,11 @@ class NeoRLTrainer:
         progress (bool): show a progress bar in game minutes.
         on_phase (callable, optional): ``on_phase(trainer, step)`` is called before every
             batch, e.g. to switch desire on after a latent-learning phase.
+        env (EnvBase, optional): another batched task instead of the config's WaterWorld (for
+            example the water maze); it needs ``batch_size [R]``, ``config.steps_per_second``
+            and ``world_state()`` / ``load_world_state()``.
+        agent (NeoRLAgent, optional): prebuilt agents (e.g. on a latent modality) instead of the
+            config's.
     """
 
     def __init__(
@@ -115,6 +121,8 @@ class NeoRLTrainer:
         progress: bool = True,
         on_phase: Callable[[NeoRLTrainer, int], None] | None = None,
         tb_dir: str | Path | None = None,
+        env: Any = None,
+        agent: NeoRLAgent | None = None,
     ) -> None:
         config.validate()
         self.config = config
@@ -129,12 +137,20 @@ class NeoRLTrainer:
         torch.set_num_threads(config.threads)
         _set_numba_threads(config.threads)
         R = len(self.run_ids)
-        self.env = WaterWorldTorchEnv(R, self.world, seed=config.seed, world_ids=self.run_ids)
-        self.agent = build_agent(config.agent, self.world, self.run_ids, config.seed)
-        self.steps_per_batch = config.steps_per_batch
-        self.total_steps = config.total_steps
+        if env is None:
+            env = WaterWorldTorchEnv(R, self.world, seed=config.seed, world_ids=self.run_ids)
+        if env.batch_size != torch.Size([R]):
+            raise ValueError(f"env must hold R={R} worlds, got batch_size {tuple(env.batch_size)}")
+        self.env = env
+        self.agent = agent or build_agent(config.agent, self.world, self.run_ids, config.seed)
+        if self.agent.num_runs != R:
+            raise ValueError(f"agent must hold R={R} runs, got {self.agent.num_runs}")
+        self.steps_per_second = env.config.steps_per_second
+        self.steps_per_batch = round(config.batch_seconds * self.steps_per_second)
+        total = config.minutes * 60 * self.steps_per_second
+        self.total_steps = math.ceil(total / self.steps_per_batch - 1e-9) * self.steps_per_batch
         self.step = 0
-        bin_steps = steps_per_bin_for(BIN_SECONDS, self.world.dt)
+        bin_steps = steps_per_bin_for(BIN_SECONDS, 1.0 / self.steps_per_second)
         self.binner = RewardBinner(R, bin_steps)
         self._green: list[np.ndarray] = []
         self._red: list[np.ndarray] = []
@@ -216,13 +232,13 @@ class NeoRLTrainer:
             logger = TBLogger(self.tb_dir, purge_step=start_step or None)
             if start_step == 0:
                 logger.hyperparameters(to_dict(self.config))
-        bar = _progress(self.config.minutes, start_step / 60 / self.world.steps_per_second,
+        bar = _progress(self.config.minutes, start_step / 60 / self.steps_per_second,
                         self.progress, self.config.name)
         t_start = time.perf_counter()
         t_checkpoint = t_start
         t_log, steps_at_log = t_start, self.step
-        log_every = max(1, round(self.config.log_every_seconds * self.world.steps_per_second / T))
-        map_every = self.config.value_map_every_minutes * 60 * self.world.steps_per_second
+        log_every = max(1, round(self.config.log_every_seconds * self.steps_per_second / T))
+        map_every = self.config.value_map_every_minutes * 60 * self.steps_per_second
         next_map = (self.step // map_every + 1) * map_every if map_every > 0 else None
         window: dict[str, list[np.ndarray]] = {"reward": [], "green": [], "red": [], "td": []}
         try:
@@ -237,7 +253,7 @@ class NeoRLTrainer:
                 self._green.append(green.sum(axis=1, keepdims=True))
                 self._red.append(red.sum(axis=1, keepdims=True))
                 self.step += T
-                bar.update(T / 60 / self.world.steps_per_second)
+                bar.update(T / 60 / self.steps_per_second)
                 if logger is not None:
                     window["reward"].append(reward.sum(axis=1))
                     window["green"].append(green.sum(axis=1))
@@ -276,7 +292,7 @@ class NeoRLTrainer:
     def _log_scalars(
         self, logger: Any, window: dict[str, list[np.ndarray]], wall: float, steps: int
     ) -> None:
-        seconds = steps / self.world.steps_per_second
+        seconds = steps / self.steps_per_second
         R = len(self.run_ids)
         metrics = {
             "charts/proficiency": np.sum(window["reward"], axis=0).mean() / seconds,
@@ -305,9 +321,14 @@ class NeoRLTrainer:
 
 
 def _batch_outcome(batch: TensorDictBase) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-step reward, green and red catches of a batch, each [R, T]."""
+    """Per-step reward, green and red catches of a batch, each [R, T].
+
+    Tasks without creeps count positive and negative rewards as "green" and "red".
+    """
     nxt = batch.get(keys.NEXT)
     reward = nxt.get(keys.REWARD).squeeze(-1).numpy().astype(np.float64)
+    if keys.CAUGHT not in nxt.keys():
+        return reward, (reward > 0).astype(np.int64), (reward < 0).astype(np.int64)
     caught = nxt.get(keys.CAUGHT)
     kind = nxt.get(keys.CONTACT_KIND)
     green = (caught & (kind == KIND_GREEN)).sum(-1).numpy()
