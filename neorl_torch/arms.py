@@ -40,6 +40,8 @@ class ChunkRequest:
         tb_dir (Path, optional): TensorBoard folder for this chunk; None for no logs.
         progress (callable, optional): ``progress(minutes_done)`` with game minutes per run.
         threads (int): CPU threads the runner may use.
+        task (str): ``"waterworld"`` (``world`` is a WaterWorldConfig) or ``"watermaze"``
+            (``world`` is a WaterMazeConfig).
     """
 
     arm: str
@@ -53,6 +55,7 @@ class ChunkRequest:
     tb_dir: Path | None = None
     progress: Callable[[float], None] | None = None
     threads: int = 1
+    task: str = "waterworld"
 
 
 @dataclass
@@ -64,6 +67,8 @@ class ArmResult:
         green, red (ndarray, [R, nbins'] int): catches per run in coarser bins (optional).
         agent_steps_per_second (float): R x steps / wall seconds of the chunk.
         wall_seconds (float): wall time of the chunk.
+        metrics (dict[str, ndarray [R]]): further per-run figures of the task (e.g. the water
+            maze's escape latency), shown in the study's table.
     """
 
     rewards: np.ndarray
@@ -71,6 +76,7 @@ class ArmResult:
     wall_seconds: float
     green: np.ndarray | None = None
     red: np.ndarray | None = None
+    metrics: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 #: kind -> "module:function" of its runner, imported when first used.
@@ -110,7 +116,8 @@ def run_chunk(request: ChunkRequest) -> ArmResult:
 def _neorl_config(params: dict[str, Any], where: str) -> Any:
     from neorl_torch.config import AgentConfig, ConfigError, from_dict
 
-    allowed = {"agent", "batch_seconds", "desire_after_minutes"}
+    allowed = {"agent", "batch_seconds", "desire_after_minutes", "modality", "encoder", "pairs",
+               "calibration_steps"}
     unknown = sorted(set(params) - allowed)
     if unknown:
         raise ConfigError(f"unknown key {where}.{unknown[0]}; allowed: {sorted(allowed)}")
@@ -128,6 +135,15 @@ def validate_neorl(params: dict[str, Any], where: str) -> None:
     from neorl_torch.config import ConfigError
 
     _neorl_config(params, where)
+    modality = params.get("modality", "pc")
+    if modality not in ("pc", "latent"):
+        raise ConfigError(f"{where}.modality must be 'pc' or 'latent' (water maze), got {modality!r}")
+    pairs = params.get("pairs", [[0, 1]])
+    if not isinstance(pairs, list) or not all(
+        isinstance(p, list) and len(p) == 2 and all(isinstance(d, int) and d >= 0 for d in p)
+        for p in pairs
+    ):
+        raise ConfigError(f"{where}.pairs must be a list of [i, j] latent dimensions, got {pairs!r}")
     after = params.get("desire_after_minutes")
     if after is not None and not (isinstance(after, (int, float)) and after >= 0):
         raise ConfigError(f"{where}.desire_after_minutes must be a number >= 0, got {after!r}")
@@ -142,15 +158,17 @@ def run_neorl(request: ChunkRequest) -> ArmResult:
 
     params = request.params
     agent = _neorl_config(params, request.arm)
+    maze = request.task == "watermaze"
     config = TrainConfig(
         name=request.arm.replace("/", "-") or "neorl",
         runs=len(request.run_ids),
         minutes=request.minutes,
         seed=request.seed,
         batch_seconds=params.get("batch_seconds", 0.2),
-        env=dataclasses.asdict(request.world),
+        env={} if maze else dataclasses.asdict(request.world),
         agent=agent,
         threads=request.threads,
+        value_map_every_minutes=0.0 if maze else 1.0,
     )
     desire = list(agent.desire)
     after = params.get("desire_after_minutes")
@@ -166,6 +184,10 @@ def run_neorl(request: ChunkRequest) -> ArmResult:
             request.progress(minutes)
             last_report[0] = minutes
 
+    env = agents = on_batch = None
+    if maze:
+        env, agents = _maze_parts(request, agent, config.seed)
+        on_batch = _record_escapes
     trainer = NeoRLTrainer(
         config,
         request.work_dir,
@@ -174,14 +196,109 @@ def run_neorl(request: ChunkRequest) -> ArmResult:
         progress=False,
         on_phase=on_phase,
         tb_dir=request.tb_dir,
+        env=env,
+        agent=agents,
+        on_batch=on_batch,
     )
     result = trainer.train()
     if request.progress is not None:
         request.progress(request.minutes)
+    metrics = {}
+    if maze:
+        metrics["escape_latency_s"] = _late_escape_latency(
+            trainer.extra_state, len(request.run_ids), request.minutes * 60
+        )
     return ArmResult(
         rewards=result.rewards,
         agent_steps_per_second=result.agent_steps_per_second,
         wall_seconds=result.wall_seconds,
         green=result.green,
         red=result.red,
+        metrics=metrics,
     )
+
+
+# ---------------------------------------------------------------------- the water maze
+#: Where studies keep the encoder they train for the water maze (written, never downloaded).
+DEFAULT_ENCODER = "artifacts/watermaze_encoder.pt"
+
+
+def ensure_encoder(path: str | Path, maze: Any) -> Path:
+    """The encoder file at ``path``, trained first (seeded, self-supervised) if it is missing.
+
+    A lock file makes concurrent workers wait for one training instead of each training.
+    """
+    import fcntl
+
+    from neorl_torch.encoders import EncoderConfig, train_encoder
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_name(path.name + ".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not path.exists():
+            train_encoder(EncoderConfig(maze=maze), path)
+    return path
+
+
+def _maze_parts(request: ChunkRequest, agent_config: Any, seed: int) -> tuple[Any, Any]:
+    """The water mazes and the neoRL agents (PC or latent, anticipated-reward desire)."""
+    import torch
+
+    from neorl_torch.agent import NeoRLAgent
+    from neorl_torch.encoders import load_encoder
+    from neorl_torch.envs.watermaze import PIXELS, WaterMazeTorchEnv
+    from neorl_torch.nres.latent import latent_modalities
+    from neorl_torch.nres.modalities import PlaceCells
+
+    params, maze = request.params, request.world
+    env = WaterMazeTorchEnv(len(request.run_ids), maze, seed=seed, world_ids=request.run_ids)
+    if params.get("modality", "pc") == "pc":
+        modalities = [
+            PlaceCells(maze.world_size, agent_config.resolutions, desire_source="anticipated")
+        ]
+    else:
+        encoder, _ = load_encoder(ensure_encoder(params.get("encoder", DEFAULT_ENCODER), maze))
+        modalities = latent_modalities(
+            encoder, params.get("pairs", [[0, 1]]), observation_key=PIXELS,
+            resolutions=agent_config.resolutions, desire_source="anticipated",
+        )
+        # Calibrate the tiles on frames of random exploration in mazes of their own seed.
+        calibration = WaterMazeTorchEnv(8, maze, seed=12345)
+        frames = calibration.rollout(
+            params.get("calibration_steps", 2000), break_when_any_done=False
+        ).get(PIXELS)
+        frames = frames.reshape(-1, *frames.shape[2:])
+        for m in modalities:
+            m.calibrate(frames)
+        torch.set_num_threads(request.threads)
+    agents = NeoRLAgent(
+        modalities, num_runs=len(request.run_ids), coupling=agent_config.coupling,
+        alpha=agent_config.alpha, gamma=agent_config.gamma, epsilon=agent_config.epsilon,
+        desire=(1.0, 0.0), seed=seed, run_ids=request.run_ids, backend=agent_config.backend,
+    )
+    return env, agents
+
+
+def _record_escapes(trainer: Any, batch: Any) -> None:
+    """Keep (game second, escape latency in s) of every platform reach, per run."""
+    from neorl_torch.envs.watermaze import REACHED, TRIAL_STEPS
+
+    nxt = batch.get("next")
+    reached, steps = nxt.get(REACHED).numpy(), nxt.get(TRIAL_STEPS).numpy()
+    dt = 1.0 / trainer.steps_per_second
+    start = trainer.step  # steps done before this batch (the trainer advances it afterwards)
+    records = trainer.extra_state.setdefault("escapes", [[] for _ in range(reached.shape[0])])
+    for r, t in zip(*np.nonzero(reached), strict=True):
+        records[int(r)].append(((start + int(t) + 1) * dt, float(steps[r, t]) * dt))
+
+
+def _late_escape_latency(extra: dict, runs: int, total_seconds: float) -> np.ndarray:
+    """Per run: mean escape latency (s) of the trials ending in the last 10 % of game time."""
+    escapes = extra.get("escapes", [[] for _ in range(runs)])
+    out = np.full(runs, np.nan)
+    for r, trials in enumerate(escapes):
+        late = [latency for when, latency in trials if when >= 0.9 * total_seconds]
+        if late:
+            out[r] = float(np.mean(late))
+    return out

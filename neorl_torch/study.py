@@ -40,7 +40,7 @@ import numpy as np
 from neorl_torch.arms import ARM_KINDS, ArmResult, ChunkRequest, run_chunk, validate_params
 from neorl_torch.config import ConfigError, read_yaml
 from neorl_torch.envs.config import WaterWorldConfig
-from neorl_torch.metrics import BIN_SECONDS, steps_per_bin_for, summarize
+from neorl_torch.metrics import BIN_SECONDS, mean_interval, steps_per_bin_for, summarize
 
 RUN_FILE_VERSION = 1
 MAX_CHUNK_RUNS = 25
@@ -82,14 +82,23 @@ class StudySpec:
     seed: int = 0
     """study seed; run r of arm A draws from (seed, A, r)"""
     env: dict[str, Any] = field(default_factory=dict)
-    """WaterWorld parameters for every arm"""
+    """parameters of the task for every arm (WaterWorldConfig or WaterMazeConfig fields)"""
+    task: str = "waterworld"
+    """the task every arm runs on: waterworld or watermaze"""
     chunk_runs: int = 0
     """runs simulated together in one chunk (0: ceil(runs / workers), at most 25)"""
     description: str = ""
     """what the study shows"""
 
-    def world(self) -> WaterWorldConfig:
-        """The environment of every arm."""
+    def world(self) -> Any:
+        """The environment of every arm (a WaterWorldConfig or a WaterMazeConfig)."""
+        if self.task == "watermaze":
+            from neorl_torch.envs.watermaze import WaterMazeConfig
+
+            env = dict(self.env)
+            if isinstance(env.get("platform_position"), list):
+                env["platform_position"] = tuple(env["platform_position"])
+            return WaterMazeConfig(**env)
         return WaterWorldConfig(**self.env)
 
     def arm_seed(self, arm: ArmSpec) -> int:
@@ -162,6 +171,8 @@ def validate_study(study: StudySpec) -> None:
     if not (isinstance(study.minutes, (int, float)) and math.isfinite(study.minutes)
             and study.minutes > 0):
         raise ConfigError(f"minutes must be a number > 0, got minutes={study.minutes!r}")
+    if study.task not in ("waterworld", "watermaze"):
+        raise ConfigError(f"task must be 'waterworld' or 'watermaze', got task={study.task!r}")
     try:
         world = study.world()
     except (TypeError, ValueError) as error:
@@ -312,7 +323,7 @@ def plan_jobs(study: StudySpec, out: Path, workers: int) -> tuple[list[_Job], in
                 arm=arm.name, kind=arm.kind, params=arm.params, run_ids=ids,
                 seed=study.arm_seed(arm), minutes=study.arm_minutes(arm), world=world,
                 work_dir=out / "work" / arm.slug / name, tb_dir=out / "tb" / arm.slug / name,
-                threads=1,
+                threads=1, task=study.task,
             )
             jobs.append(_Job(arm, ids, request))
     return jobs, done
@@ -422,8 +433,9 @@ def _store_chunk(job: _Job, result: ArmResult, out: Path, study: StudySpec) -> N
         "written": time.strftime("%Y-%m-%dT%H:%M:%S"),
     }
     for i, run in enumerate(job.run_ids):
+        metrics = {name: float(values[i]) for name, values in result.metrics.items()}
         write_run(
-            _run_path(out, job.arm, run), result.rewards[i], {**meta, "run": run},
+            _run_path(out, job.arm, run), result.rewards[i], {**meta, "run": run, "metrics": metrics},
             None if result.green is None else result.green[i],
             None if result.red is None else result.red[i],
         )
@@ -481,6 +493,13 @@ def write_summary(study: StudySpec, out: Path) -> list[dict[str, Any]]:
                 ),
                 wall_seconds=float(sum(m["chunk_wall_seconds"] for m in chunks.values())),
             )
+            for name in sorted({k for r in runs for k in r["meta"].get("metrics", {})}):
+                values = np.array([r["meta"]["metrics"].get(name, np.nan) for r in runs], float)
+                values = values[np.isfinite(values)]
+                if values.size:
+                    interval = mean_interval(values)
+                    row[name] = interval.mean
+                    row[f"{name}_interval95"] = interval.half_width
         rows.append(row)
     _write_text(out / "summary.csv", _csv(rows))
     _write_text(out / "summary.md", _markdown(study, rows))
@@ -494,11 +513,13 @@ _COLUMNS = ("arm", "kind", "runs", "minutes", "final_proficiency", "interval95",
 
 
 def _csv(rows: list[dict[str, Any]]) -> str:
+    extra = sorted({k for row in rows for k in row if k not in _COLUMNS and k != "runs_planned"})
+    columns = [*_COLUMNS, *extra]
     buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=_COLUMNS, extrasaction="ignore")
+    writer = csv.DictWriter(buffer, fieldnames=columns, extrasaction="ignore")
     writer.writeheader()
     for row in rows:
-        writer.writerow({k: row.get(k, "") for k in _COLUMNS})
+        writer.writerow({k: row.get(k, "") for k in columns})
     return buffer.getvalue()
 
 
@@ -512,6 +533,11 @@ def _markdown(study: StudySpec, rows: list[dict[str, Any]]) -> str:
         "| agent-steps/s | wall s |",
         "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
+    extra = sorted({k for row in rows for k in row if k.endswith("_interval95")})
+    extra = [k[: -len("_interval95")] for k in extra]
+    if extra:
+        lines[4] = lines[4] + "".join(f" {name} (mean ± 95 %) |" for name in extra)
+        lines[5] = lines[5] + "---:|" * len(extra)
     for row in rows:
         if "final_proficiency" not in row:
             lines.append(f"| {row['arm']} | 0/{row['runs_planned']} | {row['minutes']:g} "
@@ -523,6 +549,10 @@ def _markdown(study: StudySpec, rows: list[dict[str, Any]]) -> str:
             f"| {row['arm']} | {runs} | {row['minutes']:g} | {row['final_proficiency']:.3f} | "
             f"± {row['interval95']:.3f} | {row['minutes_to_90']:.2f} | "
             f"{row['agent_steps_per_s']:,.0f} | {row['wall_seconds']:,.0f} |"
+            + "".join(
+                f" {row[name]:.2f} ± {row[name + '_interval95']:.2f} |" if name in row else " |"
+                for name in extra
+            )
         )
     lines += ["", "Final proficiency: mean over runs of each run's reward rate over the last 10 % "
               "of its game time; interval: 95 % Student-t over runs; min to 90 %: game minutes "

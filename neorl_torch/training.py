@@ -110,6 +110,9 @@ class NeoRLTrainer:
             and ``world_state()`` / ``load_world_state()``.
         agent (NeoRLAgent, optional): prebuilt agents (e.g. on a latent modality) instead of the
             config's.
+        on_batch (callable, optional): ``on_batch(trainer, batch)`` after each batch is learned,
+            for task metrics; it may keep its data in ``trainer.extra_state`` (a dict of plain
+            values), which checkpoints save and restore.
     """
 
     def __init__(
@@ -123,6 +126,7 @@ class NeoRLTrainer:
         tb_dir: str | Path | None = None,
         env: Any = None,
         agent: NeoRLAgent | None = None,
+        on_batch: Callable[[NeoRLTrainer, TensorDictBase], None] | None = None,
     ) -> None:
         config.validate()
         self.config = config
@@ -134,6 +138,8 @@ class NeoRLTrainer:
         self.tb_dir = Path(tb_dir) if tensorboard and tb_dir is not None else None
         self.progress = progress
         self.on_phase = on_phase
+        self.on_batch = on_batch
+        self.extra_state: dict[str, Any] = {}
         torch.set_num_threads(config.threads)
         _set_numba_threads(config.threads)
         R = len(self.run_ids)
@@ -170,6 +176,7 @@ class NeoRLTrainer:
             "agent": self.agent.state_dict(),
             "world": self.env.world_state(),
             "binner": self.binner.state_dict(),
+            "extra": self.extra_state,
             "green": np.concatenate(self._green, axis=1) if self._green else None,
             "red": np.concatenate(self._red, axis=1) if self._red else None,
         }
@@ -223,6 +230,7 @@ class NeoRLTrainer:
             self.agent.load_state_dict(state["agent"])
             start_step = self.step = state["step"]
             self.binner.load_state_dict(state["binner"])
+            self.extra_state = state.get("extra", {})
             self._green = [state["green"]] if state["green"] is not None else []
             self._red = [state["red"]] if state["red"] is not None else []
         logger = None
@@ -248,6 +256,8 @@ class NeoRLTrainer:
                     self.on_phase(self, self.step)
                 batch = next(batches)
                 learned = self.agent.learn(batch)
+                if self.on_batch is not None:
+                    self.on_batch(self, batch)
                 reward, green, red = _batch_outcome(batch)
                 self.binner.update(reward)
                 self._green.append(green.sum(axis=1, keepdims=True))

@@ -197,6 +197,8 @@ class MazeEvents:
         board_reset (ndarray, [B] bool): the agent was restarted (reached or timed out).
         trial_steps (ndarray, [B] int64): steps of the trial, counting this one; where the agent
             was restarted, the length of the trial that just ended.
+        arrival_position (ndarray, [B, 2] float64): where the agent's move ended, before any
+            restart (on the platform's edge for a maze that was reached).
     """
 
     reward: np.ndarray
@@ -204,6 +206,7 @@ class MazeEvents:
     timed_out: np.ndarray
     board_reset: np.ndarray
     trial_steps: np.ndarray
+    arrival_position: np.ndarray
 
 
 class WaterMaze:
@@ -322,6 +325,7 @@ class WaterMaze:
         timed_out = ~reached & (trial_steps >= timeout) if timeout is not None \
             else np.zeros_like(reached)
         board_reset = reached | timed_out
+        arrival = self.agent_position
         for b in np.flatnonzero(board_reset):
             self._restart(int(b))
         return MazeEvents(
@@ -330,6 +334,7 @@ class WaterMaze:
             timed_out=timed_out,
             board_reset=board_reset,
             trial_steps=trial_steps,
+            arrival_position=arrival,
         )
 
     # ------------------------------------------------------------------ state access
@@ -554,6 +559,13 @@ class WaterMazeTorchEnv(EnvBase):
                 REACHED: flag(),
                 keys.BOARD_RESET: flag(),
                 TRIAL_STEPS: Unbounded(shape=(B,), dtype=torch.int64, device=self.device),
+                # Where each step arrived before a restart, so the move onto the platform can be
+                # learned although the agent is restarted in the same step (keys.PRE_RESET).
+                keys.PRE_RESET: Composite(
+                    {PIXELS: box(0.0, 1.0, 1, H, H), keys.AGENT_POSITION: box(r, W - r, 2)},
+                    shape=(B,),
+                    device=self.device,
+                ),
             },
             shape=(B,),
             device=self.device,
@@ -571,9 +583,23 @@ class WaterMazeTorchEnv(EnvBase):
             reached = torch.from_numpy(events.reached)
             board_reset = torch.from_numpy(events.board_reset)
             trial_steps = torch.from_numpy(events.trial_steps)
+        pixels = maze.pixels()
+        position = maze.agent_position.astype(np.float32)
+        arrival_pixels, arrival = pixels, position
+        if events is not None and events.board_reset.any():
+            reset = events.board_reset
+            arrival = position.copy()
+            arrival[reset] = events.arrival_position[reset]
+            arrival_pixels = pixels.copy()
+            arrival_pixels[reset] = maze.pixels(events.arrival_position[reset])
+        pre_reset = TensorDict._new_unsafe(
+            {PIXELS: torch.from_numpy(arrival_pixels), keys.AGENT_POSITION: torch.from_numpy(arrival)},
+            batch_size=torch.Size([B]),
+        )
         state = {
-            PIXELS: torch.from_numpy(maze.pixels()),
-            keys.AGENT_POSITION: torch.from_numpy(maze.agent_position.astype(np.float32)),
+            PIXELS: torch.from_numpy(pixels),
+            keys.PRE_RESET: pre_reset,
+            keys.AGENT_POSITION: torch.from_numpy(position),
             keys.AGENT_VELOCITY: torch.from_numpy(maze.agent_velocity.astype(np.float32)),
             PLATFORM_POSITION: self._platform.expand(B, 2).clone(),
             REACHED: reached,

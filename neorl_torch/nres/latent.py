@@ -50,6 +50,8 @@ class LatentModality(Modality):
             their rewards ``[B, E]`` (for ``desire_source="elements"``).
         latent_width (int, optional): expected d; checked on every encoding.
         name (str, optional): modality name (default ``latent_<i>_<j>``).
+        cache (dict, optional): encodings shared by modalities on the same encoder (see
+            :func:`latent_modalities`), so one observation is encoded once, not once per pair.
     """
 
     def __init__(
@@ -66,6 +68,7 @@ class LatentModality(Modality):
         element_reward_key: str = "element_reward",
         latent_width: int | None = None,
         name: str | None = None,
+        cache: dict | None = None,
     ) -> None:
         if not isinstance(encoder, nn.Module):
             raise ValueError(f"encoder must be a torch.nn.Module, got {type(encoder).__name__}")
@@ -98,6 +101,7 @@ class LatentModality(Modality):
         self.element_key, self.element_reward_key = element_key, element_reward_key
         self.latent_width = latent_width
         self.name = name or f"latent_{dims[0]}_{dims[1]}"
+        self._cache = {} if cache is None else cache
         self.navigation_map: MultiResolutionMap | None = None  # type: ignore[assignment]
         if bounds is not None:
             lo, hi = bounds
@@ -121,6 +125,12 @@ class LatentModality(Modality):
             Tensor, [*batch, d] float32 on the CPU; a wrong width or a non-finite value raises
             ``ValueError``.
         """
+        # Keyed by the tensor object itself (held, so its memory cannot be reused meanwhile) and
+        # its version counter (bumped by any in-place change).
+        key = (id(observations), observations._version, batch_dims)
+        hit = self._cache.get(key)
+        if hit is not None and hit[0] is observations:
+            return hit[1]
         batch = observations.shape[:batch_dims]
         flat = observations.reshape(-1, *observations.shape[batch_dims:]).to(self.device)
         latent = self.encoder(flat)
@@ -139,7 +149,11 @@ class LatentModality(Modality):
             )
         if not torch.isfinite(latent).all():
             raise ValueError("the encoder produced a non-finite latent (NaN or inf)")
-        return latent.float().cpu().reshape(*batch, width)
+        latent = latent.float().cpu().reshape(*batch, width)
+        if len(self._cache) >= 4:  # the few observations of one step or one batch
+            self._cache.pop(next(iter(self._cache)))
+        self._cache[key] = (observations, latent)
+        return latent
 
     def calibrate(self, observations: torch.Tensor) -> MultiResolutionMap:
         """Fix the tile bounds from a calibration batch ``[N, ...]`` and freeze them.
@@ -217,8 +231,12 @@ class LatentModality(Modality):
 def latent_modalities(
     encoder: nn.Module, pairs: Sequence[Sequence[int]], **kwargs: object
 ) -> list[LatentModality]:
-    """One :class:`LatentModality` per pair of latent dimensions, all on the same encoder."""
-    return [LatentModality(encoder, dims=pair, **kwargs) for pair in pairs]
+    """One :class:`LatentModality` per pair of latent dimensions, all on the same encoder.
+
+    The modalities share one encoding cache: an observation is encoded once for all pairs.
+    """
+    cache: dict = {}
+    return [LatentModality(encoder, dims=pair, cache=cache, **kwargs) for pair in pairs]
 
 
 class CoordinateEncoder(nn.Module):

@@ -1,0 +1,33 @@
+# Latent-space NRES in a Morris water maze (on the WaterWorld engine): neoRL on the latent space
+# of a convolutional autoencoder trained in the project on frames of random exploration (the
+# platform is hidden and never drawn; desire is the anticipated reward learned per tile), against
+# neoRL on the true position (PC, same desire), DQN on the pixels and uniform random actions.
+# 4 arms x 20 runs x 20 game minutes. The encoder file is trained on first use (a few minutes).
+name: latent-watermaze
+description: >
+  Water maze: one hidden, fixed platform; reaching it pays +1 and restarts the agent on the edge.
+  neoRL navigating the latent space of an encoder trained in the project (pairs of latent
+  dimensions tiled at N2..N13, tile bounds calibrated once and frozen, desire = anticipated
+  reward learned per tile) against neoRL on the true position (PC, the same desire), DQN on the
+  32 x 32 pixels, and uniform random actions. Escape latency: mean time to the platform of the
+  trials that end in the last 10 % of the run.
+task: watermaze
+runs: 20
+minutes: 20
+seed: 0
+env: {}
+arms:
+  - name: neoRL latent
+    kind: neorl
+    params:
+      modality: latent
+      encoder: artifacts/watermaze_encoder.pt
+      pairs: [[0, 1], [2, 3]]
+  - name: neoRL PC (true position)
+    kind: neorl
+    params: {modality: pc}
+  - name: DQN pixels
+    kind: dqn
+    params: {observation: pixels}
+  - name: random
+    kind: random
