@@ -1,0 +1,582 @@
+# DQN baseline on the batched WaterWorld with torchrl: R independent Q-networks, one call.
+"""DQN (Mnih et al. 2015) on WaterWorld, R independent runs batched as one torchrl pipeline.
+
+Arm kind ``dqn``. Every run is its own agent: its own Q-network, target network, replay data and
+exploration, in its own world. The R networks are one ``MultiAgentMLP(share_params=False)``
+(parameters stacked ``[R, ...]``, evaluated with one vmapped call: ``[R, D] -> [R, A]`` when acting,
+``[N, R, D] -> [N, R, A]`` when learning). The replay storage is ``[N, R]`` (one item = one step of
+all R worlds), so every sample gives each run its own minibatch of its own transitions; the loss
+(torchrl ``DQNLoss``, ``reduction="none"``) is averaged over samples and summed over runs, so each
+run's gradient is exactly its own (Adam is element-wise, and no gradient clipping couples runs).
+
+The task is continuing (``done`` is never set): every transition bootstraps. The learner sees the
+game reward, or 0 until ``reward_after_minutes`` (latent learning, E3); the reported proficiency is
+always the true game reward.
+
+Observations (``observation``):
+
+- ``vector``: the flat observation [4 + 5C], normalised: positions / W, agent velocity / its
+  maximum speed, creep velocity / creep maximum speed, kind (+1 green, -1 red) as is.
+- ``nres``: the NRES features the neoRL PC+OVC agent reads: the multi-resolution place-cell map
+  of the agent's position (377 one-hot features, 6 active) and, for each creep slot, the
+  multi-resolution object-vector map of agent - creep (3 x 377, 6 active each), concatenated to
+  1508 inputs. An OVC block is signed by its creep's anticipated reward (+1 green, -1 red): the
+  neoRL agent weights each OVC stream by that reward (its desire); without it nothing in the input
+  tells green from red. Built from :mod:`neorl_torch.nres.modalities` feature indices.
+
+Defaults (DQN literature, scaled to 15-minute runs of 45 000 game steps, then tuned): Adam
+lr 5e-4, gamma 0.99 per game step, Huber loss, double DQN, soft target update tau 0.005 per
+gradient step, replay 100 000 transitions per run (never full in 15 minutes), batch 64 per run,
+learning from game step 1000, one gradient step every 4 game steps, MLP 2 x 128 ReLU, epsilon
+linear 1.0 -> 0.05 over 3 game minutes, and each decision held for 5 game steps (0.1 s): at 50
+steps/s one action changes the velocity by 62.5 px/s, a small part of typical speeds of a few
+hundred px/s, so per-step action values hardly differ (the action-gap problem that frame skip
+answers in Atari DQN). The learner sees one transition per decision, with the reward discounted
+over its 5 steps and gamma^5 between decisions.
+
+Tuning search (4 runs x 10 game minutes, seed 1; R/s = mean over runs of the reward rate in game
+minutes 8-10; one setting changed at a time from the base: lr 5e-4, gamma 0.99, tau 0.005,
+2 x 128, batch 64, train_every 4, epsilon over 3 minutes, action_repeat 1, no double DQN;
+command ``python -m baselines.dqn --runs 4 --minutes 10 --action-repeat 1 --no-double-dqn
+--observation vector [--key value ...]``). Uniform random actions give 0.08 R/s.
+
+| observation | change from the base                    | R/s, min 8-10 | agent-steps/s |
+|-------------|-----------------------------------------|---------------|---------------|
+| vector      | (base)                                  | 0.01          | 1606          |
+| vector      | lr 1e-3                                 | 0.02          | 1500          |
+| vector      | action_repeat 2                         | 0.04          | 1312          |
+| vector      | action_repeat 5                         | 0.03          | 2393          |
+| vector      | action_repeat 10                        | 0.02          | 1467          |
+| vector      | action_repeat 5, double DQN             | 0.04          | 437 (load)    |
+| vector      | action_repeat 5, gamma 0.98             | 0.02          | 478 (load)    |
+| vector      | action_repeat 5, gamma 0.95             | 0.03          | 892           |
+| vector      | action_repeat 5, gamma 0.98, double DQN | 0.03          | 769           |
+| vector      | action_repeat 5, lr 1e-4, double DQN    | 0.02          | 383 (load)    |
+| vector      | gamma 0.98, double DQN                  | -0.01         | 321 (load)    |
+| nres        | (base)                                  | 0.22          | 426 (load)    |
+| nres        | action_repeat 5                         | 0.35          | 401 (load)    |
+| nres        | action_repeat 10                        | 0.22          | 606           |
+| nres        | action_repeat 5, lr 1e-3                | 0.20 (0.33 at min 8, then falling) | 546 |
+| nres        | action_repeat 5, hidden 64              | 0.28          | 792           |
+| nres        | action_repeat 5, double DQN (defaults)  | **0.39**      | 699           |
+
+Per game minute 1..10, nres with the defaults: .12 .12 .22 .19 .26 .25 .11 .23 .48 .30; nres
+base: .07 .10 .12 .10 .11 .12 .08 .09 .22 .22; vector base: .06 .04 .07 .03 .01 .04 .02 .02
+.01 .01. Runs differ by about +-0.1 R/s at 4 runs: only "nres learns, vector does not" and
+"action_repeat 5 beats 1 on nres" stand out of the noise; the other choices follow the
+literature. The agent-steps/s of the search were measured while the machine ran other jobs
+("load": 4-6 processes on 2 cores).
+
+Why vector does not learn in 15 minutes: a diagnostic run (vector, action_repeat 5, 4 runs x 4
+minutes) showed the share of steps with the agent against a wall rising from 0.51 (random
+exploration) to 0.94 once epsilon is low, with Q-values of 1.0-1.4 against a true reward rate of
+0.05 R/s (overestimation): the greedy policy presses into a wall, which avoids red creeps and
+meets few green ones. A sanity check that the pipeline learns: in a world of green creeps only,
+with agent-relative creep positions as input, the same DQN went from 0.67 to 1.0 R/s in 5
+minutes. The NRES input is relative (OVC: agent - creep) and tile-coded, which is what makes it
+learnable here.
+
+With the defaults, 4 runs x 15 game minutes, seed 1 (``python -m baselines.dqn --runs 4
+--observation nres``): nres 0.33 +- 0.23 R/s over the last 10 % (0.35 over the last 3 minutes;
+per minute .12 .12 .22 .19 .26 .25 .11 .23 .48 .30 .27 .46 .40 .30 .37; green 0.48/s, red
+0.21/s); vector 0.08 +- 0.04 R/s (as random; green 0.19/s, red 0.13/s).
+
+Speed (agent-steps/s over a 2-minute chunk with learning from game step 1000, 1 thread, while
+the 2-core machine ran about 4 other jobs; defaults):
+
+| observation | R = 10 | R = 20 |
+|-------------|--------|--------|
+| vector      | 4 079  | 6 434  |
+| nres        | 1 843  | 2 393  |
+
+A 15-minute nres chunk of 10 runs thus takes about 4-6 minutes. One gradient step (R = 10,
+batch 64) costs about 6 ms (vector) and 12 ms (nres: the first layer reads only the 24 active
+inputs, an ``embedding_bag`` over the stacked weights, instead of a 1508-wide matmul at 36 ms).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from torch import nn
+
+from baselines.common import (
+    BATCH_SECONDS,
+    Recorder,
+    algorithm_fields,
+    args_from_request,
+    check_bool,
+    check_choice,
+    check_keys,
+    check_number,
+    common,
+    parse_args,
+    run_generators,
+    run_script,
+    torch_seed,
+    total_steps,
+)
+from neorl_torch import keys
+from neorl_torch.arms import ArmResult, ChunkRequest
+from neorl_torch.envs.config import WaterWorldConfig
+from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
+from neorl_torch.nres.modalities import ObjectVectorCells, PlaceCells
+from neorl_torch.random import run_keys, uniform
+
+OBSERVATIONS = ("vector", "nres")
+#: Allowed action repeats: divisors of the 10 game steps of a 0.2 s batch.
+ACTION_REPEATS = (1, 2, 5, 10)
+
+
+@dataclass
+class Args:
+    """DQN parameters; the algorithm fields are the ``dqn`` arm's ``params``."""
+
+    # Common arguments
+    runs: int = common(4)
+    """independent runs (agents, each in its own world), batched"""
+    minutes: float = common(15.0)
+    """game minutes per run"""
+    seed: int = common(1)
+    """seed of the arm; run r draws from (seed, r)"""
+    threads: int = common(1)
+    """CPU threads for torch"""
+    tb_dir: str | None = common(None)
+    """TensorBoard folder (none: no logs)"""
+
+    # Algorithm specific arguments
+    observation: str = "vector"
+    """network input: vector (normalised flat observation) or nres (PC + OVC one-hots, 1508)"""
+    hidden: int = 128
+    """units per hidden layer"""
+    depth: int = 2
+    """hidden layers"""
+    lr: float = 5e-4
+    """Adam learning rate"""
+    gamma: float = 0.99
+    """discount factor (per game step)"""
+    buffer_size: int = 100_000
+    """replay capacity, transitions per run"""
+    batch_size: int = 64
+    """minibatch size per run and gradient step"""
+    learning_starts: int = 1000
+    """game steps before the first gradient step"""
+    train_every: int = 4
+    """game steps per gradient step"""
+    tau: float = 0.005
+    """soft target update rate per gradient step (used when target_every is 0)"""
+    target_every: int = 0
+    """hard target update every this many gradient steps (0: soft updates with tau)"""
+    double_dqn: bool = True
+    """double DQN targets (the online network picks the next action)"""
+    action_repeat: int = 5
+    """game steps each decision is held for (frame skip; a divisor of the 10 steps of a batch);
+    the learner sees one transition per decision, its reward discounted over the held steps"""
+    epsilon_start: float = 1.0
+    """exploration rate at the start"""
+    epsilon_end: float = 0.05
+    """exploration rate after the annealing"""
+    epsilon_minutes: float = 3.0
+    """game minutes of linear annealing from epsilon_start to epsilon_end"""
+    reward_after_minutes: float | None = None
+    """the learner sees reward 0 before this game minute (latent learning); none: always"""
+
+
+PARAMS = algorithm_fields(Args)
+
+
+def validate_dqn(params: dict[str, Any], where: str) -> None:
+    """Check a DQN arm's parameters (the algorithm fields of :class:`Args`).
+
+    Raises:
+        ConfigError: naming the bad key, e.g. "arm DQN.params.lr must be a number > 0, got -1".
+    """
+    check_keys(params, PARAMS, where)
+    check_choice(params, "observation", where, OBSERVATIONS)
+    check_number(params, "hidden", where, 1, integer=True)
+    check_number(params, "depth", where, 1, integer=True)
+    check_number(params, "lr", where, 0, low_open=True)
+    check_number(params, "gamma", where, 0, 1, high_open=True)
+    check_number(params, "buffer_size", where, 1, integer=True)
+    check_number(params, "batch_size", where, 1, integer=True)
+    check_number(params, "learning_starts", where, 0, integer=True)
+    check_number(params, "train_every", where, 1, integer=True)
+    check_number(params, "tau", where, 0, 1, low_open=True)
+    check_number(params, "target_every", where, 0, integer=True)
+    check_bool(params, "double_dqn", where)
+    if params.get("action_repeat", 1) not in ACTION_REPEATS:
+        from neorl_torch.config import ConfigError
+
+        raise ConfigError(
+            f"{where}.action_repeat must be one of {list(ACTION_REPEATS)} (a divisor of the "
+            f"10 game steps of a batch), got {params['action_repeat']!r}"
+        )
+    check_number(params, "epsilon_start", where, 0, 1)
+    check_number(params, "epsilon_end", where, 0, 1)
+    check_number(params, "epsilon_minutes", where, 0)
+    check_number(params, "reward_after_minutes", where, 0, optional=True)
+
+
+def make_env(request: ChunkRequest) -> WaterWorldTorchEnv:
+    """R = len(run_ids) fresh worlds; world r draws from (seed, run_ids[r])."""
+    return WaterWorldTorchEnv(
+        len(request.run_ids), request.world, seed=request.seed, world_ids=request.run_ids
+    )
+
+
+# ---------------------------------------------------------------------------- NETWORK
+class QInput(nn.Module):
+    """The flat observation [..., 4 + 5C] -> the network input (vector or nres).
+
+    Args:
+        observation (str): ``"vector"`` (D = 4 + 5C) or ``"nres"`` (D = (1 + C) x 377).
+        world (WaterWorldConfig): the world (size, speeds, creeps).
+
+    Attributes:
+        size (int): D, the input width.
+    """
+
+    def __init__(self, observation: str, world: WaterWorldConfig) -> None:
+        super().__init__()
+        self.observation = observation
+        self.num_creeps = C = world.num_creeps
+        W, v_agent, v_creep = world.world_size, world.max_agent_speed, world.creep_max_speed
+        scale = [1 / W, 1 / W, 1 / v_agent, 1 / v_agent]
+        scale += [1 / W, 1 / W, 1 / v_creep, 1 / v_creep, 1.0] * C
+        self.register_buffer("scale", torch.tensor(scale, dtype=torch.float32))
+        self.pc = PlaceCells(W)
+        self.ovc = ObjectVectorCells(W, C)
+        self.features_per_stream = F = self.pc.navigation_map.num_features  # 377
+        assert self.ovc.navigation_map.num_features == F
+        self.register_buffer("offsets", torch.arange(1 + C) * F)  # first feature of each stream
+        self.size = len(scale) if observation == "vector" else (1 + C) * F
+
+    def vector(self, obs: torch.Tensor) -> torch.Tensor:
+        """The normalised flat observation [..., 4 + 5C]."""
+        return obs * self.scale
+
+    def sparse(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The active NRES inputs: indices in [0, D) and values (+1 PC, +-1 OVC), [..., n] each.
+
+        n = (1 + C) x 6: per stream (PC, then one OVC stream per creep slot) one feature per
+        resolution of the multi-resolution map.
+        """
+        creeps = obs[..., 4:].unflatten(-1, (self.num_creeps, 5))  # [..., C, 5]: x, y, vx, vy, kind
+        state = TensorDict(
+            {keys.AGENT_POSITION: obs[..., 0:2], keys.CREEP_POSITION: creeps[..., 0:2]},
+            batch_size=obs.shape[:-1],
+        )
+        phi = torch.cat([self.pc.features(state), self.ovc.features(state)], dim=-2)  # [..,1+C,6]
+        phi = phi + self.offsets.unsqueeze(-1)
+        sign = torch.cat([torch.ones_like(creeps[..., :1, 4]), creeps[..., 4]], dim=-1)  # [..,1+C]
+        return phi.flatten(-2), sign.unsqueeze(-1).expand(phi.shape).flatten(-2)
+
+    def dense(self, obs: torch.Tensor) -> torch.Tensor:
+        """The network input as a dense tensor [..., D] (what the first layer sees)."""
+        if self.observation == "vector":
+            return self.vector(obs)
+        index, value = self.sparse(obs)
+        return obs.new_zeros(*obs.shape[:-1], self.size).scatter_(-1, index, value)
+
+
+class RunsLinear(nn.Module):
+    """R independent ``nn.Linear(D, H)`` layers fed sparse inputs (index, value) pairs.
+
+    Equal to the dense layer on the one-hot input, at the cost of its n active inputs only:
+    ``out[..., r, :] = bias[r] + sum_j value[..., r, j] * weight[r, index[..., r, j]]``.
+    Run r's output reads only ``weight[r]`` and ``bias[r]``.
+
+    Args:
+        num_runs (int): R.
+        in_features (int): D.
+        out_features (int): H.
+    """
+
+    def __init__(self, num_runs: int, in_features: int, out_features: int) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.zeros(num_runs, in_features, out_features))  # [R, D, H]
+        self.bias = nn.Parameter(torch.zeros(num_runs, out_features))  # [R, H]
+        self.register_buffer("runs", torch.arange(num_runs).unsqueeze(-1))  # [R, 1]
+
+    def forward(self, index: torch.Tensor, value: torch.Tensor) -> torch.Tensor:
+        """Map (index, value) [..., R, n] to [..., R, H]."""
+        R, D, H = self.weight.shape
+        flat = (index + self.runs * D).reshape(-1, index.shape[-1])  # rows of weight.view(R*D, H)
+        out = nn.functional.embedding_bag(
+            flat, self.weight.view(R * D, H), per_sample_weights=value.reshape(flat.shape),
+            mode="sum",
+        )
+        return out.view(*index.shape[:-1], H) + self.bias
+
+
+class QNetwork(nn.Module):
+    """R independent MLP Q-networks, ``[..., R, 4 + 5C] -> [..., R, A]``.
+
+    vector: a ``MultiAgentMLP`` (``share_params=False``) of ``depth`` hidden layers on the
+    normalised observation. nres: the first hidden layer is a :class:`RunsLinear` on the 1508
+    NRES inputs (24 of them active), the rest a ``MultiAgentMLP``; the same function as the dense
+    MLP on the one-hot input, 30 times cheaper.
+
+    Run r's initial weights are drawn from (seed, run_ids[r]) with nn.Linear's default scheme
+    U(-1/sqrt(fan_in), 1/sqrt(fan_in)), so they do not depend on the other runs of the chunk.
+    """
+
+    def __init__(self, args: Args, world: WaterWorldConfig, run_ids: list[int], seed: int) -> None:
+        from torchrl.modules import MultiAgentMLP
+
+        super().__init__()
+        R = len(run_ids)
+        self.input = QInput(args.observation, world)
+        self.first = None
+        width, depth = self.input.size, args.depth
+        if args.observation == "nres":
+            self.first = RunsLinear(R, self.input.size, args.hidden)
+            width, depth = args.hidden, args.depth - 1
+        self.mlp = MultiAgentMLP(
+            n_agent_inputs=width,
+            n_agent_outputs=4,
+            n_agents=R,
+            centralized=False,
+            share_params=False,
+            depth=depth,
+            num_cells=args.hidden,
+            activation_class=nn.ReLU,
+        )
+        generators = run_generators(seed, run_ids, "dqn-init")
+        layers = [(layer["weight"], layer["bias"]) for layer in self.mlp.params.values()]
+        if self.first is not None:  # weight [R, D, H]: fan_in is D
+            layers.insert(0, (self.first.weight.transpose(1, 2), self.first.bias))
+        with torch.no_grad():
+            for weight, bias in layers:  # weight [R, out, in]
+                bound = weight.shape[-1] ** -0.5
+                for r, g in enumerate(generators):
+                    weight[r].uniform_(-bound, bound, generator=g)
+                    bias[r].uniform_(-bound, bound, generator=g)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Action values [..., R, A] of observations [..., R, 4 + 5C]."""
+        if self.first is None:
+            return self.mlp(self.input.vector(obs))
+        return self.mlp(torch.relu(self.first(*self.input.sparse(obs))))
+
+
+def make_q_network(args: Args, world: WaterWorldConfig, run_ids: list[int], seed: int) -> Any:
+    """R Q-networks (:class:`QNetwork`) as one torchrl ``QValueActor``."""
+    from torchrl.modules import QValueActor
+
+    return QValueActor(
+        QNetwork(args, world, run_ids, seed), in_keys=[keys.OBSERVATION], action_space="categorical"
+    )
+
+
+class EpsilonGreedy(TensorDictModuleBase):
+    """Replace each run's greedy action by a uniform one with probability ``eps``.
+
+    The draws come from a counter-based stream per run, keyed by (seed, run id), so a run explores
+    the same way in any chunk (torchrl's EGreedyModule draws from the global generator).
+    """
+
+    in_keys = [keys.ACTION]  # noqa: RUF012
+    out_keys = [keys.ACTION]  # noqa: RUF012
+
+    def __init__(self, seed: int, run_ids: list[int], num_actions: int = 4) -> None:
+        super().__init__()
+        self.keys = run_keys(seed, run_ids, "dqn-eps")
+        self.num_actions = num_actions
+        self.eps = 1.0
+        self.calls = 0
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        """Overwrite ``action`` [R] where the run explores."""
+        from torchrl.envs.utils import ExplorationType, exploration_type
+
+        if exploration_type() in (ExplorationType.DETERMINISTIC, ExplorationType.MODE):
+            return td
+        u = uniform(self.keys, self.calls, 2).to(torch.float32)  # [R, 2]
+        self.calls += 1
+        greedy = td.get(keys.ACTION)
+        explore = u[:, 0] < self.eps
+        random_action = (u[:, 1] * self.num_actions).long().clamp_(max=self.num_actions - 1)
+        td.set(keys.ACTION, torch.where(explore, random_action, greedy))
+        return td
+
+
+class ActionRepeat(TensorDictModuleBase):
+    """Run ``policy`` every ``repeat`` calls and hold its outputs in between (frame skip).
+
+    Call ``restart()`` after a collector's construction: its probe call must not shift the
+    decision steps, which the learner expects at game steps 0, repeat, 2 repeat, ...
+    """
+
+    def __init__(self, policy: TensorDictModuleBase, repeat: int) -> None:
+        super().__init__()
+        self.policy = policy
+        self.repeat = repeat
+        self.in_keys = list(policy.in_keys)
+        self.out_keys = list(policy.out_keys)
+        self.calls = 0
+        self._held: TensorDictBase | None = None
+
+    def restart(self) -> None:
+        """The next call is a decision step."""
+        self.calls = 0
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        """Decide on every ``repeat``-th call; otherwise write the held outputs."""
+        if self.calls % self.repeat == 0 or self._held is None:
+            td = self.policy(td)
+            self._held = td.select(*self.out_keys).clone()
+        else:
+            td.update(self._held)
+        self.calls += 1
+        return td
+
+
+def decisions(data: TensorDictBase, repeat: int, gamma: float) -> TensorDictBase:
+    """Per-step transitions [R, T] -> one transition per decision [R, T / repeat].
+
+    A decision's reward is ``sum_i gamma^i r_i`` over the steps it was held, and its next state is
+    the state after the last of them; the learner then discounts by ``gamma ** repeat``.
+    """
+    if repeat == 1:
+        return data
+    R, T = data.shape
+    reward = data.get((keys.NEXT, keys.REWARD)).reshape(R, T // repeat, repeat)
+    discounts = gamma ** torch.arange(repeat, dtype=reward.dtype)
+    nxt = data.get(keys.NEXT)[:, repeat - 1 :: repeat]
+    out = data[:, ::repeat].select(keys.OBSERVATION, keys.ACTION)
+    out.set(keys.NEXT, nxt.clone(False))
+    out.set((keys.NEXT, keys.REWARD), (reward * discounts).sum(-1, keepdim=True))
+    return out
+
+
+def linear_schedule(start: float, end: float, duration: float, t: float) -> float:
+    """Linear from ``start`` at t = 0 to ``end`` at t = duration, then constant."""
+    if duration <= 0:
+        return end
+    return start + (end - start) * min(t / duration, 1.0)
+
+
+# ---------------------------------------------------------------------------- LOOP
+def run(request: ChunkRequest) -> ArmResult:
+    """Run a chunk of R = len(run_ids) independent DQN agents for ``request.minutes``."""
+    from torchrl.collectors import Collector
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+    from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
+
+    validate_dqn(request.params, request.arm)
+    args = args_from_request(Args, request)
+    torch.set_num_threads(request.threads)
+    world, R = request.world, len(request.run_ids)
+    T = round(BATCH_SECONDS * world.steps_per_second)  # game steps per collector batch
+    if T % args.action_repeat:
+        from neorl_torch.config import ConfigError
+
+        raise ConfigError(
+            f"{request.arm}.action_repeat must divide the {T} game steps of a 0.2 s batch at "
+            f"{world.steps_per_second} steps/s, got {args.action_repeat}"
+        )
+    steps_total = total_steps(request, T)
+    steps_per_minute = 60 * world.steps_per_second
+
+    # SETUP: env, R Q-networks, exploration, loss, target updates, replay
+    env = make_env(request)
+    actor = make_q_network(args, world, request.run_ids, request.seed)
+    torch.manual_seed(torch_seed(request.seed, "dqn"))
+    explore = EpsilonGreedy(request.seed, request.run_ids)
+    policy = ActionRepeat(TensorDictSequential(actor, explore), args.action_repeat)
+    loss_module = DQNLoss(
+        actor,
+        action_space="categorical",
+        delay_value=True,
+        double_dqn=args.double_dqn,
+        loss_function="smooth_l1",  # Huber
+        reduction="none",  # [N, R]: reduced below so each run's gradient is its own
+    )
+    loss_module.make_value_estimator(gamma=args.gamma**args.action_repeat)  # per decision
+    if args.target_every > 0:
+        target_updater = HardUpdate(loss_module, value_network_update_interval=args.target_every)
+    else:
+        target_updater = SoftUpdate(loss_module, tau=args.tau)
+    optimizer = torch.optim.Adam(loss_module.parameters(), lr=args.lr, fused=True)  # element-wise
+    replay = ReplayBuffer(
+        storage=LazyTensorStorage(args.buffer_size),  # items are [R]: the storage is [N, R]
+        batch_size=args.batch_size,
+        generator=torch.Generator().manual_seed(torch_seed(request.seed, "dqn-replay")),
+    )
+    stored_keys = [keys.OBSERVATION, keys.ACTION, (keys.NEXT, keys.OBSERVATION),
+                   (keys.NEXT, keys.REWARD), (keys.NEXT, keys.DONE), (keys.NEXT, keys.TERMINATED)]
+    collector = Collector(
+        env,
+        policy,
+        frames_per_batch=R * T,
+        total_frames=-1,
+        auto_register_policy_transforms=False,
+        track_traj_ids=False,
+    )
+    policy.restart()  # the collector's probe call was not a decision
+    recorder = Recorder(request, {name: getattr(args, name) for name in PARAMS})
+
+    step, updates_due, updates = 0, 0.0, 0
+    recorder.start()
+    try:
+        batches = iter(collector)
+        while step < steps_total:
+            explore.eps = linear_schedule(
+                args.epsilon_start, args.epsilon_end, args.epsilon_minutes * steps_per_minute, step
+            )
+            batch = next(batches)  # [R, T], acting with the current networks
+
+            # ALGO LOGIC: store the transitions; the learner's reward may be hidden
+            data = batch.select(*stored_keys)
+            if args.reward_after_minutes is not None:
+                hidden_steps = args.reward_after_minutes * steps_per_minute - step  # of this batch
+                if hidden_steps > 0:
+                    seen = (torch.arange(T) >= hidden_steps).to(torch.float32)  # [T]
+                    reward = data.get((keys.NEXT, keys.REWARD))  # [R, T, 1]
+                    data.set((keys.NEXT, keys.REWARD), reward * seen.view(1, T, 1))
+            learner_reward = data.get((keys.NEXT, keys.REWARD))
+            data = decisions(data, args.action_repeat, args.gamma)
+            replay.extend(data.transpose(0, 1))  # T / action_repeat items of [R]
+            step += T
+
+            # ALGO LOGIC: gradient steps, each on a minibatch [batch_size, R]
+            td_loss, abs_td = [], []
+            if step >= args.learning_starts:
+                updates_due += T / args.train_every
+                while updates_due >= 1:
+                    updates_due -= 1
+                    sample = replay.sample()
+                    loss = loss_module(sample)["loss"]  # [N, R]
+                    optimizer.zero_grad()
+                    loss.mean(0).sum().backward()
+                    optimizer.step()
+                    target_updater.step()
+                    updates += 1
+                    td_loss.append(loss.detach().mean().item())
+                    abs_td.append(sample.get("td_error").sqrt().mean().item())
+
+            # TRY NOT TO MODIFY: bins of the true game reward, progress, TensorBoard
+            losses = {"q_values": batch.get("chosen_action_value").mean().item(),
+                      "charts/epsilon": explore.eps}
+            if td_loss:
+                losses.update(td_loss=sum(td_loss) / len(td_loss),
+                              abs_td_error=sum(abs_td) / len(abs_td))
+            recorder.record(batch.get(keys.NEXT), losses, learner_reward)
+    finally:
+        collector.shutdown()
+    return recorder.result()
+
+
+def main(argv: list[str] | None = None) -> ArmResult:
+    """``python -m baselines.dqn --runs 4 --minutes 2 --observation nres``."""
+    args = parse_args(Args, argv, description=__doc__.splitlines()[0])
+    return run_script("dqn", args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,317 @@
+# Linear Q-learning baseline on the NRES one-hot features, R runs batched as tensors.
+"""Linear Q-learning on the NRES features: ordinary monolithic RL on what neoRL reads.
+
+Arm kind ``linear-q``. The features are those of the neoRL PC+OVC agent (and of the ``nres``
+DQN): the multi-resolution place-cell map of the agent's position (377 one-hot features, 6
+active) and, for each creep, the multi-resolution object-vector map of agent - creep (377 per
+block, 6 active), the OVC block signed by the creep's anticipated reward (+1 green, -1 red; the
+neoRL agent weights each OVC stream by it, and without it green and red look the same). With
+``share_ovc`` (default) all creeps share one OVC block, as all OVC streams share one set of OVFs
+in neoRL (F = 2 x 377 = 754); without it each creep slot has its own (F = 4 x 377 = 1508).
+
+One linear action-value function per run, learned from the game's reward: weights
+``W: [R, A, F]`` (runs x actions x features), ``Q(s, a) = sum_j v_j W[a, f_j]`` over the n = 24
+active features ``f_j`` with values ``v_j`` (+1 or -1). Q-learning, semi-gradient, one update
+per step in time order: ``delta = r + gamma * max_b Q(s', b) - Q(s, a)`` and
+``W[a, f_j] += alpha / n * delta * v_j`` (so Q(s, a) moves by alpha * delta). The task is
+continuing: every step bootstraps. Behaviour: epsilon-greedy, ties broken at random, with draws
+from a counter-based stream per run (run r behaves the same in any chunk). The runs are one
+tensor; there is no Python loop over runs.
+
+Unlike neoRL, this learner has one value function for the one task the reward defines: it must
+learn from reward what neoRL's desire supplies, and it cannot be re-targeted without relearning.
+
+Tuning search (4 runs x 10 game minutes, seed 1; R/s = mean over runs in game minutes 8-10;
+``python -m baselines.linear_q --runs 4 --minutes 10 [--key value ...]``):
+
+| alpha | gamma | epsilon | share_ovc | R/s, min 8-10 | R/s per game minute 1..10                  |
+|-------|-------|---------|-----------|---------------|--------------------------------------------|
+| 0.05  | 0.98  | 0.05    | yes       | 0.05          | .01 .01 .01 .00 .01 .01 .00 .05 .05 .05    |
+| 0.1   | 0.98  | 0.05    | yes       | 0.10          | .03 .08 .05 .05 .05 .10 .07 .04 .12 .08    |
+| 0.2   | 0.98  | 0.05    | yes       | 0.31          | .02 .02 .07 .19 .13 .17 .22 .23 .33 .28    |
+| 0.4   | 0.98  | 0.05    | yes       | **0.53**      | .02 .10 .19 .28 .21 .30 .36 .50 .50 .55    |
+| 0.8   | 0.98  | 0.05    | yes       | 0.50          | .07 .15 .24 .26 .33 .28 .44 .45 .50 .50    |
+| 0.4   | 0.99  | 0.05    | yes       | 0.40          | .04 .09 .06 .23 .20 .30 .22 .32 .27 .52    |
+| 0.4   | 0.95  | 0.05    | yes       | 0.48          | .02 .07 .12 .15 .20 .40 .32 .50 .42 .53    |
+| 0.4   | 0.98  | 0.05    | no        | 0.21          | .03 .04 .06 .12 .08 .15 .12 .20 .22 .19    |
+| 0.4   | 0.98  | 0.02    | yes       | 0.40          | .06 .08 .08 .20 .24 .21 .40 .27 .35 .44    |
+
+Chosen: alpha 0.4, gamma 0.98, epsilon 0.05, shared OVC block (per-slot blocks learn each slot
+from a third of the data and reach half the rate). Runs differ by about +-0.15 R/s at 4 runs, so
+alpha 0.4 vs 0.8 or gamma 0.98 vs 0.95 are not told apart; the small alphas are clearly slower.
+
+With the defaults, 10 runs x 15 game minutes, seed 1 (``python -m baselines.linear_q --runs 10``):
+0.62 +- 0.15 R/s over the last 10 % (green 0.47/s, red 0.08/s over the whole run); per game
+minute .04 .08 .13 .22 .25 .28 .41 .52 .55 .50 .46 .63 .58 .61 .64.
+
+Speed: 7 817 agent-steps/s at R = 10 and 15 530 at R = 20 (2-minute chunks, 1 thread, while
+the 2-core machine ran about 4 other jobs).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from baselines.common import (
+    BATCH_SECONDS,
+    Recorder,
+    algorithm_fields,
+    args_from_request,
+    check_bool,
+    check_keys,
+    check_number,
+    common,
+    parse_args,
+    run_script,
+    total_steps,
+)
+from neorl_torch import keys
+from neorl_torch.arms import ArmResult, ChunkRequest
+from neorl_torch.envs.config import WaterWorldConfig
+from neorl_torch.envs.engine import KIND_GREEN
+from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
+from neorl_torch.nres.modalities import ObjectVectorCells, PlaceCells
+from neorl_torch.random import run_keys, uniform
+
+
+@dataclass
+class Args:
+    """Linear Q-learning parameters; the algorithm fields are the ``linear-q`` arm's params."""
+
+    # Common arguments
+    runs: int = common(4)
+    """independent runs (agents, each in its own world), batched"""
+    minutes: float = common(15.0)
+    """game minutes per run"""
+    seed: int = common(1)
+    """seed of the arm; run r draws from (seed, r)"""
+    threads: int = common(1)
+    """CPU threads for torch"""
+    tb_dir: str | None = common(None)
+    """TensorBoard folder (none: no logs)"""
+
+    # Algorithm specific arguments
+    alpha: float = 0.4
+    """step size: Q(s, a) moves by alpha * delta per update"""
+    gamma: float = 0.98
+    """discount factor (per game step)"""
+    epsilon: float = 0.05
+    """exploration rate: probability of a uniformly random action"""
+    share_ovc: bool = True
+    """all creep slots share one OVC weight block (as neoRL's OVC streams share OVFs)"""
+    reward_after_minutes: float | None = None
+    """the learner sees reward 0 before this game minute (latent learning); none: always"""
+
+
+PARAMS = algorithm_fields(Args)
+
+
+def validate_linear_q(params: dict[str, Any], where: str) -> None:
+    """Check a linear-Q arm's parameters (the algorithm fields of :class:`Args`).
+
+    Raises:
+        ConfigError: naming the bad key and value.
+    """
+    check_keys(params, PARAMS, where)
+    check_number(params, "alpha", where, 0, 1, low_open=True)
+    check_number(params, "gamma", where, 0, 1, high_open=True)
+    check_number(params, "epsilon", where, 0, 1)
+    check_bool(params, "share_ovc", where)
+    check_number(params, "reward_after_minutes", where, 0, optional=True)
+
+
+def make_env(request: ChunkRequest) -> WaterWorldTorchEnv:
+    """R = len(run_ids) fresh worlds; world r draws from (seed, run_ids[r])."""
+    return WaterWorldTorchEnv(
+        len(request.run_ids), request.world, seed=request.seed, world_ids=request.run_ids
+    )
+
+
+# ---------------------------------------------------------------------------- FEATURES
+class NRESFeatures:
+    """World states -> active NRES features and their values, ``[..., n]`` each.
+
+    Args:
+        world (WaterWorldConfig): the world (size, creeps).
+        share_ovc (bool): one OVC block for all creeps (F = 2 x 377) or one per creep slot.
+
+    Attributes:
+        num_features (int): F.
+    """
+
+    def __init__(self, world: WaterWorldConfig, share_ovc: bool) -> None:
+        self.pc = PlaceCells(world.world_size)
+        self.ovc = ObjectVectorCells(world.world_size, world.num_creeps)
+        F = self.pc.navigation_map.num_features  # 377
+        C = world.num_creeps
+        # First feature of each stream's block: PC, then the OVC block of each creep slot.
+        blocks = [0] + ([F] * C if share_ovc else [F * (1 + c) for c in range(C)])
+        self.offsets = torch.tensor(blocks).unsqueeze(-1)  # [1 + C, 1]
+        self.num_features = F * (2 if share_ovc else 1 + C)
+
+    def __call__(self, state: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """Active features (LongTensor) and values (+1 PC, +-1 OVC by kind), [..., (1+C) x 6]."""
+        phi = torch.cat([self.pc.features(state), self.ovc.features(state)], dim=-2)  # [.., 1+C, 6]
+        phi = phi + self.offsets
+        kind_sign = torch.where(state.get(keys.CREEP_KIND) == KIND_GREEN, 1.0, -1.0)  # [.., C]
+        sign = torch.cat([torch.ones_like(kind_sign[..., :1]), kind_sign], dim=-1)  # [.., 1+C]
+        return phi.flatten(-2), sign.unsqueeze(-1).expand(phi.shape).flatten(-2)
+
+
+# ---------------------------------------------------------------------------- AGENT
+class LinearQ(TensorDictModuleBase):
+    """R linear Q-learners over NRES features; as a policy: epsilon-greedy, ties at random.
+
+    Args:
+        features (NRESFeatures): the feature map.
+        num_runs (int): R.
+        alpha, gamma, epsilon (float): see :class:`Args`.
+        seed (int): the arm's seed; run r draws from (seed, run_ids[r]).
+        run_ids (list of int): run indices.
+        num_actions (int): A.
+
+    Reads ``agent_position``, ``creep_position``, ``creep_kind``; writes ``action`` [R] and
+    ``action_value`` [R, A].
+    """
+
+    in_keys = [keys.AGENT_POSITION, keys.CREEP_POSITION, keys.CREEP_KIND]  # noqa: RUF012
+    out_keys = [keys.ACTION, "action_value"]  # noqa: RUF012
+
+    def __init__(
+        self,
+        features: NRESFeatures,
+        num_runs: int,
+        alpha: float,
+        gamma: float,
+        epsilon: float,
+        seed: int,
+        run_ids: list[int],
+        num_actions: int = 4,
+    ) -> None:
+        super().__init__()
+        self.features = features
+        self.alpha, self.gamma, self.epsilon = alpha, gamma, epsilon
+        self.num_actions = num_actions
+        self.W = torch.zeros(num_runs, num_actions, features.num_features)  # [R, A, F]
+        self.keys = run_keys(seed, run_ids, "linear-q")
+        self.calls = 0
+
+    def q_values(self, index: torch.Tensor, value: torch.Tensor) -> torch.Tensor:
+        """Q [..., R, A] from active features and values [..., R, n]."""
+        runs = torch.arange(self.W.shape[0]).unsqueeze(-1)  # [R, 1], broadcast with [..., R, n]
+        rows = self.W.transpose(1, 2)[runs, index]  # [..., R, n, A]
+        return (rows * value.unsqueeze(-1)).sum(-2)
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        """Act on states [R]: greedy on Q with random ties, a uniform action with prob. eps."""
+        q = self.q_values(*self.features(td))  # [R, A]
+        u = uniform(self.keys, self.calls, self.num_actions + 2).to(q.dtype)  # [R, A + 2]
+        self.calls += 1
+        best = q >= q.max(dim=-1, keepdim=True).values
+        greedy = torch.where(best, u[:, : self.num_actions], -1.0).argmax(dim=-1)  # random tie
+        random_action = (u[:, -1] * self.num_actions).long().clamp_(max=self.num_actions - 1)
+        action = torch.where(u[:, -2] < self.epsilon, random_action, greedy)
+        td.set(keys.ACTION, action)
+        td.set("action_value", q)
+        return td
+
+    def learn(self, batch: TensorDictBase, reward: torch.Tensor) -> torch.Tensor:
+        """Q-learning on a collector batch [R, T], one step at a time in time order.
+
+        Args:
+            batch: the batch (states, actions, and ``("next", ...)`` states).
+            reward (Tensor, [R, T]): the reward the learner sees.
+
+        Returns:
+            Tensor, [R, T]: the TD errors.
+        """
+        index, value = self.features(batch)  # [R, T, n]
+        next_index, next_value = self.features(batch.get(keys.NEXT))
+        action = batch.get(keys.ACTION)  # [R, T]
+        R, A, F = self.W.shape
+        n = index.shape[-1]
+        runs = torch.arange(R).unsqueeze(-1)  # [R, 1]
+        W = self.W.view(-1)  # [R * A * F]
+        deltas = []
+        for t in range(action.shape[1]):
+            q = self.q_values(index[:, t], value[:, t])  # [R, A]
+            q_next = self.q_values(next_index[:, t], next_value[:, t]).max(dim=-1).values  # [R]
+            a = action[:, t]
+            delta = reward[:, t] + self.gamma * q_next - q.gather(1, a.unsqueeze(1)).squeeze(1)
+            flat = (runs * A + a.unsqueeze(1)) * F + index[:, t]  # [R, n] into W.view(-1)
+            W.index_put_((flat.reshape(-1),),
+                         (self.alpha / n * delta.unsqueeze(1) * value[:, t]).reshape(-1),
+                         accumulate=True)  # repeats (two creeps in one tile) add up
+            deltas.append(delta)
+        return torch.stack(deltas, dim=1)
+
+
+# ---------------------------------------------------------------------------- LOOP
+def run(request: ChunkRequest) -> ArmResult:
+    """Run a chunk of R = len(run_ids) independent linear Q-learners for ``request.minutes``."""
+    from torchrl.collectors import Collector
+
+    validate_linear_q(request.params, request.arm)
+    args = args_from_request(Args, request)
+    torch.set_num_threads(request.threads)
+    world, R = request.world, len(request.run_ids)
+    T = round(BATCH_SECONDS * world.steps_per_second)  # game steps per collector batch
+    steps_total = total_steps(request, T)
+    steps_per_minute = 60 * world.steps_per_second
+
+    # SETUP: env, agents, collector
+    env = make_env(request)
+    agent = LinearQ(
+        NRESFeatures(world, args.share_ovc), R, args.alpha, args.gamma, args.epsilon,
+        request.seed, request.run_ids,
+    )
+    collector = Collector(
+        env,
+        agent,
+        frames_per_batch=R * T,
+        total_frames=-1,
+        auto_register_policy_transforms=False,
+        track_traj_ids=False,
+    )
+    recorder = Recorder(request, {name: getattr(args, name) for name in PARAMS})
+
+    step = 0
+    recorder.start()
+    try:
+        batches = iter(collector)
+        while step < steps_total:
+            batch = next(batches)  # [R, T]
+
+            # ALGO LOGIC: learn from the batch, with the reward the learner may see
+            reward = batch.get((keys.NEXT, keys.REWARD)).squeeze(-1)  # [R, T]
+            if args.reward_after_minutes is not None:
+                hidden_steps = args.reward_after_minutes * steps_per_minute - step
+                reward = reward * (torch.arange(T) >= hidden_steps).to(reward.dtype)
+            delta = agent.learn(batch, reward)
+            step += T
+
+            # TRY NOT TO MODIFY: bins of the true game reward, progress, TensorBoard
+            recorder.record(
+                batch.get(keys.NEXT),
+                {"abs_td_error": delta.abs().mean().item(),
+                 "q_values": batch.get("action_value").max(-1).values.mean().item()},
+                reward,
+            )
+    finally:
+        collector.shutdown()
+    return recorder.result()
+
+
+def main(argv: list[str] | None = None) -> ArmResult:
+    """``python -m baselines.linear_q --runs 4 --minutes 2``."""
+    args = parse_args(Args, argv, description=__doc__.splitlines()[0])
+    return run_script("linear-q", args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,225 @@
+# Scripted baselines on the batched WaterWorld: uniform random actions and chase-the-nearest-green.
+"""Scripted controllers: the floor (uniform random) and a ceiling (chase) of WaterWorld.
+
+Neither learns. Both act on all R worlds of a chunk at once with tensor ops and step the batched
+env directly, 0.2 s of game time (10 steps) per batch.
+
+- ``random`` (arm kind ``random``): each step, each run draws its action uniformly from the four,
+  from a counter-based stream keyed by (seed, run id), so run r acts the same in any chunk.
+- ``chase`` (arm kind ``chase``): steer toward the nearest green creep. The target is the creep's
+  position ``lead`` times (distance / speed) seconds ahead along its velocity; the desired velocity
+  points at the target with magnitude ``min(speed, gain * distance)``; red creeps closer than
+  ``avoid_radius`` push the desired velocity away from them (weight ``avoid``, growing linearly as
+  the red creep gets closer). The chosen action is the one whose velocity increment brings the
+  agent's velocity closest to the desired one: ``argmin_a |v + acc * e_a - v_desired|``.
+
+Measured with the defaults (250 x 250, 50 steps/s, 3 creeps; 10 runs x 15 game minutes, seed 1;
+``python -m baselines.scripted --policy random --runs 10 --minutes 15``, and ``--policy chase``):
+
+| policy | R/s, last 10 % | green/s | red/s | R/s per game minute, 1..15               |
+|--------|----------------|---------|-------|------------------------------------------|
+| random | 0.08 +- 0.05   | 0.25    | 0.17  | between 0.04 and 0.12                    |
+| chase  | 3.22 +- 0.14   | 3.63    | 0.45  | between 3.08 and 3.25 (no learning)      |
+
+Random matches DESIGN.md's reference for disc contact (0.25 green/s, 0.16 red/s). Speed
+(2-minute chunks, 1 thread, 2-core machine running about 4 other jobs): random 26 111
+agent-steps/s at R = 10 and 47 587 at R = 20; chase 18 320 and 26 766.
+
+DESIGN.md section 8 expects the chase controller near 3 R/s, far above the paper's 0.55.
+Tuning of the chase controller, one setting changed at a time from speed 1000, gain 8, lead 1,
+avoid 1, avoid_radius 50 (8 runs x 1 game minute, seed 1; R/s, then red catches/s):
+speed 300: 2.83, 600: 3.14, 1000: 3.04 (0.34), 1500: 3.04, 2400: 2.86; gain 2: 1.00, 4: 1.98,
+16: 2.96 (0.52); lead 0: 3.03, 0.5: 3.07, 2: 3.16; avoid 0: 3.08 (0.62), 0.5: 3.16 (0.47),
+2: 2.85 (0.23); avoid_radius 30: 3.12, 80: 1.94. Then 8 runs x 2 game minutes, seed 2: the
+starting point 2.99, speed 600: 3.12, speed 600 + avoid 0.5: 3.19, speed 600 + lead 2: 3.13,
+speed 1000 + avoid 0.5 + lead 2: 3.22, speed 600 + gain 12: 3.11. Differences of 0.1 R/s are
+within the noise; the defaults are speed 600, gain 8, lead 1, avoid 0.5, avoid_radius 50.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+
+from baselines.common import (
+    BATCH_SECONDS,
+    Recorder,
+    algorithm_fields,
+    args_from_request,
+    check_keys,
+    check_number,
+    common,
+    parse_args,
+    run_script,
+    total_steps,
+)
+from neorl_torch import keys
+from neorl_torch.arms import ArmResult, ChunkRequest
+from neorl_torch.envs.config import WaterWorldConfig
+from neorl_torch.envs.engine import ACTION_DIRECTIONS, KIND_GREEN, KIND_RED
+from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
+from neorl_torch.random import run_keys, uniform
+
+
+@dataclass
+class Args:
+    """Parameters of the scripted controllers (the chase fields are the ``chase`` arm's params)."""
+
+    # Common arguments
+    runs: int = common(4)
+    """independent runs (worlds), batched"""
+    minutes: float = common(3.0)
+    """game minutes per run"""
+    seed: int = common(1)
+    """seed of the arm; run r draws from (seed, r)"""
+    threads: int = common(1)
+    """CPU threads for torch"""
+    tb_dir: str | None = common(None)
+    """TensorBoard folder (none: no logs)"""
+    policy: str = common("chase")
+    """which controller: random or chase (script only)"""
+
+    # Chase arguments
+    speed: float = 600.0
+    """desired speed toward the target (px/s)"""
+    gain: float = 8.0
+    """desired speed per px of distance near the target (1/s): speed = min(speed, gain * dist)"""
+    lead: float = 1.0
+    """aim at the creep's position lead * (dist / speed) seconds ahead (0: at the creep)"""
+    avoid: float = 0.5
+    """weight of the push away from a red creep, relative to speed (0: ignore red creeps)"""
+    avoid_radius: float = 50.0
+    """red creeps closer than this push the agent away (px, between centres)"""
+
+
+CHASE_PARAMS = algorithm_fields(Args)
+
+
+def validate_random(params: dict[str, Any], where: str) -> None:
+    """The random arm takes no parameters."""
+    check_keys(params, [], where)
+
+
+def validate_chase(params: dict[str, Any], where: str) -> None:
+    """Check a chase arm's parameters (the chase fields of :class:`Args`)."""
+    check_keys(params, CHASE_PARAMS, where)
+    check_number(params, "speed", where, 0, low_open=True)
+    check_number(params, "gain", where, 0, low_open=True)
+    check_number(params, "lead", where, 0)
+    check_number(params, "avoid", where, 0)
+    check_number(params, "avoid_radius", where, 0, low_open=True)
+
+
+def make_env(request: ChunkRequest) -> WaterWorldTorchEnv:
+    """R = len(run_ids) fresh worlds; world r draws from (seed, run_ids[r])."""
+    return WaterWorldTorchEnv(
+        len(request.run_ids), request.world, seed=request.seed, world_ids=request.run_ids
+    )
+
+
+# ---------------------------------------------------------------------------- POLICIES
+class RandomPolicy:
+    """Uniform random actions, one counter-based stream per run."""
+
+    def __init__(self, seed: int, run_ids: list[int]) -> None:
+        self.keys = run_keys(seed, run_ids, "random")
+        self.steps = 0
+
+    def __call__(self, td: TensorDictBase) -> torch.Tensor:
+        """Actions [R] for states [R]."""
+        u = uniform(self.keys, self.steps, 1)[:, 0]  # [R] in [0, 1)
+        self.steps += 1
+        return (u * len(ACTION_DIRECTIONS)).long().clamp_(max=len(ACTION_DIRECTIONS) - 1)
+
+
+class ChasePolicy:
+    """Steer toward the nearest green creep (see the module docstring)."""
+
+    def __init__(self, args: Args, world: WaterWorldConfig) -> None:
+        self.args = args
+        self.accel = world.agent_acceleration
+        self.directions = torch.as_tensor(ACTION_DIRECTIONS, dtype=torch.float32)  # [A, 2]
+
+    def __call__(self, td: TensorDictBase) -> torch.Tensor:
+        """Actions [R] for states [R]."""
+        a = self.args
+        p = td.get(keys.AGENT_POSITION)  # [R, 2] px
+        v = td.get(keys.AGENT_VELOCITY)  # [R, 2] px/s
+        creeps = td.get(keys.CREEP_POSITION)  # [R, C, 2] px
+        creep_v = td.get(keys.CREEP_VELOCITY)  # [R, C, 2] px/s
+        kind = td.get(keys.CREEP_KIND)  # [R, C]
+        offset = creeps - p.unsqueeze(1)  # [R, C, 2] agent -> creep
+        dist = offset.norm(dim=-1)  # [R, C]
+        # The nearest green creep (the board resets when none is left, so one always exists).
+        nearest = torch.where(kind == KIND_GREEN, dist, math.inf).argmin(dim=1)  # [R]
+        pick = nearest.view(-1, 1, 1).expand(-1, 1, 2)
+        target_offset = offset.gather(1, pick).squeeze(1)  # [R, 2]
+        target_v = creep_v.gather(1, pick).squeeze(1)
+        target_dist = target_offset.norm(dim=-1, keepdim=True)
+        # Lead the target by the time the agent needs to get there at the desired speed.
+        aim = target_offset + a.lead * target_v * target_dist / a.speed
+        aim_dist = aim.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+        desired = aim / aim_dist * torch.clamp(a.gain * aim_dist, max=a.speed)  # [R, 2] px/s
+        if a.avoid > 0:
+            # Red creeps within avoid_radius push away, linearly stronger as they get closer.
+            closeness = ((a.avoid_radius - dist) / a.avoid_radius).clamp_min(0)  # [R, C]
+            closeness = torch.where(kind == KIND_RED, closeness, 0.0)
+            away = -offset / dist.clamp_min(1e-6).unsqueeze(-1)  # [R, C, 2] unit, creep -> agent
+            desired = desired + a.avoid * a.speed * (closeness.unsqueeze(-1) * away).sum(1)
+        # The action whose velocity increment lands closest to the desired velocity.
+        candidates = v.unsqueeze(1) + self.accel * self.directions  # [R, A, 2]
+        return (candidates - desired.unsqueeze(1)).norm(dim=-1).argmin(dim=1)
+
+
+# ---------------------------------------------------------------------------- LOOP
+def _run(request: ChunkRequest, policy: Any, hyperparameters: dict[str, Any]) -> ArmResult:
+    torch.set_num_threads(request.threads)
+    env = make_env(request)
+    steps_per_batch = round(BATCH_SECONDS * request.world.steps_per_second)
+    steps = total_steps(request, steps_per_batch)
+    recorder = Recorder(request, hyperparameters)
+    # TRY NOT TO MODIFY: step all worlds, one batch of 0.2 s game time at a time
+    with torch.no_grad():
+        td = env.reset()
+        recorder.start()
+        for _ in range(steps // steps_per_batch):
+            nexts = []
+            for _ in range(steps_per_batch):
+                td.set(keys.ACTION, policy(td))
+                nxt = env.step(td).get(keys.NEXT)
+                nexts.append(nxt.select(keys.REWARD, keys.CAUGHT, keys.CONTACT_KIND))
+                td = nxt
+            recorder.record(torch.stack(nexts, dim=1))
+    return recorder.result()
+
+
+def run_random(request: ChunkRequest) -> ArmResult:
+    """Run a chunk of the uniform random controller."""
+    validate_random(request.params, request.arm)
+    return _run(request, RandomPolicy(request.seed, request.run_ids), {})
+
+
+def run_chase(request: ChunkRequest) -> ArmResult:
+    """Run a chunk of the chase-the-nearest-green controller."""
+    validate_chase(request.params, request.arm)
+    args = args_from_request(Args, request)
+    params = {name: getattr(args, name) for name in CHASE_PARAMS}
+    return _run(request, ChasePolicy(args, request.world), params)
+
+
+def main(argv: list[str] | None = None) -> ArmResult:
+    """``python -m baselines.scripted --policy chase --runs 8 --minutes 3``."""
+    import sys
+
+    args = parse_args(Args, argv, description=__doc__.splitlines()[0])
+    if args.policy not in ("random", "chase"):
+        sys.exit(f"--policy must be random or chase, got {args.policy!r}")
+    params = {} if args.policy == "random" else {name: getattr(args, name) for name in CHASE_PARAMS}
+    return run_script(args.policy, args, params)
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,256 @@
+"""Baselines through the arm interface: shapes, independence of runs, hidden reward, checks."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+import torch
+
+from neorl_torch import keys
+from neorl_torch.arms import ChunkRequest, run_chunk, validate_params
+from neorl_torch.config import ConfigError
+from neorl_torch.envs.config import WaterWorldConfig
+from neorl_torch.metrics import reward_rate
+
+#: Small DQN settings so a 0.05-minute chunk (150 steps) already takes gradient steps.
+SMALL_DQN = {"hidden": 16, "batch_size": 8, "buffer_size": 500, "learning_starts": 50}
+
+
+def _request(kind: str, params: dict, runs: int = 2, minutes: float = 0.05, **kw) -> ChunkRequest:
+    return ChunkRequest(
+        arm=kind, kind=kind, params=params, run_ids=list(range(runs)), seed=3, minutes=minutes, **kw
+    )
+
+
+@pytest.mark.parametrize(
+    ("kind", "params"),
+    [
+        ("dqn", {**SMALL_DQN, "observation": "vector"}),
+        ("dqn", {**SMALL_DQN, "observation": "nres"}),
+        ("linear-q", {}),
+        ("random", {}),
+        ("chase", {}),
+    ],
+    ids=["dqn-vector", "dqn-nres", "linear-q", "random", "chase"],
+)
+def test_every_baseline_returns_reward_bins_per_run(kind, params):
+    progress = []
+    result = run_chunk(_request(kind, params, progress=progress.append))
+    # 0.05 game minutes = 150 steps = 15 bins of 0.2 s, for each of the 2 runs.
+    assert result.rewards.shape == (2, 15)
+    assert result.green.shape == result.red.shape == (2, 15)  # one column per 0.2 s batch
+    np.testing.assert_array_equal(result.rewards.sum(1), result.green.sum(1) - result.red.sum(1))
+    assert result.agent_steps_per_second > 0 and result.wall_seconds > 0
+    assert progress and progress[-1] == pytest.approx(0.05)
+
+
+@pytest.mark.parametrize(
+    ("kind", "params"),
+    [("random", {}), ("chase", {}), ("linear-q", {}), ("dqn", SMALL_DQN)],
+    ids=["random", "chase", "linear-q", "dqn"],
+)
+def test_a_run_gives_the_same_rewards_in_any_chunk(kind, params):
+    # Worlds, initial weights and exploration draw from (seed, run id); replay indices from seed.
+    both = run_chunk(_request(kind, params, runs=2, minutes=0.1))
+    alone = run_chunk(
+        ChunkRequest(arm=kind, kind=kind, params=params, run_ids=[1], seed=3, minutes=0.1)
+    )
+    assert np.abs(both.rewards[1]).sum() > 0
+    np.testing.assert_array_equal(both.rewards[1], alone.rewards[0])
+
+
+def test_chase_beats_random_over_half_a_minute():
+    chase = reward_rate(run_chunk(_request("chase", {}, runs=4, minutes=0.5)).rewards).mean()
+    rand = reward_rate(run_chunk(_request("random", {}, runs=4, minutes=0.5)).rewards).mean()
+    assert chase > 1.5 > 0.5 > rand
+
+
+# ---------------------------------------------------------------------------- DQN
+def _observations(runs: int, n: int = 5) -> torch.Tensor:
+    """Flat observations [n, runs, 19] of real worlds."""
+    from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
+
+    env = WaterWorldTorchEnv(runs, WaterWorldConfig(), seed=0)
+    td = env.reset()
+    obs = []
+    for _ in range(n):
+        td.set(keys.ACTION, torch.randint(0, 4, (runs,)))
+        td = env.step(td).get(keys.NEXT)
+        obs.append(td.get(keys.OBSERVATION))
+    return torch.stack(obs)
+
+
+def test_dqn_observation_modes_have_the_documented_input_widths():
+    from baselines.dqn import QInput
+
+    world = WaterWorldConfig()
+    obs = _observations(2)
+    vector = QInput("vector", world)
+    assert vector.size == 19 and vector.dense(obs).shape == (5, 2, 19)
+    assert vector.dense(obs).abs().max() <= 1
+    nres = QInput("nres", world)
+    dense = nres.dense(obs)
+    assert nres.size == 1508 and dense.shape == (5, 2, 1508)
+    # 6 active features per stream (one per resolution): the PC block is +1, each OVC block
+    # carries its creep's sign (+1 green, -1 red).
+    blocks = dense.view(5, 2, 4, 377)
+    assert ((blocks != 0).sum(-1) == 6).all()
+    np.testing.assert_array_equal(blocks[..., 0, :].sum(-1), 6.0)
+    kinds = obs[..., 4:].view(5, 2, 3, 5)[..., 4]
+    np.testing.assert_array_equal(blocks[..., 1:, :].sum(-1), 6 * kinds)
+
+
+@pytest.mark.parametrize("observation", ["vector", "nres"])
+def test_dqn_gradient_of_one_runs_loss_touches_only_its_own_network(observation):
+    from tensordict import TensorDict
+    from torchrl.objectives import DQNLoss, SoftUpdate
+
+    from baselines.dqn import Args, make_q_network
+
+    runs = 3
+    actor = make_q_network(Args(observation=observation, hidden=8), WaterWorldConfig(),
+                           list(range(runs)), seed=0)
+    obs = _observations(runs, n=6)
+    sample = TensorDict(
+        {
+            keys.OBSERVATION: obs[:-1],
+            keys.ACTION: torch.randint(0, 4, (5, runs)),
+            keys.NEXT: {
+                keys.OBSERVATION: obs[1:],
+                keys.REWARD: torch.randn(5, runs, 1),
+                keys.DONE: torch.zeros(5, runs, 1, dtype=torch.bool),
+                keys.TERMINATED: torch.zeros(5, runs, 1, dtype=torch.bool),
+            },
+        },
+        batch_size=[5, runs],
+    )
+    loss = DQNLoss(actor, action_space="categorical", delay_value=True, reduction="none")
+    loss.make_value_estimator(gamma=0.99)
+    SoftUpdate(loss, tau=0.005)
+    out = loss(sample)["loss"]
+    assert out.shape == (5, runs)
+    out[:, 0].mean().backward()
+    params = list(loss.parameters())
+    assert params
+    for p in params:
+        assert p.shape[0] == runs
+        assert p.grad[0].abs().sum() > 0
+        assert p.grad[1:].abs().sum() == 0
+
+
+def test_dqn_networks_of_a_run_do_not_depend_on_the_chunk():
+    from baselines.dqn import Args, make_q_network
+
+    args = Args(observation="vector", hidden=8)
+    both = make_q_network(args, WaterWorldConfig(), [0, 1], seed=0)
+    alone = make_q_network(args, WaterWorldConfig(), [1], seed=0)
+    for a, b in zip(both.parameters(), alone.parameters(), strict=True):
+        torch.testing.assert_close(a[1], b[0])
+
+
+def test_dqn_action_repeat_holds_each_decision_and_discounts_its_reward():
+    from tensordict import TensorDict
+    from tensordict.nn import TensorDictModule
+
+    from baselines.dqn import ActionRepeat, decisions
+
+    counter = iter(range(100))
+    inner = TensorDictModule(
+        lambda obs: torch.full(obs.shape[:1], next(counter)), in_keys=["observation"],
+        out_keys=["action"],
+    )
+    hold = ActionRepeat(inner, repeat=5)
+    actions = [hold(TensorDict(observation=torch.zeros(2, 3), batch_size=[2])).get("action")[0]
+               for _ in range(10)]
+    assert [int(a) for a in actions] == [0] * 5 + [1] * 5
+
+    R, T = 2, 10
+    data = TensorDict(
+        {
+            keys.OBSERVATION: torch.arange(T).expand(R, T).unsqueeze(-1).float(),
+            keys.ACTION: torch.zeros(R, T, dtype=torch.long),
+            keys.NEXT: {
+                keys.OBSERVATION: torch.arange(1, T + 1).expand(R, T).unsqueeze(-1).float(),
+                keys.REWARD: torch.zeros(R, T, 1).index_fill_(1, torch.tensor([2, 9]), 1.0),
+            },
+        },
+        batch_size=[R, T],
+    )
+    out = decisions(data, 5, gamma=0.5)
+    assert out.shape == (R, 2)
+    np.testing.assert_array_equal(out.get(keys.OBSERVATION)[0, :, 0], [0, 5])
+    np.testing.assert_array_equal(out.get((keys.NEXT, keys.OBSERVATION))[0, :, 0], [5, 10])
+    np.testing.assert_allclose(out.get((keys.NEXT, keys.REWARD))[0, :, 0], [0.25, 0.0625])
+
+
+@pytest.mark.parametrize("kind", ["dqn", "linear-q"])
+def test_reward_after_minutes_hides_reward_from_the_learner_not_from_the_report(kind, tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    params = {**SMALL_DQN} if kind == "dqn" else {}
+    result = run_chunk(
+        _request(kind, {**params, "reward_after_minutes": 0.1}, runs=4, minutes=0.2,
+                 tb_dir=tmp_path)
+    )
+    ea = EventAccumulator(str(tmp_path), size_guidance={"scalars": 0})
+    ea.Reload()
+    game = {e.step: e.value for e in ea.Scalars("charts/proficiency")}
+    seen = {e.step: e.value for e in ea.Scalars("charts/learner_reward_per_s")}
+    assert sorted(game) == sorted(seen) and len(game) == 60  # one point per 0.2 s batch
+    before = [s for s in game if s <= 300]  # 0.1 game minutes = 300 steps
+    after = [s for s in game if s > 300]
+    assert all(seen[s] == 0 for s in before)
+    assert any(game[s] != 0 for s in before)  # the report kept the reward the learner missed
+    assert all(seen[s] == pytest.approx(game[s]) for s in after)
+    # The reported bins are the game's reward throughout.
+    assert np.abs(result.rewards[:, :15]).sum() > 0
+
+
+# ---------------------------------------------------------------------------- checks
+@pytest.mark.parametrize(
+    ("kind", "params", "message"),
+    [
+        ("dqn", {"lr": -1}, "arm DQN.params.lr must be a number > 0, got -1"),
+        ("dqn", {"observation": "pixels"},
+         "arm DQN.params.observation must be one of ['vector', 'nres'], got 'pixels'"),
+        ("dqn", {"gamma": 1.0}, "arm DQN.params.gamma must be a number in [0, 1), got 1.0"),
+        ("dqn", {"batch_size": 0.5}, "arm DQN.params.batch_size must be an integer >= 1, got 0.5"),
+        ("dqn", {"double_dqn": "yes"}, "arm DQN.params.double_dqn must be true or false"),
+        ("dqn", {"reward_after_minutes": -2},
+         "arm DQN.params.reward_after_minutes must be a number >= 0 or null, got -2"),
+        ("dqn", {"learning_rate": 1e-3}, "unknown key arm DQN.params.learning_rate"),
+        ("dqn", {"action_repeat": 3},
+         "arm DQN.params.action_repeat must be one of [1, 2, 5, 10] (a divisor of the 10 game "
+         "steps of a batch), got 3"),
+        ("linear-q", {"alpha": 0}, "arm DQN.params.alpha must be a number in (0, 1], got 0"),
+        ("linear-q", {"epsilon": 2}, "arm DQN.params.epsilon must be a number in [0, 1], got 2"),
+        ("linear-q", {"share_ovc": 1}, "arm DQN.params.share_ovc must be true or false, got 1"),
+        ("chase", {"speed": 0}, "arm DQN.params.speed must be a number > 0, got 0"),
+        ("chase", {"avoid": -1}, "arm DQN.params.avoid must be a number >= 0, got -1"),
+        ("random", {"speed": 1}, "unknown key arm DQN.params.speed; allowed: []"),
+    ],
+)
+def test_validate_rejects_bad_params_naming_the_key(kind, params, message):
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        validate_params(kind, params, "arm DQN.params")
+
+
+def test_validate_accepts_the_defaults():
+    from baselines import dqn, linear_q, scripted
+
+    for kind, module in [("dqn", dqn), ("linear-q", linear_q), ("chase", scripted)]:
+        fields = module.PARAMS if hasattr(module, "PARAMS") else module.CHASE_PARAMS
+        validate_params(kind, {k: getattr(module.Args(), k) for k in fields}, "arm")
+    validate_params("random", {}, "arm")
+
+
+@pytest.mark.parametrize("module", ["dqn", "linear_q", "scripted"])
+def test_each_baseline_runs_as_a_script(module, capsys):
+    import importlib
+
+    main = importlib.import_module(f"baselines.{module}").main
+    extra = ["--hidden", "8", "--learning-starts", "50"] if module == "dqn" else []
+    main(["--runs", "2", "--minutes", "0.05", *extra])
+    assert "final proficiency" in capsys.readouterr().out
