@@ -28,6 +28,9 @@ from neorl_torch.ovf import OVFLayer
 
 #: Tensordict key of the agent's action values [R, A] (written by forward, for logging).
 ACTION_VALUE = "action_value"
+#: Tensordict key (nested by modality name) of the active features [R, S, n] of the state an
+#: action was chosen in; learning reads them instead of recomputing them.
+FEATURES = "features"
 
 
 @dataclass
@@ -60,8 +63,8 @@ class NeoRLAgent(TensorDictModuleBase):
         num_actions (int): A.
         backend (str): OVF backend, ``"auto"``, ``"numba"`` or ``"torch"``.
 
-    Reads the world-state keys its modalities need and writes ``"action"`` (LongTensor [R]) and
-    ``"action_value"`` ([R, A]).
+    Reads the world-state keys its modalities need and writes ``"action"`` (LongTensor [R]),
+    ``"action_value"`` ([R, A]) and ``("features", <modality>)`` ([R, S, n]).
     """
 
     def __init__(
@@ -124,7 +127,7 @@ class NeoRLAgent(TensorDictModuleBase):
         for m in modalities:
             in_keys += [k for k in m.in_keys if k not in in_keys]
         self.in_keys = in_keys
-        self.out_keys = [keys.ACTION, ACTION_VALUE]
+        self.out_keys = [keys.ACTION, ACTION_VALUE, *((FEATURES, m.name) for m in modalities)]
 
     # ------------------------------------------------------------------ desire
     def set_desire(self, desire: Sequence[float] | torch.Tensor) -> None:
@@ -170,18 +173,29 @@ class NeoRLAgent(TensorDictModuleBase):
         return tiles, value.unsqueeze(1).expand(self.num_runs, S, K)
 
     @torch.no_grad()
-    def action_values(self, state: TensorDictBase) -> torch.Tensor:
-        """Desire-weighted action values [R, A] summed over modalities."""
+    def action_values(
+        self, state: TensorDictBase, features: dict[str, torch.Tensor] | None = None
+    ) -> torch.Tensor:
+        """Desire-weighted action values [R, A] summed over modalities.
+
+        Args:
+            state: world states [R].
+            features (dict, optional): filled with each modality's active features [R, S, n].
+        """
         total = torch.zeros(self.num_runs, self.num_actions)
         for m in self.modalities:
             tiles, desire = self.desire(m, state)
-            total += self.layers[m.name].action_values(m.features(state), tiles, desire)
+            phi = m.features(state)
+            if features is not None:
+                features[m.name] = phi
+            total += self.layers[m.name].action_values(phi, tiles, desire)
         return total
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Choose an action per run: greedy on the desire-weighted OVFs, ties at random."""
-        q = self.action_values(tensordict)
+        features: dict[str, torch.Tensor] = {}
+        q = self.action_values(tensordict, features)
         u = counter_random.uniform(self._keys, int(self._steps_taken), self.num_actions + 2)
         self._steps_taken += 1
         A = self.num_actions
@@ -192,6 +206,10 @@ class NeoRLAgent(TensorDictModuleBase):
         action = torch.where(explore, random_action, greedy)
         tensordict.set(keys.ACTION, action)
         tensordict.set(ACTION_VALUE, q)
+        # The features of x travel with the transition, so learning need not compute them again
+        # (for a latent modality that saves encoding every observation twice).
+        for name, phi in features.items():
+            tensordict.set((FEATURES, name), phi)
         return tensordict
 
     # ------------------------------------------------------------------ learning
@@ -213,7 +231,8 @@ class NeoRLAgent(TensorDictModuleBase):
         next_state = batch.get(keys.NEXT)
         actions = batch.get(keys.ACTION)
         for m in self.modalities:
-            phi = m.features(batch)
+            key = (FEATURES, m.name)
+            phi = batch.get(key) if key in batch.keys(include_nested=True) else m.features(batch)
             next_phi, valid = m.next_features(batch, next_state)
             errors[m.name] = self.layers[m.name].td_update(
                 phi, actions, next_phi, valid, self.alpha, self.gamma
