@@ -25,8 +25,9 @@ import torch
 from tensordict import TensorDictBase
 
 from neorl_torch import keys
-from neorl_torch.arms import ArmResult, ChunkRequest
+from neorl_torch.arms import ArmResult, ChunkRequest, _late_escape_latency
 from neorl_torch.envs.engine import KIND_GREEN, KIND_RED
+from neorl_torch.envs.watermaze import REACHED, TRIAL_STEPS
 from neorl_torch.metrics import (
     BIN_SECONDS,
     RewardBinner,
@@ -123,6 +124,23 @@ def check_bool(params: dict[str, Any], key: str, where: str) -> None:
         raise ConfigError(f"{where}.{key} must be true or false, got {params[key]!r}")
 
 
+TASKS = ("waterworld", "watermaze")
+
+
+def check_task(request: ChunkRequest, supported: tuple[str, ...], what: str) -> None:
+    """Raise ConfigError unless the chunk's task is one ``what`` (e.g. "kind 'chase'") supports."""
+    from neorl_torch.config import ConfigError
+
+    if request.task not in TASKS:
+        raise ConfigError(f"{request.arm}: task must be one of {list(TASKS)}, got "
+                          f"task={request.task!r}")
+    if request.task not in supported:
+        raise ConfigError(
+            f"{request.arm}: {what} runs on task {' or '.join(map(repr, supported))} only, got "
+            f"task={request.task!r}"
+        )
+
+
 def args_from_request(args_cls: type, request: ChunkRequest) -> Any:
     """The ``Args`` of a chunk: the defaults, overridden by the request and its params."""
     return args_cls(
@@ -154,8 +172,14 @@ def run_generators(seed: int, run_ids: list[int], purpose: str) -> list[torch.Ge
 
 # ---------------------------------------------------------------------------- outcome, bins, logs
 def batch_outcome(next_td: TensorDictBase) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """True game reward, green and red catches per step of a ``("next", ...)`` batch [R, T]."""
+    """True game reward, green and red catches per step of a ``("next", ...)`` batch [R, T].
+
+    The water maze has no creeps: its "green" are the platform reaches, its "red" are 0.
+    """
     reward = next_td.get(keys.REWARD).reshape(next_td.shape).numpy().astype(np.float64)
+    if REACHED in next_td.keys():
+        green = next_td.get(REACHED).numpy().astype(np.int64)
+        return reward, green, np.zeros_like(green)
     caught = next_td.get(keys.CAUGHT)
     kind = next_td.get(keys.CONTACT_KIND)
     green = (caught & (kind == KIND_GREEN)).sum(-1).numpy()
@@ -172,6 +196,11 @@ def total_steps(request: ChunkRequest, steps_per_batch: int) -> int:
 class Recorder:
     """Bins, catch counts, progress and TensorBoard scalars of one chunk, batch by batch.
 
+    On the water maze (``request.task == "watermaze"``) it also keeps (game second, escape
+    latency) of every platform reach and reports, as the neoRL arm does,
+    ``metrics["escape_latency_s"]``: per run, the mean escape latency (s) of the trials that end
+    in the last 10 % of game time (NaN if none).
+
     Args:
         request (ChunkRequest): the chunk (its progress callback, tb_dir, world).
         hyperparameters (dict): written once to TensorBoard as a table.
@@ -185,6 +214,8 @@ class Recorder:
         self.step = 0
         self._green: list[np.ndarray] = []
         self._red: list[np.ndarray] = []
+        self.maze = request.task == "watermaze"
+        self.escapes: list[list[tuple[float, float]]] = [[] for _ in range(self.num_runs)]
         self._last_progress = 0.0
         self.logger = None
         if request.tb_dir is not None:
@@ -219,6 +250,11 @@ class Recorder:
         """
         reward, green, red = batch_outcome(next_td)
         T = reward.shape[1]
+        if self.maze:  # (game second at the end of the step, trial length in s) of each reach
+            dt = self.world.dt
+            steps = next_td.get(TRIAL_STEPS).numpy()
+            for r, t in zip(*np.nonzero(green), strict=True):
+                self.escapes[r].append(((self.step + t + 1) * dt, float(steps[r, t]) * dt))
         self.binner.update(reward)
         self._green.append(green.sum(axis=1, keepdims=True))
         self._red.append(red.sum(axis=1, keepdims=True))
@@ -261,12 +297,18 @@ class Recorder:
         if self.request.progress is not None and self._last_progress < self.request.minutes:
             self.request.progress(self.request.minutes)
             self._last_progress = self.request.minutes
+        metrics = {}
+        if self.maze:
+            metrics["escape_latency_s"] = _late_escape_latency(
+                {"escapes": self.escapes}, self.num_runs, self.request.minutes * 60
+            )
         return ArmResult(
             rewards=np.array(self.binner.bins),
             agent_steps_per_second=self.num_runs * self.step / wall if wall > 0 else math.nan,
             wall_seconds=wall,
             green=np.concatenate(self._green, axis=1),
             red=np.concatenate(self._red, axis=1),
+            metrics=metrics,
         )
 
 
@@ -323,7 +365,8 @@ def run_script(kind: str, args: Any, params: dict[str, Any] | None = None) -> Ar
     """Run ``args.runs`` runs of an arm kind as one chunk and print their proficiency.
 
     The chunk goes through the arm interface (``validate_params``, ``run_chunk``); ``params``
-    defaults to the algorithm fields of ``args``.
+    defaults to the algorithm fields of ``args``. ``args.task`` (if the ``Args`` have it) picks
+    the task: WaterWorld or the water maze, each with its default config.
     """
     from pathlib import Path
 
@@ -332,6 +375,15 @@ def run_script(kind: str, args: Any, params: dict[str, Any] | None = None) -> Ar
     if params is None:
         params = {name: getattr(args, name) for name in algorithm_fields(type(args))}
     validate_params(kind, params, f"arm {kind}.params")
+    task = getattr(args, "task", "waterworld")
+    if task == "watermaze":
+        from neorl_torch.envs.watermaze import WaterMazeConfig
+
+        world: Any = WaterMazeConfig()
+    else:
+        from neorl_torch.envs.config import WaterWorldConfig
+
+        world = WaterWorldConfig()
     request = ChunkRequest(
         arm=kind,
         kind=kind,
@@ -341,6 +393,8 @@ def run_script(kind: str, args: Any, params: dict[str, Any] | None = None) -> Ar
         minutes=args.minutes,
         tb_dir=Path(args.tb_dir) if args.tb_dir else None,
         threads=args.threads,
+        world=world,
+        task=task,
     )
     result = run_chunk(request)
     rate = reward_rate(result.rewards)  # [R, nbins] R/s
@@ -353,4 +407,9 @@ def run_script(kind: str, args: Any, params: dict[str, Any] | None = None) -> Ar
     print("R/s per game minute:", " ".join(f"{m:.2f}" for m in minutes))
     print(f"final proficiency (last 10%): {final.mean:.3f} +- {final.half_width:.3f} R/s; "
           f"per run {np.round(final.per_run, 2).tolist()}")
+    for name, values in result.metrics.items():
+        finite = values[np.isfinite(values)]
+        mean = finite.mean() if finite.size else math.nan
+        print(f"{name}: mean {mean:.2f} over {finite.size} runs with a value; per run "
+              f"{np.round(values, 1).tolist()}")
     return result

@@ -1,4 +1,4 @@
-# DQN baseline on the batched WaterWorld with torchrl: R independent Q-networks, one call.
+# DQN baseline on the batched WaterWorld (and water maze) with torchrl: R independent Q-networks.
 """DQN (Mnih et al. 2015) on WaterWorld, R independent runs batched as one torchrl pipeline.
 
 Arm kind ``dqn``. Every run is its own agent: its own Q-network, target network, replay data and
@@ -23,6 +23,10 @@ Observations (``observation``):
   1508 inputs. An OVC block is signed by its creep's anticipated reward (+1 green, -1 red): the
   neoRL agent weights each OVC stream by that reward (its desire); without it nothing in the input
   tells green from red. Built from :mod:`neorl_torch.nres.modalities` feature indices.
+- ``pixels`` (task ``watermaze`` only; see "Water maze" below): the maze's 32 x 32 grey image.
+
+``vector`` and ``nres`` read WaterWorld's creeps and run on task ``waterworld`` only; ``pixels``
+runs on task ``watermaze`` only (a ConfigError names ``params.observation`` otherwise).
 
 Defaults (DQN literature, scaled to 15-minute runs of 45 000 game steps, then tuned): Adam
 lr 5e-4, gamma 0.99 per game step, Huber loss, double DQN, soft target update tau 0.005 per
@@ -92,6 +96,50 @@ the 2-core machine ran about 4 other jobs; defaults):
 A 15-minute nres chunk of 10 runs thus takes about 4-6 minutes. One gradient step (R = 10,
 batch 64) costs about 6 ms (vector) and 12 ms (nres: the first layer reads only the 24 active
 inputs, an ``embedding_bag`` over the stacked weights, instead of a 1508-wide matmul at 36 ms).
+
+Water maze (``task: watermaze``, ``observation: pixels``). The env is
+:class:`~neorl_torch.envs.watermaze.WaterMazeTorchEnv`; the input is its ``pixels`` image
+[1, 32, 32] (cues on the walls and the agent; the platform is never drawn), one frame, so the
+velocity is not observed (as for the neoRL latent arm). The R networks (:class:`PixelQNetwork`)
+are, per run: conv 4x4 stride 2 with ``conv_channels`` (8) channels, conv 4x4 stride 2 with 2 x
+as many (16), ReLU after each (32 -> 16 -> 8), a ``conv_hidden`` (64) unit ReLU layer and the 4
+action values; both convolutions of all runs are one grouped convolution (groups = R, in
+channels_last layout, 1.5-3x faster on CPU than the default), the dense layers one
+``MultiAgentMLP``.
+Reaching the platform ends a trial (the agent restarts on the edge), so it is a terminal
+transition for the learner (no bootstrap across the restart); a timeout is not (time is not in
+the image): it bootstraps from the image where the agent arrived, before the restart
+(``pre_reset``). Images are stored in the replay as uint8 (1 KiB each), and the storage holds at
+most the chunk's decisions (20 minutes at action_repeat 5: 12 000 per run, 240 MiB at R = 10).
+The other settings are the WaterWorld defaults. Reported: "green" = platform reaches per 0.2 s
+batch, "red" = 0, and ``metrics["escape_latency_s"]``: per run, the mean escape latency of the
+trials that end in the last 10 % of game time (as the neoRL arm), NaN if none.
+
+Tuning (4 runs x 8 game minutes, seed 1, maze defaults; one setting changed at a time;
+``python -m baselines.dqn --task watermaze --observation pixels --runs 4 --minutes 8
+[--key value ...]``; R/s = reaches per second in the last 10 %, latency = escape_latency_s
+(lat.) averaged over runs; steps/s = agent-steps/s, the machine loaded by other jobs):
+
+| change from defaults | R/s, last 10 % | lat. (s) | R/s per game minute 1..8           | steps/s |
+|----------------------|----------------|----------|------------------------------------|---------|
+| random actions       | 0.12 +- 0.09   | 9.3      | .17 .12 .11 .14 .16 .11 .16 .14    | 10 679  |
+| (defaults)           | **1.10 +- 0.24** | **0.92** | .23 .38 .68 .89 .92 .93 1.10 1.08 | 557     |
+| lr 1e-3              | 0.98 +- 0.18   | 1.02     | .22 .38 .65 .70 .85 .77 .90 .97    | 607     |
+| action_repeat 2      | 1.03 +- 0.18   | 0.99     | .16 .21 .32 .56 .74 .89 1.00 1.05  | 657     |
+| action_repeat 10     | 1.01 +- 0.08   | 1.00     | .18 .43 .70 .89 .97 1.02 .99 1.00  | 678     |
+| conv_channels 4      | 0.97 +- 0.39   | 1.07     | .20 .31 .69 .84 .96 .89 1.02 .99   | 885     |
+| conv_channels 16     | 0.98 +- 0.12   | 1.03     | .27 .43 .68 .73 .80 1.02 1.01 .99  | 377     |
+| epsilon_minutes 1.5  | 1.07 +- 0.33   | 0.95     | .25 .63 .86 .88 1.00 .91 1.01 1.07 | 670     |
+
+Every setting learns to swim to the platform in about 5 game minutes (an escape latency of
+about 1 s against 9 s for random actions, whose figure counts found trials only); the
+differences are within the noise of 4 runs, so the WaterWorld defaults stay, with a small
+network (8 / 16 channels, 64 units; 4 / 8 channels learn as well, 1.6x faster, but vary more
+between runs). Speed: 933 agent-steps/s at R = 10 (2-minute
+chunk with learning from game step 1000, 1 thread, the 2-core machine running 2-3 other jobs);
+one gradient step (R = 10, batch 64, double DQN: 3 forward passes and 1 backward) costs about
+40 ms under that load and takes most of the wall time; a 20-minute chunk of 10 runs takes about
+11 minutes.
 """
 
 from __future__ import annotations
@@ -113,6 +161,7 @@ from baselines.common import (
     check_choice,
     check_keys,
     check_number,
+    check_task,
     common,
     parse_args,
     run_generators,
@@ -124,10 +173,11 @@ from neorl_torch import keys
 from neorl_torch.arms import ArmResult, ChunkRequest
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
+from neorl_torch.envs.watermaze import PIXELS, REACHED, WaterMazeConfig, WaterMazeTorchEnv
 from neorl_torch.nres.modalities import ObjectVectorCells, PlaceCells
 from neorl_torch.random import run_keys, uniform
 
-OBSERVATIONS = ("vector", "nres")
+OBSERVATIONS = ("vector", "nres", "pixels")
 #: Allowed action repeats: divisors of the 10 game steps of a 0.2 s batch.
 ACTION_REPEATS = (1, 2, 5, 10)
 
@@ -147,14 +197,21 @@ class Args:
     """CPU threads for torch"""
     tb_dir: str | None = common(None)
     """TensorBoard folder (none: no logs)"""
+    task: str = common("waterworld")
+    """waterworld or watermaze (script only; the water maze needs observation pixels)"""
 
     # Algorithm specific arguments
     observation: str = "vector"
-    """network input: vector (normalised flat observation) or nres (PC + OVC one-hots, 1508)"""
+    """network input: vector (normalised flat observation) or nres (PC + OVC one-hots, 1508) on
+    WaterWorld; pixels (the 32 x 32 image, convolutional network) on the water maze"""
     hidden: int = 128
-    """units per hidden layer"""
+    """units per hidden layer (vector, nres)"""
     depth: int = 2
-    """hidden layers"""
+    """hidden layers (vector, nres)"""
+    conv_channels: int = 8
+    """pixels: channels of the first convolution (the second has twice as many)"""
+    conv_hidden: int = 64
+    """pixels: units of the fully connected layer after the convolutions"""
     lr: float = 5e-4
     """Adam learning rate"""
     gamma: float = 0.99
@@ -199,6 +256,8 @@ def validate_dqn(params: dict[str, Any], where: str) -> None:
     check_choice(params, "observation", where, OBSERVATIONS)
     check_number(params, "hidden", where, 1, integer=True)
     check_number(params, "depth", where, 1, integer=True)
+    check_number(params, "conv_channels", where, 1, integer=True)
+    check_number(params, "conv_hidden", where, 1, integer=True)
     check_number(params, "lr", where, 0, low_open=True)
     check_number(params, "gamma", where, 0, 1, high_open=True)
     check_number(params, "buffer_size", where, 1, integer=True)
@@ -221,9 +280,30 @@ def validate_dqn(params: dict[str, Any], where: str) -> None:
     check_number(params, "reward_after_minutes", where, 0, optional=True)
 
 
-def make_env(request: ChunkRequest) -> WaterWorldTorchEnv:
-    """R = len(run_ids) fresh worlds; world r draws from (seed, run_ids[r])."""
-    return WaterWorldTorchEnv(
+def check_observation(request: ChunkRequest, observation: str) -> None:
+    """Raise ConfigError unless the observation mode fits the task.
+
+    ``vector`` and ``nres`` read WaterWorld's creeps; ``pixels`` reads the water maze's image.
+    """
+    from neorl_torch.config import ConfigError
+
+    check_task(request, ("waterworld", "watermaze"), "kind 'dqn'")
+    if observation == "pixels" and request.task != "watermaze":
+        raise ConfigError(
+            f"{request.arm}: params.observation='pixels' reads the water maze's image and needs "
+            f"task 'watermaze', got task={request.task!r} (use 'vector' or 'nres' on WaterWorld)"
+        )
+    if observation != "pixels" and request.task == "watermaze":
+        raise ConfigError(
+            f"{request.arm}: params.observation={observation!r} reads WaterWorld's creeps and "
+            f"needs task 'waterworld'; on task 'watermaze' use params.observation='pixels'"
+        )
+
+
+def make_env(request: ChunkRequest) -> WaterWorldTorchEnv | WaterMazeTorchEnv:
+    """R = len(run_ids) fresh worlds (or water mazes); world r draws from (seed, run_ids[r])."""
+    env_cls = WaterMazeTorchEnv if request.task == "watermaze" else WaterWorldTorchEnv
+    return env_cls(
         len(request.run_ids), request.world, seed=request.seed, world_ids=request.run_ids
     )
 
@@ -346,16 +426,10 @@ class QNetwork(nn.Module):
             num_cells=args.hidden,
             activation_class=nn.ReLU,
         )
-        generators = run_generators(seed, run_ids, "dqn-init")
         layers = [(layer["weight"], layer["bias"]) for layer in self.mlp.params.values()]
         if self.first is not None:  # weight [R, D, H]: fan_in is D
             layers.insert(0, (self.first.weight.transpose(1, 2), self.first.bias))
-        with torch.no_grad():
-            for weight, bias in layers:  # weight [R, out, in]
-                bound = weight.shape[-1] ** -0.5
-                for r, g in enumerate(generators):
-                    weight[r].uniform_(-bound, bound, generator=g)
-                    bias[r].uniform_(-bound, bound, generator=g)
+        init_runs(layers, run_generators(seed, run_ids, "dqn-init"))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Action values [..., R, A] of observations [..., R, 4 + 5C]."""
@@ -364,13 +438,109 @@ class QNetwork(nn.Module):
         return self.mlp(torch.relu(self.first(*self.input.sparse(obs))))
 
 
-def make_q_network(args: Args, world: WaterWorldConfig, run_ids: list[int], seed: int) -> Any:
-    """R Q-networks (:class:`QNetwork`) as one torchrl ``QValueActor``."""
+def init_runs(layers: list[tuple[torch.Tensor, torch.Tensor]], generators: list[torch.Generator]
+              ) -> None:
+    """nn.Linear's / nn.Conv2d's default init, U(-1/sqrt(fan_in), 1/sqrt(fan_in)), run by run.
+
+    Args:
+        layers: (weight [R, out, in, ...], bias [R, out]) per layer, in order.
+        generators: one per run; run r's draws come from its own generator only.
+    """
+    with torch.no_grad():
+        for weight, bias in layers:
+            bound = weight[0, 0].numel() ** -0.5  # fan_in = in x kernel size
+            for r, g in enumerate(generators):
+                weight[r].uniform_(-bound, bound, generator=g)
+                bias[r].uniform_(-bound, bound, generator=g)
+
+
+class RunsConv2d(nn.Module):
+    """R independent ``nn.Conv2d(C_in, C_out, k, stride, padding)`` as one grouped convolution.
+
+    The input is ``[N, R * C_in, H, W]`` (run r's channels at ``r * C_in ...``); with
+    ``groups=R`` run r's output channels read only run r's input channels and its own weights
+    ``weight[r]`` [C_out, C_in, k, k] and ``bias[r]`` [C_out]. The parameters are stored
+    ``[R, ...]`` (as every other layer here) and flattened to the grouped layout in the call.
+    """
+
+    def __init__(self, num_runs: int, in_channels: int, out_channels: int, kernel_size: int,
+                 stride: int, padding: int) -> None:
+        super().__init__()
+        k = kernel_size
+        self.weight = nn.Parameter(torch.zeros(num_runs, out_channels, in_channels, k, k))
+        self.bias = nn.Parameter(torch.zeros(num_runs, out_channels))
+        self.stride, self.padding = stride, padding
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Map [N, R * C_in, H, W] to [N, R * C_out, H', W']."""
+        return nn.functional.conv2d(
+            x, self.weight.flatten(0, 1), self.bias.flatten(), stride=self.stride,
+            padding=self.padding, groups=self.weight.shape[0],
+        )
+
+
+class PixelQNetwork(nn.Module):
+    """R independent convolutional Q-networks on the maze image, [..., R, 1, H, H] -> [..., R, A].
+
+    Per run: ink = 1 - pixels (background 0, agent 1, cues in between), conv 4x4 stride 2
+    (``conv_channels``) + ReLU, conv 4x4 stride 2 (2 x ``conv_channels``) + ReLU (32 -> 16 -> 8),
+    flatten, a ``conv_hidden``-unit ReLU layer and the linear head. The R networks run as one
+    call: both convolutions are grouped (:class:`RunsConv2d`, groups = R over ``[N, R * C, H, W]``)
+    and the two dense layers are a ``MultiAgentMLP`` (``share_params=False``) over ``[N, R, D]``.
+    Run r's initial weights are drawn from (seed, run_ids[r]) with the layers' default scheme.
+    Pixels may come as float in [0, 1] (acting) or uint8 in 0..255 (the replay storage).
+    """
+
+    def __init__(self, args: Args, maze: WaterMazeConfig, run_ids: list[int], seed: int) -> None:
+        from torchrl.modules import MultiAgentMLP
+
+        super().__init__()
+        R, c = len(run_ids), args.conv_channels
+        self.num_runs, self.image_size = R, maze.image_size
+        self.conv1 = RunsConv2d(R, 1, c, 4, stride=2, padding=1)  # H -> H // 2
+        self.conv2 = RunsConv2d(R, c, 2 * c, 4, stride=2, padding=1)  # -> H // 4
+        side = maze.image_size // 2 // 2
+        self.mlp = MultiAgentMLP(
+            n_agent_inputs=2 * c * side * side,
+            n_agent_outputs=4,
+            n_agents=R,
+            centralized=False,
+            share_params=False,
+            depth=1,
+            num_cells=args.conv_hidden,
+            activation_class=nn.ReLU,
+        )
+        layers = [(self.conv1.weight, self.conv1.bias), (self.conv2.weight, self.conv2.bias)]
+        layers += [(layer["weight"], layer["bias"]) for layer in self.mlp.params.values()]
+        init_runs(layers, run_generators(seed, run_ids, "dqn-init"))
+
+    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        """Action values [..., R, A] of images [..., R, 1, H, H]."""
+        R, H = self.num_runs, self.image_size
+        lead = pixels.shape[:-4]
+        x = pixels.reshape(-1, R, H, H)  # [N, R * 1, H, H]: the runs are the channel groups
+        x = x.contiguous(memory_format=torch.channels_last)  # 1.5-3x faster grouped conv on CPU
+        x = 1.0 - (x.float() / 255 if x.dtype == torch.uint8 else x)
+        x = torch.relu_(self.conv1(x))
+        x = torch.relu_(self.conv2(x))  # [N, R * 2c, H / 4, H / 4]
+        return self.mlp(x.reshape(x.shape[0], R, -1)).view(*lead, R, -1)
+
+
+def make_q_network(args: Args, world: WaterWorldConfig | WaterMazeConfig, run_ids: list[int],
+                   seed: int) -> Any:
+    """R Q-networks as one torchrl ``QValueActor``.
+
+    :class:`QNetwork` on ``observation`` (vector, nres; ``world`` a WaterWorldConfig) or
+    :class:`PixelQNetwork` on ``pixels`` (``world`` a WaterMazeConfig).
+    """
     from torchrl.modules import QValueActor
 
-    return QValueActor(
-        QNetwork(args, world, run_ids, seed), in_keys=[keys.OBSERVATION], action_space="categorical"
-    )
+    if args.observation == "pixels":
+        net: nn.Module = PixelQNetwork(args, world, run_ids, seed)  # type: ignore[arg-type]
+        in_key = PIXELS
+    else:
+        net, in_key = QNetwork(args, world, run_ids, seed), keys.OBSERVATION  # type: ignore[arg-type]
+    return QValueActor(net, in_keys=[in_key], action_space="categorical")
 
 
 class EpsilonGreedy(TensorDictModuleBase):
@@ -440,16 +610,26 @@ def decisions(data: TensorDictBase, repeat: int, gamma: float) -> TensorDictBase
     """Per-step transitions [R, T] -> one transition per decision [R, T / repeat].
 
     A decision's reward is ``sum_i gamma^i r_i`` over the steps it was held, and its next state is
-    the state after the last of them; the learner then discounts by ``gamma ** repeat``.
+    the state after the last of them; the learner then discounts by ``gamma ** repeat``. Where
+    the data carry ``("next", "terminated")`` (the water maze's reaches), a decision terminates if
+    any of its steps does, and the rewards of its steps after that are dropped (a new trial).
     """
     if repeat == 1:
         return data
     R, T = data.shape
     reward = data.get((keys.NEXT, keys.REWARD)).reshape(R, T // repeat, repeat)
     discounts = gamma ** torch.arange(repeat, dtype=reward.dtype)
-    nxt = data.get(keys.NEXT)[:, repeat - 1 :: repeat]
-    out = data[:, ::repeat].select(keys.OBSERVATION, keys.ACTION)
-    out.set(keys.NEXT, nxt.clone(False))
+    nxt = data.get(keys.NEXT)[:, repeat - 1 :: repeat].clone(False)
+    terminated = data.get((keys.NEXT, keys.TERMINATED), None)
+    if terminated is not None:
+        terminated = terminated.reshape(R, T // repeat, repeat)
+        after = (terminated.cumsum(-1) - terminated.long()) > 0  # steps after a termination
+        reward = reward.masked_fill(after, 0.0)
+        ended = terminated.any(-1, keepdim=True)
+        nxt.set(keys.TERMINATED, ended)
+        nxt.set(keys.DONE, ended | nxt.get(keys.DONE))
+    out = data[:, ::repeat].exclude(keys.NEXT)
+    out.set(keys.NEXT, nxt)
     out.set((keys.NEXT, keys.REWARD), (reward * discounts).sum(-1, keepdim=True))
     return out
 
@@ -470,6 +650,9 @@ def run(request: ChunkRequest) -> ArmResult:
 
     validate_dqn(request.params, request.arm)
     args = args_from_request(Args, request)
+    check_observation(request, args.observation)
+    maze = request.task == "watermaze"
+    obs_key = PIXELS if maze else keys.OBSERVATION
     torch.set_num_threads(request.threads)
     world, R = request.world, len(request.run_ids)
     T = round(BATCH_SECONDS * world.steps_per_second)  # game steps per collector batch
@@ -503,13 +686,15 @@ def run(request: ChunkRequest) -> ArmResult:
     else:
         target_updater = SoftUpdate(loss_module, tau=args.tau)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=args.lr, fused=True)  # element-wise
+    decisions_total = steps_total // args.action_repeat  # no more transitions are stored
     replay = ReplayBuffer(
-        storage=LazyTensorStorage(args.buffer_size),  # items are [R]: the storage is [N, R]
+        # items are [R]: the storage is [N, R]
+        storage=LazyTensorStorage(min(args.buffer_size, decisions_total)),
         batch_size=args.batch_size,
         generator=torch.Generator().manual_seed(torch_seed(request.seed, "dqn-replay")),
     )
-    stored_keys = [keys.OBSERVATION, keys.ACTION, (keys.NEXT, keys.OBSERVATION),
-                   (keys.NEXT, keys.REWARD), (keys.NEXT, keys.DONE), (keys.NEXT, keys.TERMINATED)]
+    stored_keys = [obs_key, keys.ACTION, (keys.NEXT, obs_key), (keys.NEXT, keys.REWARD),
+                   (keys.NEXT, keys.DONE), (keys.NEXT, keys.TERMINATED)]
     collector = Collector(
         env,
         policy,
@@ -533,6 +718,13 @@ def run(request: ChunkRequest) -> ArmResult:
 
             # ALGO LOGIC: store the transitions; the learner's reward may be hidden
             data = batch.select(*stored_keys)
+            if maze:
+                # A reach ends the trial: no bootstrap across the restart. A timeout does not
+                # (time is not in the state): bootstrap from where the agent was, before restart.
+                reached = batch.get((keys.NEXT, REACHED)).unsqueeze(-1)  # [R, T, 1]
+                data.set((keys.NEXT, keys.TERMINATED), reached)
+                data.set((keys.NEXT, keys.DONE), reached)
+                data.set((keys.NEXT, PIXELS), batch.get((keys.NEXT, keys.PRE_RESET, PIXELS)))
             if args.reward_after_minutes is not None:
                 hidden_steps = args.reward_after_minutes * steps_per_minute - step  # of this batch
                 if hidden_steps > 0:
@@ -541,6 +733,9 @@ def run(request: ChunkRequest) -> ArmResult:
                     data.set((keys.NEXT, keys.REWARD), reward * seen.view(1, T, 1))
             learner_reward = data.get((keys.NEXT, keys.REWARD))
             data = decisions(data, args.action_repeat, args.gamma)
+            if maze:  # images as uint8 in the replay (4 times less memory; 1/255 steps)
+                for key in (PIXELS, (keys.NEXT, PIXELS)):
+                    data.set(key, (data.get(key) * 255).round_().to(torch.uint8))
             replay.extend(data.transpose(0, 1))  # T / action_repeat items of [R]
             step += T
 

@@ -65,6 +65,7 @@ from baselines.common import (
     check_bool,
     check_keys,
     check_number,
+    check_task,
     common,
     parse_args,
     run_script,
@@ -257,6 +258,7 @@ def run(request: ChunkRequest) -> ArmResult:
     from torchrl.collectors import Collector
 
     validate_linear_q(request.params, request.arm)
+    check_task(request, ("waterworld",), "kind 'linear-q' (its NRES features read the creeps)")
     args = args_from_request(Args, request)
     torch.set_num_threads(request.threads)
     world, R = request.world, len(request.run_ids)

@@ -2,7 +2,9 @@
 """Scripted controllers: the floor (uniform random) and a ceiling (chase) of WaterWorld.
 
 Neither learns. Both act on all R worlds of a chunk at once with tensor ops and step the batched
-env directly, 0.2 s of game time (10 steps) per batch.
+env directly, 0.2 s of game time (10 steps) per batch. ``random`` also runs on the water maze
+(``task: watermaze``; it reports the platform reaches as "green" and the escape latency metric);
+``chase`` reads the creeps and runs on WaterWorld only.
 
 - ``random`` (arm kind ``random``): each step, each run draws its action uniformly from the four,
   from a counter-based stream keyed by (seed, run id), so run r acts the same in any chunk.
@@ -20,6 +22,12 @@ Measured with the defaults (250 x 250, 50 steps/s, 3 creeps; 10 runs x 15 game m
 |--------|----------------|---------|-------|------------------------------------------|
 | random | 0.08 +- 0.05   | 0.25    | 0.17  | between 0.04 and 0.12                    |
 | chase  | 3.22 +- 0.14   | 3.63    | 0.45  | between 3.08 and 3.25 (no learning)      |
+
+On the water maze (defaults, 4 runs x 8 game minutes, seed 1; ``python -m baselines.scripted
+--policy random --task watermaze --runs 4 --minutes 8``) random actions reach the platform
+0.12 +- 0.09 times per second over the last 10 % (0.11-0.17 per game minute), with an escape
+latency of 9.3 s (mean over runs of the found trials ending in the last 10 %; per run 16.0, 5.8,
+9.8, 5.7); 24 000 agent-steps/s at R = 10.
 
 Random matches DESIGN.md's reference for disc contact (0.25 green/s, 0.16 red/s). Speed
 (2-minute chunks, 1 thread, 2-core machine running about 4 other jobs): random 26 111
@@ -52,6 +60,7 @@ from baselines.common import (
     args_from_request,
     check_keys,
     check_number,
+    check_task,
     common,
     parse_args,
     run_script,
@@ -62,6 +71,7 @@ from neorl_torch.arms import ArmResult, ChunkRequest
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.envs.engine import ACTION_DIRECTIONS, KIND_GREEN, KIND_RED
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
+from neorl_torch.envs.watermaze import REACHED, TRIAL_STEPS, WaterMazeTorchEnv
 from neorl_torch.random import run_keys, uniform
 
 
@@ -82,6 +92,8 @@ class Args:
     """TensorBoard folder (none: no logs)"""
     policy: str = common("chase")
     """which controller: random or chase (script only)"""
+    task: str = common("waterworld")
+    """waterworld or watermaze (script only; chase needs waterworld)"""
 
     # Chase arguments
     speed: float = 600.0
@@ -114,9 +126,10 @@ def validate_chase(params: dict[str, Any], where: str) -> None:
     check_number(params, "avoid_radius", where, 0, low_open=True)
 
 
-def make_env(request: ChunkRequest) -> WaterWorldTorchEnv:
-    """R = len(run_ids) fresh worlds; world r draws from (seed, run_ids[r])."""
-    return WaterWorldTorchEnv(
+def make_env(request: ChunkRequest) -> WaterWorldTorchEnv | WaterMazeTorchEnv:
+    """R = len(run_ids) fresh worlds (or water mazes); world r draws from (seed, run_ids[r])."""
+    env_cls = WaterMazeTorchEnv if request.task == "watermaze" else WaterWorldTorchEnv
+    return env_cls(
         len(request.run_ids), request.world, seed=request.seed, world_ids=request.run_ids
     )
 
@@ -182,6 +195,8 @@ def _run(request: ChunkRequest, policy: Any, hyperparameters: dict[str, Any]) ->
     steps_per_batch = round(BATCH_SECONDS * request.world.steps_per_second)
     steps = total_steps(request, steps_per_batch)
     recorder = Recorder(request, hyperparameters)
+    outcome = [keys.REWARD, REACHED, TRIAL_STEPS] if request.task == "watermaze" \
+        else [keys.REWARD, keys.CAUGHT, keys.CONTACT_KIND]
     # TRY NOT TO MODIFY: step all worlds, one batch of 0.2 s game time at a time
     with torch.no_grad():
         td = env.reset()
@@ -191,21 +206,23 @@ def _run(request: ChunkRequest, policy: Any, hyperparameters: dict[str, Any]) ->
             for _ in range(steps_per_batch):
                 td.set(keys.ACTION, policy(td))
                 nxt = env.step(td).get(keys.NEXT)
-                nexts.append(nxt.select(keys.REWARD, keys.CAUGHT, keys.CONTACT_KIND))
+                nexts.append(nxt.select(*outcome))
                 td = nxt
             recorder.record(torch.stack(nexts, dim=1))
     return recorder.result()
 
 
 def run_random(request: ChunkRequest) -> ArmResult:
-    """Run a chunk of the uniform random controller."""
+    """Run a chunk of the uniform random controller (WaterWorld or the water maze)."""
     validate_random(request.params, request.arm)
+    check_task(request, ("waterworld", "watermaze"), "kind 'random'")
     return _run(request, RandomPolicy(request.seed, request.run_ids), {})
 
 
 def run_chase(request: ChunkRequest) -> ArmResult:
-    """Run a chunk of the chase-the-nearest-green controller."""
+    """Run a chunk of the chase-the-nearest-green controller (WaterWorld only)."""
     validate_chase(request.params, request.arm)
+    check_task(request, ("waterworld",), "kind 'chase' (it steers by the creeps)")
     args = args_from_request(Args, request)
     params = {name: getattr(args, name) for name in CHASE_PARAMS}
     return _run(request, ChasePolicy(args, request.world), params)

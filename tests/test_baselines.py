@@ -213,8 +213,9 @@ def test_reward_after_minutes_hides_reward_from_the_learner_not_from_the_report(
     ("kind", "params", "message"),
     [
         ("dqn", {"lr": -1}, "arm DQN.params.lr must be a number > 0, got -1"),
-        ("dqn", {"observation": "pixels"},
-         "arm DQN.params.observation must be one of ['vector', 'nres'], got 'pixels'"),
+        ("dqn", {"observation": "rgb"},
+         "arm DQN.params.observation must be one of ['vector', 'nres', 'pixels'], got 'rgb'"),
+        ("dqn", {"conv_channels": 0}, "arm DQN.params.conv_channels must be an integer >= 1"),
         ("dqn", {"gamma": 1.0}, "arm DQN.params.gamma must be a number in [0, 1), got 1.0"),
         ("dqn", {"batch_size": 0.5}, "arm DQN.params.batch_size must be an integer >= 1, got 0.5"),
         ("dqn", {"double_dqn": "yes"}, "arm DQN.params.double_dqn must be true or false"),
@@ -254,3 +255,195 @@ def test_each_baseline_runs_as_a_script(module, capsys):
     extra = ["--hidden", "8", "--learning-starts", "50"] if module == "dqn" else []
     main(["--runs", "2", "--minutes", "0.05", *extra])
     assert "final proficiency" in capsys.readouterr().out
+
+
+# ---------------------------------------------------------------------------- water maze
+#: A small pixel DQN that takes gradient steps within a 0.05-minute chunk.
+SMALL_PIXELS = {**SMALL_DQN, "observation": "pixels", "conv_channels": 4, "conv_hidden": 16}
+
+
+def _maze_request(kind: str, params: dict, runs: int = 2, minutes: float = 0.05, **kw
+                  ) -> ChunkRequest:
+    from neorl_torch.envs.watermaze import WaterMazeConfig
+
+    return _request(kind, params, runs=runs, minutes=minutes, task="watermaze",
+                    world=WaterMazeConfig(), **kw)
+
+
+@pytest.mark.parametrize(("kind", "params"), [("dqn", SMALL_PIXELS), ("random", {})],
+                         ids=["dqn-pixels", "random"])
+def test_maze_baselines_return_reward_bins_reaches_and_escape_latency(kind, params):
+    progress = []
+    result = run_chunk(_maze_request(kind, params, progress=progress.append))
+    assert result.rewards.shape == (2, 15)
+    # No creeps: "green" counts the platform reaches (+1 each), "red" is 0.
+    assert result.green.shape == result.red.shape == (2, 15)
+    assert not result.red.any()
+    np.testing.assert_array_equal(result.rewards.sum(1), result.green.sum(1))
+    assert set(result.metrics) == {"escape_latency_s"}
+    assert result.metrics["escape_latency_s"].shape == (2,)
+    assert result.agent_steps_per_second > 0
+    assert progress and progress[-1] == pytest.approx(0.05)
+
+
+def test_maze_escape_latency_is_the_mean_of_the_trials_ending_in_the_last_tenth():
+    from baselines.scripted import RandomPolicy
+    from neorl_torch.envs.watermaze import (
+        REACHED,
+        TRIAL_STEPS,
+        WaterMazeConfig,
+        WaterMazeTorchEnv,
+        escape_latencies,
+    )
+
+    maze, minutes = WaterMazeConfig(), 0.5
+    result = run_chunk(_maze_request("random", {}, runs=3, minutes=minutes))
+    # The same runs by hand: their mazes and their random actions, step by step.
+    env = WaterMazeTorchEnv(3, maze, seed=3, world_ids=[0, 1, 2])
+    policy = RandomPolicy(3, [0, 1, 2])
+    td, reached, steps = env.reset(), [], []
+    for _ in range(round(minutes * 60 * maze.steps_per_second)):
+        td.set(keys.ACTION, policy(td))
+        td = env.step(td).get(keys.NEXT)
+        reached.append(td.get(REACHED))
+        steps.append(td.get(TRIAL_STEPS))
+    reached, steps = torch.stack(reached, 1).numpy(), torch.stack(steps, 1).numpy()
+    np.testing.assert_array_equal(result.green.sum(1), reached.sum(1))
+    expected = []
+    for r, latencies in enumerate(escape_latencies(reached, steps, maze.dt)):
+        ends = (np.flatnonzero(reached[r]) + 1) * maze.dt  # game second each trial ended
+        late = latencies[ends >= 0.9 * minutes * 60]
+        expected.append(late.mean() if late.size else np.nan)
+    assert reached.sum() > 0
+    np.testing.assert_allclose(result.metrics["escape_latency_s"], expected)
+
+
+def _maze_pixels(runs: int, n: int = 6) -> torch.Tensor:
+    """Pixel observations [n, runs, 1, 32, 32] of real mazes."""
+    from neorl_torch.envs.watermaze import PIXELS, WaterMazeTorchEnv
+
+    env = WaterMazeTorchEnv(runs, seed=0)
+    td = env.reset()
+    frames = []
+    for _ in range(n):
+        td.set(keys.ACTION, torch.randint(0, 4, (runs,)))
+        td = env.step(td).get(keys.NEXT)
+        frames.append(td.get(PIXELS))
+    return torch.stack(frames)
+
+
+def test_dqn_pixel_networks_are_independent_across_runs():
+    from tensordict import TensorDict
+    from torchrl.objectives import DQNLoss, SoftUpdate
+
+    from baselines.dqn import Args, make_q_network
+    from neorl_torch.envs.watermaze import PIXELS, WaterMazeConfig
+
+    runs, args = 3, Args(observation="pixels", conv_channels=4, conv_hidden=8)
+    actor = make_q_network(args, WaterMazeConfig(), list(range(runs)), seed=0)
+    frames = _maze_pixels(runs)
+    # Run 0's action values do not change when the other runs see other images.
+    values = actor.module[0](frames)
+    assert values.shape == (6, runs, 4)
+    torch.testing.assert_close(
+        actor.module[0](torch.cat([frames[:, :1], 1 - frames[:, 1:]], dim=1))[:, 0], values[:, 0]
+    )
+    # The gradient of run 0's loss touches only run 0's parameters (uint8 frames, as replayed).
+    stored = (frames * 255).round().to(torch.uint8)
+    sample = TensorDict(
+        {
+            PIXELS: stored[:-1],
+            keys.ACTION: torch.randint(0, 4, (5, runs)),
+            keys.NEXT: {
+                PIXELS: stored[1:],
+                keys.REWARD: torch.randn(5, runs, 1),
+                keys.DONE: torch.zeros(5, runs, 1, dtype=torch.bool),
+                keys.TERMINATED: torch.zeros(5, runs, 1, dtype=torch.bool),
+            },
+        },
+        batch_size=[5, runs],
+    )
+    loss = DQNLoss(actor, action_space="categorical", delay_value=True, double_dqn=True,
+                   reduction="none")
+    loss.make_value_estimator(gamma=0.99)
+    SoftUpdate(loss, tau=0.005)
+    out = loss(sample)["loss"]
+    assert out.shape == (5, runs)
+    out[:, 0].mean().backward()
+    params = list(loss.parameters())
+    assert len(params) == 8  # 2 convolutions and 2 dense layers, weight and bias each
+    for p in params:
+        assert p.shape[0] == runs
+        assert p.grad[0].abs().sum() > 0
+        assert p.grad[1:].abs().sum() == 0
+    # A run's initial network does not depend on the chunk it is in.
+    alone = make_q_network(args, WaterMazeConfig(), [1], seed=0)
+    for a, b in zip(actor.parameters(), alone.parameters(), strict=True):
+        torch.testing.assert_close(a[1], b[0])
+
+
+def test_dqn_decisions_end_at_a_reach_and_drop_the_rewards_after_it():
+    from tensordict import TensorDict
+
+    from baselines.dqn import decisions
+
+    R, T = 1, 10
+    terminated = torch.zeros(R, T, 1, dtype=torch.bool)
+    terminated[0, 2] = True  # a reach at the third step of the first decision
+    data = TensorDict(
+        {
+            "pixels": torch.arange(T).expand(R, T).unsqueeze(-1).float(),
+            keys.ACTION: torch.zeros(R, T, dtype=torch.long),
+            keys.NEXT: {
+                "pixels": torch.arange(1, T + 1).expand(R, T).unsqueeze(-1).float(),
+                keys.REWARD: torch.zeros(R, T, 1).index_fill_(1, torch.tensor([2, 4, 9]), 1.0),
+                keys.TERMINATED: terminated,
+                keys.DONE: terminated.clone(),
+            },
+        },
+        batch_size=[R, T],
+    )
+    out = decisions(data, 5, gamma=0.5)
+    np.testing.assert_array_equal(out.get("pixels")[0, :, 0], [0, 5])
+    np.testing.assert_allclose(out.get((keys.NEXT, keys.REWARD))[0, :, 0], [0.25, 0.0625])
+    np.testing.assert_array_equal(out.get((keys.NEXT, keys.TERMINATED))[0, :, 0], [True, False])
+    np.testing.assert_array_equal(out.get((keys.NEXT, keys.DONE))[0, :, 0], [True, False])
+
+
+@pytest.mark.parametrize(
+    ("kind", "params", "task", "message"),
+    [
+        ("dqn", {"observation": "pixels"}, "waterworld",
+         "DQN: params.observation='pixels' reads the water maze's image and needs task "
+         "'watermaze', got task='waterworld'"),
+        ("dqn", {"observation": "vector"}, "watermaze",
+         "DQN: params.observation='vector' reads WaterWorld's creeps and needs task 'waterworld'"),
+        ("dqn", {"observation": "nres"}, "watermaze",
+         "DQN: params.observation='nres' reads WaterWorld's creeps"),
+        ("dqn", {}, "watermaze", "on task 'watermaze' use params.observation='pixels'"),
+        ("chase", {}, "watermaze", "DQN: kind 'chase' (it steers by the creeps) runs on task "
+         "'waterworld' only, got task='watermaze'"),
+        ("linear-q", {}, "watermaze", "DQN: kind 'linear-q' (its NRES features read the creeps) "
+         "runs on task 'waterworld' only, got task='watermaze'"),
+        ("random", {}, "gridworld", "DQN: task must be one of ['waterworld', 'watermaze'], got "
+         "task='gridworld'"),
+        ("dqn", {"observation": "pixels"}, "gridworld", "DQN: task must be one of"),
+    ],
+)
+def test_baselines_reject_a_task_they_cannot_run(kind, params, task, message):
+    from neorl_torch.envs.watermaze import WaterMazeConfig
+
+    world = WaterMazeConfig() if task == "watermaze" else WaterWorldConfig()
+    request = ChunkRequest(arm="DQN", kind=kind, params=params, run_ids=[0], seed=0, minutes=0.05,
+                           world=world, task=task)
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        run_chunk(request)
+
+
+def test_dqn_pixels_runs_as_a_script_on_the_maze(capsys):
+    from baselines.dqn import main
+
+    main(["--task", "watermaze", "--observation", "pixels", "--runs", "2", "--minutes", "0.05",
+          "--conv-channels", "4", "--conv-hidden", "8", "--learning-starts", "50"])
+    out = capsys.readouterr().out
+    assert "final proficiency" in out and "escape_latency_s" in out
