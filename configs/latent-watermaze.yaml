@@ -2,7 +2,7 @@
 # of a convolutional autoencoder trained in the project on frames of random exploration (the
 # platform is hidden and never drawn; desire is the anticipated reward learned per tile), against
 # neoRL on the true position (PC, same desire), DQN on the pixels and uniform random actions.
-# 4 arms x 20 runs x 20 game minutes. The encoder file is trained on first use (a few minutes).
+# 4 arms x 10 runs x 15 game minutes. The encoder file is trained on first use (a few minutes).
 name: latent-watermaze
 description: >
   Water maze: one hidden, fixed platform; reaching it pays +1 and restarts the agent on the edge.
@@ -12,8 +12,8 @@ description: >
   32 x 32 pixels, and uniform random actions. Escape latency: mean time to the platform of the
   trials that end in the last 10 % of the run.
 task: watermaze
-runs: 20
-minutes: 20
+runs: 10
+minutes: 15
 seed: 0
 env: {}
 arms:
