@@ -137,13 +137,17 @@ def validate_neorl(params: dict[str, Any], where: str) -> None:
     _neorl_config(params, where)
     modality = params.get("modality", "pc")
     if modality not in ("pc", "latent"):
-        raise ConfigError(f"{where}.modality must be 'pc' or 'latent' (water maze), got {modality!r}")
+        raise ConfigError(
+            f"{where}.modality must be 'pc' or 'latent' (water maze), got {modality!r}"
+        )
     pairs = params.get("pairs", [[0, 1]])
     if not isinstance(pairs, list) or not all(
         isinstance(p, list) and len(p) == 2 and all(isinstance(d, int) and d >= 0 for d in p)
         for p in pairs
     ):
-        raise ConfigError(f"{where}.pairs must be a list of [i, j] latent dimensions, got {pairs!r}")
+        raise ConfigError(
+            f"{where}.pairs must be a list of [i, j] latent dimensions, got {pairs!r}"
+        )
     after = params.get("desire_after_minutes")
     if after is not None and not (isinstance(after, (int, float)) and after >= 0):
         raise ConfigError(f"{where}.desire_after_minutes must be a number >= 0, got {after!r}")

@@ -435,7 +435,9 @@ def _store_chunk(job: _Job, result: ArmResult, out: Path, study: StudySpec) -> N
     for i, run in enumerate(job.run_ids):
         metrics = {name: float(values[i]) for name, values in result.metrics.items()}
         write_run(
-            _run_path(out, job.arm, run), result.rewards[i], {**meta, "run": run, "metrics": metrics},
+            _run_path(out, job.arm, run),
+            result.rewards[i],
+            {**meta, "run": run, "metrics": metrics},
             None if result.green is None else result.green[i],
             None if result.red is None else result.red[i],
         )

@@ -593,7 +593,10 @@ class WaterMazeTorchEnv(EnvBase):
             arrival_pixels = pixels.copy()
             arrival_pixels[reset] = maze.pixels(events.arrival_position[reset])
         pre_reset = TensorDict._new_unsafe(
-            {PIXELS: torch.from_numpy(arrival_pixels), keys.AGENT_POSITION: torch.from_numpy(arrival)},
+            {
+                PIXELS: torch.from_numpy(arrival_pixels),
+                keys.AGENT_POSITION: torch.from_numpy(arrival),
+            },
             batch_size=torch.Size([B]),
         )
         state = {
