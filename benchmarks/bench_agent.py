@@ -7,7 +7,9 @@ per-map and all-maps couplings:
 - one process, one thread; one process, two threads (numba and torch);
 - two processes with B/2 agents each, run at the same time (how studies use both cores);
 
-with the bytes of weights each agent-step touches and the resident memory of the process.
+with the bytes of weights each agent-step touches and the resident memory of the process (each
+measurement runs in a fresh process; a bare process with the libraries imported holds about
+415 MiB).
 
     python benchmarks/bench_agent.py [--agents 100] [--seconds 20]
 """
@@ -78,11 +80,15 @@ def main() -> None:
           f"after a 2 s warm-up; cores: {os.cpu_count()}")
     print(f"{'coupling':<9} {'setup':<34} {'agent-steps/s':>14} {'ratio':>6} "
           f"{'B/agent-step':>13} {'weights MiB':>12} {'RSS MiB':>8}")
+    # Every measurement runs in a fresh process, so its resident memory is its own.
     context = multiprocessing.get_context("spawn")
     for coupling in args.couplings.split(","):
-        base = measure(B, coupling, 1, args.seconds)
+        with context.Pool(1) as pool:
+            base = pool.apply(measure, (B, coupling, 1, args.seconds))
         rows = [("1 process, 1 thread", base)]
-        rows.append(("1 process, 2 threads", measure(B, coupling, 2, args.seconds)))
+        with context.Pool(1) as pool:
+            two = pool.apply(measure, (B, coupling, 2, args.seconds))
+        rows.append(("1 process, 2 threads", two))
         with context.Pool(2) as pool:
             halves = pool.map(_child, [(B // 2, coupling, 1, args.seconds, s) for s in (0, 1)])
         both = {
