@@ -37,15 +37,9 @@ from neorl_torch.envs import render
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.envs.engine import KIND_GREEN, NUM_ACTIONS, WaterWorldEngine
 
-# ---- tensordict keys of the maze (besides keys.AGENT_POSITION, AGENT_VELOCITY, BOARD_RESET) ----
-#: Rendered arena, float32 [B, 1, H, W] in [0, 1]; the platform is not drawn.
-PIXELS = "pixels"
-#: The platform's centre [B, 2] (px), for analysis only: a learner must not read it.
-PLATFORM_POSITION = "platform_position"
-#: The agent reached the platform in this step [B] (bool).
-REACHED = "reached"
-#: Steps of the current trial, counting this one [B] (int64); see :class:`WaterMazeTorchEnv`.
-TRIAL_STEPS = "trial_steps"
+# The water maze's keys live with the others in neorl_torch.keys; re-exported here.
+PIXELS, PLATFORM_POSITION = keys.PIXELS, keys.PLATFORM_POSITION
+REACHED, TRIAL_STEPS = keys.REACHED, keys.TRIAL_STEPS
 
 #: The platform is creep slot 0 of the engine.
 _PLATFORM_SLOT = 0
