@@ -24,15 +24,15 @@ BOARD_RESET = "board_reset"
 #: image here, so the transition into the goal can be learned even though the agent was moved).
 PRE_RESET = "pre_reset"
 
-# ---- the water maze (neorl_torch.envs.watermaze) ----
-# ---- tensordict keys of the maze (besides keys.AGENT_POSITION, AGENT_VELOCITY, BOARD_RESET) ----
+# ---- the water maze (neorl_torch.envs.watermaze), besides AGENT_POSITION, AGENT_VELOCITY and
+# BOARD_RESET (there: the agent was restarted) ----
 #: Rendered arena, float32 [B, 1, H, W] in [0, 1]; the platform is not drawn.
 PIXELS = "pixels"
 #: The platform's centre [B, 2] (px), for analysis only: a learner must not read it.
 PLATFORM_POSITION = "platform_position"
 #: The agent reached the platform in this step [B] (bool).
 REACHED = "reached"
-#: Steps of the current trial, counting this one [B] (int64); see :class:`WaterMazeTorchEnv`.
+#: Steps of the current trial, counting this one [B] (int64); see ``WaterMazeTorchEnv``.
 TRIAL_STEPS = "trial_steps"
 
 ACTION = "action"
