@@ -65,6 +65,11 @@ def measure(agents: int, coupling: str, threads: int, game_seconds: float, seed:
     }
 
 
+def _init_worker() -> None:
+    for name in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[name] = "1"
+
+
 def _child(args: tuple) -> dict:
     return measure(*args)
 
@@ -80,7 +85,9 @@ def main() -> None:
           f"after a 2 s warm-up; cores: {os.cpu_count()}")
     print(f"{'coupling':<9} {'setup':<34} {'agent-steps/s':>14} {'ratio':>6} "
           f"{'B/agent-step':>13} {'weights MiB':>12} {'RSS MiB':>8}")
-    # Every measurement runs in a fresh process, so its resident memory is its own.
+    # Every measurement runs in a fresh process, so its resident memory is its own; the
+    # two-process runs size numba's and OpenMP's pools to one thread before they start, as the
+    # study runner does (see neorl_torch.study._init_worker).
     context = multiprocessing.get_context("spawn")
     for coupling in args.couplings.split(","):
         with context.Pool(1) as pool:
@@ -89,7 +96,7 @@ def main() -> None:
         with context.Pool(1) as pool:
             two = pool.apply(measure, (B, coupling, 2, args.seconds))
         rows.append(("1 process, 2 threads", two))
-        with context.Pool(2) as pool:
+        with context.Pool(2, initializer=_init_worker) as pool:
             halves = pool.map(_child, [(B // 2, coupling, 1, args.seconds, s) for s in (0, 1)])
         both = {
             "agent_steps_per_s": sum(h["agent_steps_per_s"] for h in halves),

@@ -62,6 +62,10 @@ class NeoRLAgent(TensorDictModuleBase):
         run_ids (sequence of int, optional): run indices, default ``0..R-1``.
         num_actions (int): A.
         backend (str): OVF backend, ``"auto"``, ``"numba"`` or ``"torch"``.
+        anticipation (str): how a learned anticipated reward becomes desire: ``"raw"`` (the
+            mean reward on arriving in each tile) or ``"resolution-max"`` (divided by the
+            largest of its resolution, so that every resolution's most rewarding tile weighs 1,
+            like the tiles of an element).
 
     Reads the world-state keys its modalities need and writes ``"action"`` (LongTensor [R]),
     ``"action_value"`` ([R, A]) and ``("features", <modality>)`` ([R, S, n]).
@@ -80,6 +84,7 @@ class NeoRLAgent(TensorDictModuleBase):
         run_ids: Sequence[int] | None = None,
         num_actions: int = 4,
         backend: str = "auto",
+        anticipation: str = "resolution-max",
     ) -> None:
         super().__init__()
         if not modalities:
@@ -94,6 +99,11 @@ class NeoRLAgent(TensorDictModuleBase):
         self.modalities = tuple(modalities)
         self.num_runs, self.num_actions = num_runs, num_actions
         self.alpha, self.gamma, self.epsilon = float(alpha), float(gamma), float(epsilon)
+        if anticipation not in ("raw", "resolution-max"):
+            raise ValueError(
+                f"anticipation must be 'raw' or 'resolution-max', got anticipation={anticipation!r}"
+            )
+        self.anticipation = anticipation
         self.layers = nn.ModuleDict(
             {
                 m.name: OVFLayer(
@@ -168,7 +178,15 @@ class NeoRLAgent(TensorDictModuleBase):
         if modality.desire_source == "elements":
             return modality.desire(state, self.desire_by_kind)
         K, S = modality.navigation_map.num_features, modality.num_streams
-        value = self.anticipated_reward(modality.name) * self.desire_by_kind[:, :1]  # [R, K]
+        value = self.anticipated_reward(modality.name)  # [R, K]
+        if self.anticipation == "resolution-max":
+            # Each resolution's most rewarding tile weighs 1, as an element's tiles do: the
+            # coarse maps then guide from afar instead of being drowned by their low means.
+            block = modality.navigation_map.resolution_of_feature().expand(self.num_runs, K)
+            top = torch.zeros(self.num_runs, modality.navigation_map.num_resolutions)
+            top = top.scatter_reduce(1, block, value, reduce="amax", include_self=True)
+            value = value / torch.gather(top, 1, block).clamp_min(1e-12)
+        value = value * self.desire_by_kind[:, :1]
         tiles = torch.arange(K).expand(self.num_runs, S, K)
         return tiles, value.unsqueeze(1).expand(self.num_runs, S, K)
 

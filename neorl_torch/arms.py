@@ -117,7 +117,7 @@ def _neorl_config(params: dict[str, Any], where: str) -> Any:
     from neorl_torch.config import AgentConfig, ConfigError, from_dict
 
     allowed = {"agent", "batch_seconds", "desire_after_minutes", "modality", "encoder", "pairs",
-               "calibration_steps"}
+               "calibration_steps", "anticipation"}
     unknown = sorted(set(params) - allowed)
     if unknown:
         raise ConfigError(f"unknown key {where}.{unknown[0]}; allowed: {sorted(allowed)}")
@@ -280,6 +280,7 @@ def _maze_parts(request: ChunkRequest, agent_config: Any, seed: int) -> tuple[An
         modalities, num_runs=len(request.run_ids), coupling=agent_config.coupling,
         alpha=agent_config.alpha, gamma=agent_config.gamma, epsilon=agent_config.epsilon,
         desire=(1.0, 0.0), seed=seed, run_ids=request.run_ids, backend=agent_config.backend,
+        anticipation=params.get("anticipation", "resolution-max"),
     )
     return env, agents
 

@@ -297,6 +297,17 @@ class _Job:
         return f"{self.arm.slug}/{self.run_ids[0]:04d}-{self.run_ids[-1]:04d}"
 
 
+def _init_worker() -> None:
+    """Worker start: one thread per library, set before numba and torch start their pools.
+
+    Two workers whose numba thread pools were sized for every core slowed each other down more
+    than tenfold on this 2-core machine (1,450 -> 95 agent-steps/s each for 4 latent water-maze
+    agents); ``torch.set_num_threads`` later is not enough.
+    """
+    for name in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[name] = "1"
+
+
 def _worker(request: ChunkRequest, key: str, queue: Any) -> ArmResult:
     """Run one chunk in a worker process, reporting progress through the queue."""
     if queue is not None:
@@ -387,7 +398,9 @@ def _execute(jobs: list[_Job], out: Path, study: StudySpec, workers: int, progre
     context = multiprocessing.get_context("spawn")
     manager = context.Manager()
     queue = manager.Queue()
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=context)
+    pool = ProcessPoolExecutor(
+        max_workers=min(workers, len(jobs)), mp_context=context, initializer=_init_worker
+    )
     try:
         futures = {pool.submit(_worker, job.request, job.key, queue): job for job in jobs}
         while futures:
