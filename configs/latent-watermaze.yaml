@@ -17,15 +17,19 @@ minutes: 15
 seed: 0
 env: {}
 arms:
+  # Both neoRL arms explore without desire for the first 3 game minutes (latent learning: the
+  # OVFs and the anticipated-reward map learn meanwhile); DQN explores with its epsilon schedule
+  # (1.0 -> 0.05 over the same 3 minutes).
   - name: neoRL latent
     kind: neorl
     params:
       modality: latent
       encoder: artifacts/watermaze_encoder.pt
       pairs: [[0, 1], [2, 3]]
+      desire_after_minutes: 3
   - name: neoRL PC (true position)
     kind: neorl
-    params: {modality: pc}
+    params: {modality: pc, desire_after_minutes: 3}
   - name: DQN pixels
     kind: dqn
     params: {observation: pixels}

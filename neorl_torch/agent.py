@@ -84,7 +84,7 @@ class NeoRLAgent(TensorDictModuleBase):
         run_ids: Sequence[int] | None = None,
         num_actions: int = 4,
         backend: str = "auto",
-        anticipation: str = "resolution-max",
+        anticipation: str = "raw",
     ) -> None:
         super().__init__()
         if not modalities:

@@ -280,7 +280,7 @@ def _maze_parts(request: ChunkRequest, agent_config: Any, seed: int) -> tuple[An
         modalities, num_runs=len(request.run_ids), coupling=agent_config.coupling,
         alpha=agent_config.alpha, gamma=agent_config.gamma, epsilon=agent_config.epsilon,
         desire=(1.0, 0.0), seed=seed, run_ids=request.run_ids, backend=agent_config.backend,
-        anticipation=params.get("anticipation", "resolution-max"),
+        anticipation=params.get("anticipation", "raw"),
     )
     return env, agents
 
