@@ -110,3 +110,26 @@ def _require(
         _fail(name, value, allowed)
     if not ok(value):
         _fail(name, value, allowed)
+
+
+def config_from(cls: type, config: object | None, params: dict[str, object]) -> object:
+    """A config of dataclass ``cls``: ``config`` itself, or built from keyword fields ``params``.
+
+    Used by every env face so that ``Env(config=...)`` and ``Env(world_size=..., ...)`` both work;
+    giving both, or a field ``cls`` does not have, raises ``ValueError`` naming them.
+    """
+    if config is not None and params:
+        raise ValueError(
+            f"pass either config or {cls.__name__} fields, not both; got config and "
+            f"{sorted(params)}"
+        )
+    if config is not None:
+        return config
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(params) - known)
+    if unknown:
+        raise ValueError(
+            f"unknown {cls.__name__.removesuffix('Config')} parameters {unknown}; "
+            f"allowed: {sorted(known)}"
+        )
+    return cls(**params)

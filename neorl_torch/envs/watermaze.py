@@ -34,7 +34,7 @@ from torchrl.envs import EnvBase
 
 from neorl_torch import keys
 from neorl_torch.envs import render
-from neorl_torch.envs.config import WaterWorldConfig
+from neorl_torch.envs.config import WaterWorldConfig, config_from
 from neorl_torch.envs.engine import KIND_GREEN, NUM_ACTIONS, WaterWorldEngine
 
 # The water maze's keys live with the others in neorl_torch.keys; re-exported here.
@@ -449,18 +449,7 @@ def _draw_landmarks(size: int, world_size: float) -> np.ndarray:
 
 
 def _make_config(config: WaterMazeConfig | None, params: dict[str, Any]) -> WaterMazeConfig:
-    if config is not None and params:
-        raise ValueError(
-            f"pass either config or WaterMazeConfig fields, not both; got config and "
-            f"{sorted(params)}"
-        )
-    if config is not None:
-        return config
-    known = set(WaterMazeConfig.__dataclass_fields__)
-    unknown = sorted(set(params) - known)
-    if unknown:
-        raise ValueError(f"unknown WaterMaze parameters {unknown}; allowed: {sorted(known)}")
-    return WaterMazeConfig(**params)
+    return config_from(WaterMazeConfig, config, params)
 
 
 class WaterMazeTorchEnv(EnvBase):

@@ -10,7 +10,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from neorl_torch.envs.config import WaterWorldConfig
+from neorl_torch.envs.config import WaterWorldConfig, config_from
 from neorl_torch.envs.engine import KIND_GREEN, KIND_RED, NUM_ACTIONS, StepEvents, WaterWorldEngine
 
 
@@ -24,18 +24,7 @@ def observation_space(config: WaterWorldConfig) -> spaces.Box:
 
 
 def _make_config(config: WaterWorldConfig | None, params: dict[str, Any]) -> WaterWorldConfig:
-    if config is not None and params:
-        raise ValueError(
-            f"pass either config or WaterWorldConfig fields, not both; got config and "
-            f"{sorted(params)}"
-        )
-    if config is not None:
-        return config
-    known = set(WaterWorldConfig.__dataclass_fields__)
-    unknown = sorted(set(params) - known)
-    if unknown:
-        raise ValueError(f"unknown WaterWorld parameters {unknown}; allowed: {sorted(known)}")
-    return WaterWorldConfig(**params)
+    return config_from(WaterWorldConfig, config, params)
 
 
 def _events_info(events: StepEvents, world: int | slice) -> dict[str, Any]:
