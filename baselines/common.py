@@ -127,17 +127,19 @@ def check_bool(params: dict[str, Any], key: str, where: str) -> None:
 TASKS = ("waterworld", "watermaze")
 
 
-def check_task(request: ChunkRequest, supported: tuple[str, ...], what: str) -> None:
-    """Raise ConfigError unless the chunk's task is one ``what`` (e.g. "kind 'chase'") supports."""
+def check_task(task: str, supported: tuple[str, ...], what: str, where: str) -> None:
+    """Raise ConfigError unless ``task`` is one ``what`` (e.g. "kind 'chase'") supports.
+
+    Called by the arms' ``validate_*`` hooks, so a study is refused before any run starts.
+    """
     from neorl_torch.config import ConfigError
 
-    if request.task not in TASKS:
-        raise ConfigError(f"{request.arm}: task must be one of {list(TASKS)}, got "
-                          f"task={request.task!r}")
-    if request.task not in supported:
+    if task not in TASKS:
+        raise ConfigError(f"{where}: task must be one of {list(TASKS)}, got task={task!r}")
+    if task not in supported:
         raise ConfigError(
-            f"{request.arm}: {what} runs on task {' or '.join(map(repr, supported))} only, got "
-            f"task={request.task!r}"
+            f"{where}: {what} runs on task {' or '.join(map(repr, supported))} only, got "
+            f"task={task!r}"
         )
 
 
@@ -374,8 +376,8 @@ def run_script(kind: str, args: Any, params: dict[str, Any] | None = None) -> Ar
 
     if params is None:
         params = {name: getattr(args, name) for name in algorithm_fields(type(args))}
-    validate_params(kind, params, f"arm {kind}.params")
     task = getattr(args, "task", "waterworld")
+    validate_params(kind, params, f"arm {kind}.params", task)
     if task == "watermaze":
         from neorl_torch.envs.watermaze import WaterMazeConfig
 

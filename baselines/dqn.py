@@ -246,8 +246,8 @@ class Args:
 PARAMS = algorithm_fields(Args)
 
 
-def validate_dqn(params: dict[str, Any], where: str) -> None:
-    """Check a DQN arm's parameters (the algorithm fields of :class:`Args`).
+def validate_dqn(params: dict[str, Any], where: str, task: str = "waterworld") -> None:
+    """Check a DQN arm's parameters (the algorithm fields of :class:`Args`) against its task.
 
     Raises:
         ConfigError: naming the bad key, e.g. "arm DQN.params.lr must be a number > 0, got -1".
@@ -278,24 +278,25 @@ def validate_dqn(params: dict[str, Any], where: str) -> None:
     check_number(params, "epsilon_end", where, 0, 1)
     check_number(params, "epsilon_minutes", where, 0)
     check_number(params, "reward_after_minutes", where, 0, optional=True)
+    check_observation(task, params.get("observation", Args.observation), where)
 
 
-def check_observation(request: ChunkRequest, observation: str) -> None:
+def check_observation(task: str, observation: str, where: str) -> None:
     """Raise ConfigError unless the observation mode fits the task.
 
     ``vector`` and ``nres`` read WaterWorld's creeps; ``pixels`` reads the water maze's image.
     """
     from neorl_torch.config import ConfigError
 
-    check_task(request, ("waterworld", "watermaze"), "kind 'dqn'")
-    if observation == "pixels" and request.task != "watermaze":
+    check_task(task, ("waterworld", "watermaze"), "kind 'dqn'", where)
+    if observation == "pixels" and task != "watermaze":
         raise ConfigError(
-            f"{request.arm}: params.observation='pixels' reads the water maze's image and needs "
-            f"task 'watermaze', got task={request.task!r} (use 'vector' or 'nres' on WaterWorld)"
+            f"{where}.observation='pixels' reads the water maze's image and needs "
+            f"task 'watermaze', got task={task!r} (use 'vector' or 'nres' on WaterWorld)"
         )
-    if observation != "pixels" and request.task == "watermaze":
+    if observation != "pixels" and task == "watermaze":
         raise ConfigError(
-            f"{request.arm}: params.observation={observation!r} reads WaterWorld's creeps and "
+            f"{where}.observation={observation!r} reads WaterWorld's creeps and "
             f"needs task 'waterworld'; on task 'watermaze' use params.observation='pixels'"
         )
 
@@ -648,9 +649,8 @@ def run(request: ChunkRequest) -> ArmResult:
     from torchrl.data import LazyTensorStorage, ReplayBuffer
     from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
-    validate_dqn(request.params, request.arm)
+    validate_dqn(request.params, request.arm, request.task)
     args = args_from_request(Args, request)
-    check_observation(request, args.observation)
     maze = request.task == "watermaze"
     obs_key = PIXELS if maze else keys.OBSERVATION
     torch.set_num_threads(request.threads)

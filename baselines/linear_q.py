@@ -112,12 +112,13 @@ class Args:
 PARAMS = algorithm_fields(Args)
 
 
-def validate_linear_q(params: dict[str, Any], where: str) -> None:
-    """Check a linear-Q arm's parameters (the algorithm fields of :class:`Args`).
+def validate_linear_q(params: dict[str, Any], where: str, task: str = "waterworld") -> None:
+    """Check a linear-Q arm's parameters (the algorithm fields of :class:`Args`) and its task.
 
     Raises:
         ConfigError: naming the bad key and value.
     """
+    check_task(task, ("waterworld",), "kind 'linear-q' (its NRES features read the creeps)", where)
     check_keys(params, PARAMS, where)
     check_number(params, "alpha", where, 0, 1, low_open=True)
     check_number(params, "gamma", where, 0, 1, high_open=True)
@@ -257,8 +258,7 @@ def run(request: ChunkRequest) -> ArmResult:
     """Run a chunk of R = len(run_ids) independent linear Q-learners for ``request.minutes``."""
     from torchrl.collectors import Collector
 
-    validate_linear_q(request.params, request.arm)
-    check_task(request, ("waterworld",), "kind 'linear-q' (its NRES features read the creeps)")
+    validate_linear_q(request.params, request.arm, request.task)
     args = args_from_request(Args, request)
     torch.set_num_threads(request.threads)
     world, R = request.world, len(request.run_ids)

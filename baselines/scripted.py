@@ -111,13 +111,15 @@ class Args:
 CHASE_PARAMS = algorithm_fields(Args)
 
 
-def validate_random(params: dict[str, Any], where: str) -> None:
-    """The random arm takes no parameters."""
+def validate_random(params: dict[str, Any], where: str, task: str = "waterworld") -> None:
+    """The random arm takes no parameters and runs on either task."""
     check_keys(params, [], where)
+    check_task(task, ("waterworld", "watermaze"), "kind 'random'", where)
 
 
-def validate_chase(params: dict[str, Any], where: str) -> None:
-    """Check a chase arm's parameters (the chase fields of :class:`Args`)."""
+def validate_chase(params: dict[str, Any], where: str, task: str = "waterworld") -> None:
+    """Check a chase arm's parameters (the chase fields of :class:`Args`) and its task."""
+    check_task(task, ("waterworld",), "kind 'chase' (it steers by the creeps)", where)
     check_keys(params, CHASE_PARAMS, where)
     check_number(params, "speed", where, 0, low_open=True)
     check_number(params, "gain", where, 0, low_open=True)
@@ -214,15 +216,13 @@ def _run(request: ChunkRequest, policy: Any, hyperparameters: dict[str, Any]) ->
 
 def run_random(request: ChunkRequest) -> ArmResult:
     """Run a chunk of the uniform random controller (WaterWorld or the water maze)."""
-    validate_random(request.params, request.arm)
-    check_task(request, ("waterworld", "watermaze"), "kind 'random'")
+    validate_random(request.params, request.arm, request.task)
     return _run(request, RandomPolicy(request.seed, request.run_ids), {})
 
 
 def run_chase(request: ChunkRequest) -> ArmResult:
     """Run a chunk of the chase-the-nearest-green controller (WaterWorld only)."""
-    validate_chase(request.params, request.arm)
-    check_task(request, ("waterworld",), "kind 'chase' (it steers by the creeps)")
+    validate_chase(request.params, request.arm, request.task)
     args = args_from_request(Args, request)
     params = {name: getattr(args, name) for name in CHASE_PARAMS}
     return _run(request, ChasePolicy(args, request.world), params)

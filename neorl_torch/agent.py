@@ -46,6 +46,10 @@ class LearnStats:
     transitions: int
 
 
+#: How a learned anticipated reward becomes desire (see ``NeoRLAgent``'s ``anticipation``).
+ANTICIPATIONS = ("raw", "resolution-max")
+
+
 class NeoRLAgent(TensorDictModuleBase):
     """R independent neoRL agents over one or more modalities.
 
@@ -99,7 +103,7 @@ class NeoRLAgent(TensorDictModuleBase):
         self.modalities = tuple(modalities)
         self.num_runs, self.num_actions = num_runs, num_actions
         self.alpha, self.gamma, self.epsilon = float(alpha), float(gamma), float(epsilon)
-        if anticipation not in ("raw", "resolution-max"):
+        if anticipation not in ANTICIPATIONS:
             raise ValueError(
                 f"anticipation must be 'raw' or 'resolution-max', got anticipation={anticipation!r}"
             )

@@ -97,14 +97,21 @@ def runner(kind: str) -> Callable[[ChunkRequest], ArmResult]:
     return getattr(importlib.import_module(module), name)
 
 
-def validate_params(kind: str, params: dict[str, Any], where: str) -> None:
-    """Check an arm's parameters without running it (each kind's ``validate`` if it has one)."""
+def validate_params(
+    kind: str, params: dict[str, Any], where: str, task: str = "waterworld"
+) -> None:
+    """Check an arm's parameters for a task without running it.
+
+    Each kind's ``validate_<kind>(params, where, task)`` hook, if it has one, raises
+    :class:`~neorl_torch.config.ConfigError` naming the bad key, or the task the kind cannot
+    run on, so a study is refused before any of its runs start.
+    """
     module, _ = ARM_KINDS[kind].split(":") if kind in ARM_KINDS else (None, None)
     if module is None:
         raise ValueError(f"{where}.kind must be one of {sorted(ARM_KINDS)}, got kind={kind!r}")
     check = getattr(importlib.import_module(module), f"validate_{kind.replace('-', '_')}", None)
     if check is not None:
-        check(params, where)
+        check(params, where, task)
 
 
 def run_chunk(request: ChunkRequest) -> ArmResult:
@@ -126,15 +133,37 @@ def _neorl_config(params: dict[str, Any], where: str) -> Any:
     return agent
 
 
-def validate_neorl(params: dict[str, Any], where: str) -> None:
-    """Check a neoRL arm's parameters.
+#: neoRL arm keys that only the water maze reads (its PC or latent navigation space).
+MAZE_ONLY_KEYS = ("modality", "encoder", "pairs", "calibration_steps", "anticipation")
+
+
+def validate_neorl(params: dict[str, Any], where: str, task: str = "waterworld") -> None:
+    """Check a neoRL arm's parameters for its task.
 
     They are ``agent`` (AgentConfig fields), ``batch_seconds`` and ``desire_after_minutes``
-    (latent learning: desire nothing until then).
+    (latent learning: desire nothing until then); on task ``watermaze`` also ``modality``
+    (``pc`` or ``latent``), ``encoder``, ``pairs``, ``calibration_steps`` and ``anticipation``.
+    On WaterWorld those maze keys are refused rather than ignored.
     """
+    from neorl_torch.agent import ANTICIPATIONS
     from neorl_torch.config import ConfigError
 
     _neorl_config(params, where)
+    if task not in ("waterworld", "watermaze"):
+        raise ConfigError(f"{where}: task must be 'waterworld' or 'watermaze', got task={task!r}")
+    if task == "waterworld":
+        maze_keys = [key for key in MAZE_ONLY_KEYS if key in params]
+        if maze_keys:
+            raise ConfigError(
+                f"{where}.{maze_keys[0]} is read on task 'watermaze' only (the water maze's "
+                f"navigation space), got it on task='waterworld'; WaterWorld arms choose "
+                f"modalities with {where}.agent.modalities"
+            )
+    elif "modalities" in (params.get("agent") or {}):
+        raise ConfigError(
+            f"{where}.agent.modalities is not read on task 'watermaze'; the maze's navigation "
+            f"space is {where}.modality ('pc' or 'latent')"
+        )
     modality = params.get("modality", "pc")
     if modality not in ("pc", "latent"):
         raise ConfigError(
@@ -148,8 +177,18 @@ def validate_neorl(params: dict[str, Any], where: str) -> None:
         raise ConfigError(
             f"{where}.pairs must be a list of [i, j] latent dimensions, got {pairs!r}"
         )
+    steps = params.get("calibration_steps", 2000)
+    if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:
+        raise ConfigError(f"{where}.calibration_steps must be an integer >= 1, got {steps!r}")
+    anticipation = params.get("anticipation", "raw")
+    if anticipation not in ANTICIPATIONS:
+        raise ConfigError(
+            f"{where}.anticipation must be one of {list(ANTICIPATIONS)}, got {anticipation!r}"
+        )
     after = params.get("desire_after_minutes")
-    if after is not None and not (isinstance(after, (int, float)) and after >= 0):
+    if after is not None and not (
+        isinstance(after, (int, float)) and not isinstance(after, bool) and after >= 0
+    ):
         raise ConfigError(f"{where}.desire_after_minutes must be a number >= 0, got {after!r}")
 
 
@@ -161,6 +200,7 @@ def run_neorl(request: ChunkRequest) -> ArmResult:
     from neorl_torch.training import NeoRLTrainer
 
     params = request.params
+    validate_neorl(params, request.arm, request.task)
     agent = _neorl_config(params, request.arm)
     maze = request.task == "watermaze"
     config = TrainConfig(

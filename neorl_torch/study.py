@@ -195,7 +195,7 @@ def validate_study(study: StudySpec) -> None:
         if not isinstance(arm.minutes, (int, float)) or arm.minutes < 0:
             raise ConfigError(f"{where}: minutes must be a number > 0, got {arm.minutes!r}")
         try:
-            validate_params(arm.kind, arm.params, f"{where} params")
+            validate_params(arm.kind, arm.params, f"{where} params", study.task)
         except ConfigError:
             raise
         except ValueError as error:

@@ -414,12 +414,12 @@ def test_dqn_decisions_end_at_a_reach_and_drop_the_rewards_after_it():
     ("kind", "params", "task", "message"),
     [
         ("dqn", {"observation": "pixels"}, "waterworld",
-         "DQN: params.observation='pixels' reads the water maze's image and needs task "
+         "DQN.observation='pixels' reads the water maze's image and needs task "
          "'watermaze', got task='waterworld'"),
         ("dqn", {"observation": "vector"}, "watermaze",
-         "DQN: params.observation='vector' reads WaterWorld's creeps and needs task 'waterworld'"),
+         "DQN.observation='vector' reads WaterWorld's creeps and needs task 'waterworld'"),
         ("dqn", {"observation": "nres"}, "watermaze",
-         "DQN: params.observation='nres' reads WaterWorld's creeps"),
+         "DQN.observation='nres' reads WaterWorld's creeps"),
         ("dqn", {}, "watermaze", "on task 'watermaze' use params.observation='pixels'"),
         ("chase", {}, "watermaze", "DQN: kind 'chase' (it steers by the creeps) runs on task "
          "'waterworld' only, got task='watermaze'"),

@@ -136,6 +136,21 @@ def test_plot_redraws_from_saved_runs_alone(tmp_path):
         ("name: s\narms: [{name: A, kind: neorl, params: {agent: {gama: 0.9}}}]\n",
          "unknown key arm 'A' params.agent.gama"),
         ("name: s\nminutes: -1\narms: [{name: A, kind: fake}]\n", "minutes must be a number > 0"),
+        # An arm that cannot run on the study's task is refused before any run starts.
+        ("name: s\ntask: watermaze\narms: [{name: A, kind: chase}]\n",
+         "arm 'A' params: kind 'chase' (it steers by the creeps) runs on task 'waterworld' only"),
+        ("name: s\ntask: watermaze\narms: [{name: A, kind: linear-q}]\n",
+         "arm 'A' params: kind 'linear-q' (its NRES features read the creeps) runs on task"),
+        ("name: s\ntask: watermaze\narms: [{name: A, kind: dqn}]\n",
+         "arm 'A' params.observation='vector' reads WaterWorld's creeps and needs task"),
+        ("name: s\narms: [{name: A, kind: dqn, params: {observation: pixels}}]\n",
+         "arm 'A' params.observation='pixels' reads the water maze's image"),
+        ("name: s\narms: [{name: A, kind: neorl, params: {modality: latent}}]\n",
+         "arm 'A' params.modality is read on task 'watermaze' only"),
+        ("name: s\ntask: watermaze\narms: [{name: A, kind: neorl, params: {agent: "
+         "{modalities: [ovc]}}}]\n", "arm 'A' params.agent.modalities is not read on task"),
+        ("name: s\ntask: watermaze\narms: [{name: A, kind: neorl, params: {anticipation: "
+         "max}}]\n", "arm 'A' params.anticipation must be one of ['raw', 'resolution-max']"),
     ],
 )
 def test_study_config_errors_name_the_bad_key(tmp_path, yaml_text, message):
@@ -146,7 +161,8 @@ def test_study_config_errors_name_the_bad_key(tmp_path, yaml_text, message):
 
 
 @pytest.mark.parametrize(
-    "name", ["quickstart", "generality", "compositionality", "neorl-vs-dqn", "latent-learning"]
+    "name", ["quickstart", "generality", "compositionality", "neorl-vs-dqn", "latent-learning",
+             "latent-watermaze"]
 )
 def test_shipped_study_configs_load(name):
     study = load_study(f"configs/{name}.yaml")
