@@ -4,6 +4,7 @@ Examples:
     neorl-torch train --config configs/pc-ovc.yaml
     neorl-torch study configs/quickstart.yaml
     neorl-torch plot results/quickstart
+    neorl-torch plot results/compositionality --window 10-15 --window 25-30
 """
 
 from __future__ import annotations
@@ -81,6 +82,11 @@ def main(argv: list[str] | None = None) -> int:
 
     plot = sub.add_parser("plot", help="redraw a study's figure and table from its saved runs")
     plot.add_argument("folder", help="a study output folder")
+    plot.add_argument(
+        "--window", action="append", metavar="START-END",
+        help="also print (and write windows.md) mean R/s over these game minutes, e.g. "
+             "--window 10-15 --window 25-30",
+    )
     plot.set_defaults(func=_plot)
 
     args = parser.parse_args(argv)

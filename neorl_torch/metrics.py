@@ -520,6 +520,50 @@ def mean_interval(values: Any, confidence: float = 0.95) -> MeanInterval:
     return MeanInterval(mean, np.asarray(half, dtype=np.float64))
 
 
+def window_rate(
+    rate_per_run: Any, start_minute: float, end_minute: float, bin_seconds: float = BIN_SECONDS
+) -> np.ndarray:
+    """Per run, the mean reward rate over the game-time window [start_minute, end_minute).
+
+    A bin belongs to the window when it starts at or after ``start_minute`` and ends at or before
+    ``end_minute`` (minutes 10 to 15 at 0.2 s bins are bins 3000 to 4499).
+
+    Args:
+        rate_per_run (array, [R, nbins]): reward rate (R/s) per run and bin.
+        start_minute (float): start of the window in game minutes, >= 0.
+        end_minute (float): end of the window in game minutes, > start and at most the runs'
+            length.
+        bin_seconds (float): game seconds per bin. Defaults to the paper's 0.2 s.
+
+    Returns:
+        np.ndarray (float64, [R]): mean R/s of each run over the window.
+
+    Raises:
+        ValueError: if the window is empty, reversed or longer than the runs.
+
+    Examples:
+        >>> window_rate([[0.0, 5.0, 5.0, 0.0]], 0.2 / 60, 0.6 / 60).tolist()
+        [5.0]
+    """
+    bin_seconds = _check_positive_float(bin_seconds, "bin_seconds")
+    rates = _rewards_2d(rate_per_run, "rate_per_run", "nbins")
+    length = rates.shape[1] * bin_seconds / 60.0
+    if not (_is_finite_number(start_minute) and _is_finite_number(end_minute)):
+        raise ValueError(
+            f"window must be two finite numbers of game minutes, got {start_minute!r}-"
+            f"{end_minute!r}"
+        )
+    first = math.ceil(round(start_minute * 60.0 / bin_seconds, 9))
+    stop = math.floor(round(end_minute * 60.0 / bin_seconds, 9))
+    if not (0 <= start_minute < end_minute <= length + 1e-9) or stop <= first:
+        raise ValueError(
+            f"window must satisfy 0 <= start < end <= {length:g} game minutes (the runs' "
+            f"length) and hold at least one {bin_seconds:g} s bin, got {start_minute:g}-"
+            f"{end_minute:g}"
+        )
+    return rates[:, first:stop].mean(axis=1)
+
+
 def _tail_bins(nbins: int, fraction: float) -> int:
     """Number of bins in the last ``fraction`` of ``nbins`` bins: rounded up, at least 1."""
     # round() first so that 0.1 * 4500 = 450.00000000000006 does not become 451.
@@ -755,4 +799,5 @@ __all__ = [
     "steps_per_bin_for",
     "summarize",
     "time_to_fraction",
+    "window_rate",
 ]

@@ -40,7 +40,14 @@ import numpy as np
 from neorl_torch.arms import ARM_KINDS, ArmResult, ChunkRequest, run_chunk, validate_params
 from neorl_torch.config import ConfigError, read_yaml
 from neorl_torch.envs.config import WaterWorldConfig
-from neorl_torch.metrics import BIN_SECONDS, mean_interval, steps_per_bin_for, summarize
+from neorl_torch.metrics import (
+    BIN_SECONDS,
+    mean_interval,
+    reward_rate,
+    steps_per_bin_for,
+    summarize,
+    window_rate,
+)
 
 RUN_FILE_VERSION = 1
 MAX_CHUNK_RUNS = 25
@@ -607,6 +614,61 @@ def plot_command(args: argparse.Namespace) -> int:
     data = json.loads(path.read_text())
     arms = [ArmSpec(**arm) for arm in data.pop("arms")]
     study = StudySpec(arms=arms, **data)
+    windows = [parse_window(text) for text in getattr(args, "window", None) or []]
+    table = window_table(study, out, windows) if windows else None  # bad windows fail first
     rows = write_summary(study, out)
     _print_outputs(study, out, rows)
+    if table is not None:
+        _write_text(out / "windows.md", table)
+        print(table)
+        print(f"windows: {out / 'windows.md'}")
     return 0
+
+
+def parse_window(text: str) -> tuple[float, float]:
+    """``"10-15"`` -> ``(10.0, 15.0)`` game minutes; a ConfigError names a malformed window."""
+    match = re.fullmatch(r"\s*(\d+(?:\.\d+)?)\s*-\s*(\d+(?:\.\d+)?)\s*", str(text))
+    if match is None or float(match[1]) >= float(match[2]):
+        raise ConfigError(
+            f"--window must be START-END in game minutes with START < END (e.g. 10-15), "
+            f"got {text!r}"
+        )
+    return float(match[1]), float(match[2])
+
+
+def window_table(study: StudySpec, out: Path, windows: list[tuple[float, float]]) -> str:
+    """Markdown table: per arm, mean R/s over each game-minute window with its 95 % interval.
+
+    An arm shorter than a window gets "-" in that cell (its minutes are in the table); a window
+    past every arm's end is a ConfigError. An arm with no finished run is listed with 0 runs.
+    """
+    longest = max(study.arm_minutes(arm) for arm in study.arms)
+    for start, end in windows:
+        if end > longest:
+            raise ConfigError(
+                f"--window {start:g}-{end:g} ends after every arm of {study.name} (the longest "
+                f"runs {longest:g} game minutes)"
+            )
+    head = "| arm | runs | game min |" + "".join(f" minutes {a:g}-{b:g} |" for a, b in windows)
+    lines = [f"# {study.name}: mean R/s per game-minute window", "", head,
+             "|---|---:|---:|" + "---:|" * len(windows)]
+    for arm in study.arms:
+        runs = load_arm_runs(study, out, arm)
+        minutes = study.arm_minutes(arm)
+        if not runs:
+            lines.append(f"| {arm.name} | 0 | {minutes:g} |" + " |" * len(windows))
+            continue
+        rates = reward_rate(np.stack([r["rewards"] for r in runs]), BIN_SECONDS)
+        cells = []
+        for start, end in windows:
+            if end > minutes:
+                cells.append("-")
+                continue
+            interval = mean_interval(window_rate(rates, start, end, BIN_SECONDS))
+            half = "" if math.isnan(interval.half_width) else f" ± {interval.half_width:.3f}"
+            cells.append(f"{interval.mean:.3f}{half}")
+        lines.append(f"| {arm.name} | {len(runs)} | {minutes:g} |"
+                     + "".join(f" {c} |" for c in cells))
+    lines += ["", "Per run, the mean reward rate over the window's 0.2 s bins; then the mean "
+              "over runs with a 95 % Student-t interval.", ""]
+    return "\n".join(lines)

@@ -20,6 +20,7 @@ from neorl_torch.metrics import (
     steps_per_bin_for,
     summarize,
     time_to_fraction,
+    window_rate,
 )
 
 # ---------------------------------------------------------------------------------------------
@@ -214,6 +215,16 @@ def test_final_proficiency_averages_the_last_tenth_of_each_run():
     assert final.half_width == pytest.approx(t.ppf(0.975, 1) * math.sqrt(2) / math.sqrt(2))
 
 
+def test_window_rate_averages_the_bins_inside_the_window():
+    # 1 bin = 0.2 s, so minutes 10-15 of a 30-minute run are bins 3000..4499.
+    rates = np.zeros((2, 9000))
+    rates[0, 3000:4500] = 2.0
+    rates[1, 3000:3750] = 4.0  # half the window at 4 R/s
+    rates[:, 2999] = rates[:, 4500] = 1000.0  # just outside
+    np.testing.assert_allclose(window_rate(rates, 10, 15), [2.0, 2.0])
+    np.testing.assert_allclose(window_rate(rates, 0, 30), rates.mean(axis=1))
+
+
 def test_final_proficiency_takes_at_least_one_bin():
     assert final_proficiency(np.arange(5.0)[None, :], fraction=0.1).per_run.tolist() == [4.0]
 
@@ -354,6 +365,15 @@ def test_summarize_of_one_run_has_nan_interval():
             lambda: summarize(np.ones(10), 0.2),
             "binned_rewards_per_run must be a 2-D array [R, nbins] with at least one run and "
             "one bin, got binned_rewards_per_run of shape (10,)",
+        ),
+        (
+            lambda: window_rate(np.ones((2, 300)), 0.5, 2.0),
+            "window must satisfy 0 <= start < end <= 1 game minutes (the runs' length) and hold "
+            "at least one 0.2 s bin, got 0.5-2",
+        ),
+        (
+            lambda: window_rate(np.ones((2, 300)), 0.5, 0.5),
+            "window must satisfy 0 <= start < end",
         ),
         (
             lambda: bin_minutes(-1),

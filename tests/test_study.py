@@ -5,6 +5,7 @@ import re
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from neorl_torch import arms
 from neorl_torch.arms import ArmResult
@@ -123,6 +124,29 @@ def test_plot_redraws_from_saved_runs_alone(tmp_path):
     assert CALLS == []
     assert (out / "proficiency.png").exists()
     assert "| A | 4 |" in (out / "summary.md").read_text()
+
+
+def test_plot_windows_table_from_saved_runs(tmp_path, capsys):
+    out = tmp_path / "out"
+    run_study(load_study(_study_file(tmp_path, runs=3)), out, workers=1, progress=False)
+    plot_command(type("Args", (), {"folder": str(out), "window": ["0-0.05", "0.05-0.1"]})())
+    table = (out / "windows.md").read_text()
+    assert table in capsys.readouterr().out
+    # Run r earns (r+1) * (j % 3) per 0.2 s bin. Minutes 0-0.05 are bins 0..14: mean 1 per bin,
+    # i.e. (r+1) * 5 R/s, so the mean over runs 0..2 is 10 R/s; the interval is Student-t over
+    # the runs' 5, 10, 15 R/s.
+    half = stats.t.ppf(0.975, 2) * 5 / np.sqrt(3)
+    assert f"| A | 3 | 0.1 | 10.000 ± {half:.3f} | 10.000 ± {half:.3f} |" in table
+
+
+def test_plot_refuses_a_window_past_every_arm_before_writing(tmp_path):
+    out = tmp_path / "out"
+    run_study(load_study(_study_file(tmp_path)), out, workers=1, progress=False)
+    (out / "summary.md").unlink()
+    for window in ("0-1", "5-2", "ten-15"):
+        with pytest.raises(ConfigError, match="--window"):
+            plot_command(type("Args", (), {"folder": str(out), "window": [window]})())
+    assert not (out / "summary.md").exists() and not (out / "windows.md").exists()
 
 
 @pytest.mark.parametrize(
