@@ -93,7 +93,8 @@ class StudySpec:
     task: str = "waterworld"
     """the task every arm runs on: waterworld or watermaze"""
     chunk_runs: int = 0
-    """runs simulated together in one chunk (0: ceil(runs / workers), at most 25)"""
+    """runs simulated together in one chunk (0: as few chunks per arm as keep the workers busy,
+    at most 25 runs each; see ``auto_chunk_runs``)"""
     description: str = ""
     """what the study shows"""
 
@@ -322,6 +323,20 @@ def _worker(request: ChunkRequest, key: str, queue: Any) -> ArmResult:
     return run_chunk(request)
 
 
+def auto_chunk_runs(runs: int, num_arms: int, workers: int) -> int:
+    """Runs per chunk when the config leaves ``chunk_runs`` at 0.
+
+    As few chunks per arm as keep every worker busy: ``ceil(workers / num_arms)`` chunks, of at
+    most ``MAX_CHUNK_RUNS`` runs. Fewer, larger chunks are faster because a step of a chunk costs
+    a fixed ~1.2 ms (env, collector, TensorDict) plus ~9 us per run (neoRL PC+OVC, per-map; the
+    README's Speed section has the measurements): a study of several arms runs each arm as one
+    chunk of up to 25 runs rather than splitting it over the workers. A single-arm study still
+    splits its runs over the workers.
+    """
+    chunks_per_arm = max(1, math.ceil(max(workers, 1) / max(num_arms, 1)))
+    return min(MAX_CHUNK_RUNS, max(1, math.ceil(runs / chunks_per_arm)))
+
+
 def plan_jobs(study: StudySpec, out: Path, workers: int) -> tuple[list[_Job], int]:
     """The chunks still to run, and how many runs are already done."""
     jobs, done = [], 0
@@ -333,7 +348,7 @@ def plan_jobs(study: StudySpec, out: Path, workers: int) -> tuple[list[_Job], in
             r for r in range(runs) if read_run(_run_path(out, arm, r), fingerprint, nbins) is None
         ]
         done += runs - len(todo)
-        chunk = study.chunk_runs or min(MAX_CHUNK_RUNS, max(1, math.ceil(runs / max(workers, 1))))
+        chunk = study.chunk_runs or auto_chunk_runs(runs, len(study.arms), workers)
         for start in range(0, len(todo), chunk):
             ids = todo[start : start + chunk]
             name = f"{ids[0]:04d}-{ids[-1]:04d}"

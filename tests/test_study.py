@@ -10,7 +10,7 @@ from scipy import stats
 from neorl_torch import arms
 from neorl_torch.arms import ArmResult
 from neorl_torch.config import ConfigError
-from neorl_torch.study import _run_path, load_study, plot_command, run_study
+from neorl_torch.study import _run_path, auto_chunk_runs, load_study, plot_command, run_study
 
 CALLS: list[tuple[str, list[int]]] = []
 INTERRUPT_AFTER: list[int] = []
@@ -124,6 +124,20 @@ def test_plot_redraws_from_saved_runs_alone(tmp_path):
     assert CALLS == []
     assert (out / "proficiency.png").exists()
     assert "| A | 4 |" in (out / "summary.md").read_text()
+
+
+@pytest.mark.parametrize(
+    ("runs", "num_arms", "workers", "chunk"),
+    [
+        (20, 3, 2, 20),  # several arms: one chunk per arm keeps both workers busy
+        (20, 1, 2, 10),  # one arm: split over the workers
+        (100, 14, 2, 25),  # never more than MAX_CHUNK_RUNS
+        (7, 1, 4, 2),
+        (1, 1, 2, 1),
+    ],
+)
+def test_auto_chunk_runs_uses_as_few_chunks_as_keep_workers_busy(runs, num_arms, workers, chunk):
+    assert auto_chunk_runs(runs, num_arms, workers) == chunk
 
 
 def test_plot_windows_table_from_saved_runs(tmp_path, capsys):
