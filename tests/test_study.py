@@ -200,7 +200,7 @@ def test_study_config_errors_name_the_bad_key(tmp_path, yaml_text, message):
 
 @pytest.mark.parametrize(
     "name", ["quickstart", "generality", "compositionality", "neorl-vs-dqn", "latent-learning",
-             "latent-watermaze"]
+             "latent-watermaze", "resolution-subsets"]
 )
 def test_shipped_study_configs_load(name):
     study = load_study(f"configs/{name}.yaml")
