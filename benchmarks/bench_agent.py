@@ -12,6 +12,12 @@ measurement runs in a fresh process; a bare process with the libraries imported 
 415 MiB).
 
     python benchmarks/bench_agent.py [--agents 100] [--seconds 20]
+    python benchmarks/bench_agent.py --scaling 25,50,100,200,400   # cost per step against B
+
+``--scaling`` measures one process, one thread, per-map, at each B and fits the cost of one
+step as ``fixed + B * per_agent`` (least squares): the fixed part is what every step pays
+whatever the batch (env wrapper, collector, TensorDict, kernel launches), the per-agent part
+what each agent adds (physics, tile indices, weights moved).
 """
 
 from __future__ import annotations
@@ -74,12 +80,38 @@ def _child(args: tuple) -> dict:
     return measure(*args)
 
 
+def scaling(batch_sizes: list[int], game_seconds: float) -> None:
+    """Print agent-steps/s and ms per step at each B, and the fitted fixed and per-agent costs."""
+    import numpy as np
+
+    context = multiprocessing.get_context("spawn")
+    print(f"neoRL PC+OVC multi-resolution, per-map, 1 process, 1 thread, {game_seconds:g} game s "
+          f"after a 2 s warm-up")
+    print(f"{'B':>5} {'agent-steps/s':>14} {'ms per step':>12} {'RSS MiB':>8}")
+    ms = []
+    for B in batch_sizes:
+        with context.Pool(1, initializer=_init_worker) as pool:
+            r = pool.apply(measure, (B, "per-map", 1, game_seconds))
+        ms.append(B / r["agent_steps_per_s"] * 1e3)
+        print(f"{B:>5} {r['agent_steps_per_s']:>14,.0f} {ms[-1]:>12.3f} {r['rss_mib']:>8.0f}",
+              flush=True)
+    if len(batch_sizes) >= 2:
+        per_agent, fixed = np.polyfit(batch_sizes, ms, 1)
+        print(f"fit: {fixed:.3f} ms fixed + {per_agent * 1e3:.2f} us per agent, per step; "
+              f"two processes of B/2 reach 100,000 agent-steps/s at B = 100 only if the fixed "
+              f"part is below {1.0 - 50 * per_agent:.3f} ms")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--agents", type=int, default=100, help="B, independent agents")
     parser.add_argument("--seconds", type=float, default=20.0, help="game seconds measured")
     parser.add_argument("--couplings", default="per-map,all-maps")
+    parser.add_argument("--scaling", help="comma-separated B values: fit fixed + B * per-agent")
     args = parser.parse_args()
+    if args.scaling:
+        scaling(sorted(int(b) for b in args.scaling.split(",")), args.seconds)
+        return
     B = args.agents
     print(f"neoRL PC+OVC multi-resolution (N2..N13), B = {B} agents, {args.seconds:g} game s "
           f"after a 2 s warm-up; cores: {os.cpu_count()}")
