@@ -89,6 +89,26 @@ ARM_KINDS: dict[str, str] = {
 }
 
 
+#: Wall time per run and game minute of each kind, relative to neoRL PC+OVC on WaterWorld: the
+#: inverse of the agent-steps/s measured per worker with 20-run chunks (neorl-vs-dqn: neoRL
+#: 14,170, linear Q 16,130, DQN vector 6,103, DQN NRES 2,124, random 44,263, chase 31,144;
+#: latent-watermaze, 10-run chunks: neoRL latent 2,076, neoRL PC 4,226, DQN pixels 649). The
+#: study runner starts the costliest chunks first so that no long chunk starts last.
+RELATIVE_COST: dict[str, float] = {
+    "neorl": 1.0, "neorl-latent": 7.0, "linear-q": 0.9, "dqn-vector": 2.3, "dqn-nres": 6.7,
+    "dqn-pixels": 22.0, "random": 0.3, "chase": 0.45,
+}
+
+
+def relative_cost(kind: str, params: dict[str, Any]) -> float:
+    """Estimated wall time per run and game minute of an arm (neoRL PC+OVC = 1; 1 if unknown)."""
+    if kind == "dqn":
+        kind = f"dqn-{params.get('observation', 'vector')}"
+    elif kind == "neorl" and params.get("modality") == "latent":
+        kind = "neorl-latent"
+    return RELATIVE_COST.get(kind, 1.0)
+
+
 def runner(kind: str) -> Callable[[ChunkRequest], ArmResult]:
     """The runner function of an arm kind."""
     if kind not in ARM_KINDS:

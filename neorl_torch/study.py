@@ -37,7 +37,14 @@ from typing import Any
 
 import numpy as np
 
-from neorl_torch.arms import ARM_KINDS, ArmResult, ChunkRequest, run_chunk, validate_params
+from neorl_torch.arms import (
+    ARM_KINDS,
+    ArmResult,
+    ChunkRequest,
+    relative_cost,
+    run_chunk,
+    validate_params,
+)
 from neorl_torch.config import ConfigError, read_yaml
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.metrics import (
@@ -359,6 +366,10 @@ def plan_jobs(study: StudySpec, out: Path, workers: int) -> tuple[list[_Job], in
                 threads=1, task=study.task,
             )
             jobs.append(_Job(arm, ids, request))
+    # Longest first (estimated), so that the last chunks to start are short ones and the
+    # workers finish close together; ties keep the config's order.
+    jobs.sort(key=lambda job: -relative_cost(job.arm.kind, job.arm.params)
+              * len(job.run_ids) * job.request.minutes)
     return jobs, done
 
 

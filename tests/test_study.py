@@ -10,7 +10,14 @@ from scipy import stats
 from neorl_torch import arms
 from neorl_torch.arms import ArmResult
 from neorl_torch.config import ConfigError
-from neorl_torch.study import _run_path, auto_chunk_runs, load_study, plot_command, run_study
+from neorl_torch.study import (
+    _run_path,
+    auto_chunk_runs,
+    load_study,
+    plan_jobs,
+    plot_command,
+    run_study,
+)
 
 CALLS: list[tuple[str, list[int]]] = []
 INTERRUPT_AFTER: list[int] = []
@@ -138,6 +145,19 @@ def test_plot_redraws_from_saved_runs_alone(tmp_path):
 )
 def test_auto_chunk_runs_uses_as_few_chunks_as_keep_workers_busy(runs, num_arms, workers, chunk):
     assert auto_chunk_runs(runs, num_arms, workers) == chunk
+
+
+def test_costliest_chunks_are_planned_first(tmp_path):
+    path = tmp_path / "s.yaml"
+    path.write_text(
+        "name: s\nruns: 4\nminutes: 1\narms:\n  - {name: rand, kind: random}\n"
+        "  - {name: neo, kind: neorl}\n  - {name: long neo, kind: neorl, minutes: 10}\n"
+        "  - {name: dqn, kind: dqn, params: {observation: nres}}\n"
+    )
+    jobs, done = plan_jobs(load_study(path), tmp_path / "out", workers=2)
+    assert done == 0
+    # cost = relative cost x runs x minutes: long neo 40, dqn 4 x 6.7, neo 4, random 1.2
+    assert [job.arm.name for job in jobs] == ["long neo", "dqn", "neo", "rand"]
 
 
 def test_plot_windows_table_from_saved_runs(tmp_path, capsys):
