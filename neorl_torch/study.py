@@ -335,10 +335,10 @@ def auto_chunk_runs(runs: int, num_arms: int, workers: int) -> int:
 
     As few chunks per arm as keep every worker busy: ``ceil(workers / num_arms)`` chunks, of at
     most ``MAX_CHUNK_RUNS`` runs. Fewer, larger chunks are faster because a step of a chunk costs
-    a fixed ~1.2 ms (env, collector, TensorDict) plus ~9 us per run (neoRL PC+OVC, per-map; the
-    README's Speed section has the measurements): a study of several arms runs each arm as one
-    chunk of up to 25 runs rather than splitting it over the workers. A single-arm study still
-    splits its runs over the workers.
+    about 1.0 ms fixed (env wrapper, collector, TensorDict) plus 9.8 us per run (neoRL PC+OVC,
+    per-map; ``benchmarks/bench_agent.py --scaling``, in the README's Speed section): a study
+    of several arms runs each arm as one chunk of up to 25 runs rather than splitting it over
+    the workers. A single-arm study still splits its runs over the workers.
     """
     chunks_per_arm = max(1, math.ceil(max(workers, 1) / max(num_arms, 1)))
     return min(MAX_CHUNK_RUNS, max(1, math.ceil(runs / chunks_per_arm)))
