@@ -257,11 +257,18 @@ def test_escape_latencies_on_a_hand_made_rollout():
 
 def test_escape_latencies_match_the_env_in_a_rollout():
     env = WaterMazeTorchEnv(2, seed=0)
-    rollout = env.rollout(600, break_when_any_done=False)
+    # Actions from a seeded generator: torchrl's default random policy draws from torch's global
+    # RNG, whose state depends on which tests ran before.
+    generator = torch.Generator().manual_seed(0)
+
+    def policy(td):
+        return td.set(keys.ACTION, torch.randint(0, 4, td.batch_size, generator=generator))
+
+    rollout = env.rollout(3000, policy, break_when_any_done=False)
     nxt = rollout["next"]
     latencies = escape_latencies(nxt[REACHED], nxt[TRIAL_STEPS], env.config.dt)
     for b in range(2):
         ends = np.flatnonzero(nxt[REACHED][b].numpy())
         starts = np.concatenate([[-1], ends[:-1]])  # the first trial began at the reset
         np.testing.assert_allclose(latencies[b], (ends - starts) * env.config.dt)
-    assert sum(len(x) for x in latencies) >= 1
+    assert all(len(x) >= 2 for x in latencies)  # several trials per world (6 and 7 here)
