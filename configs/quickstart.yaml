@@ -1,4 +1,4 @@
-# What `make run` runs: a small real study, about 5 minutes on 2 CPU cores.
+# What `make run` runs: a small real study, about 2 to 3 minutes on 2 CPU cores.
 # neoRL (PC+OVC, multi-resolution) against DQN and linear Q-learning on the same NRES features,
 # uniform random actions (the floor) and the scripted chase controller (the ceiling):
 # 5 arms x 8 runs x 10 game minutes.
