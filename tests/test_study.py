@@ -220,7 +220,7 @@ def test_study_config_errors_name_the_bad_key(tmp_path, yaml_text, message):
 
 @pytest.mark.parametrize(
     "name", ["quickstart", "generality", "compositionality", "neorl-vs-dqn", "latent-learning",
-             "latent-watermaze", "resolution-subsets"]
+             "latent-watermaze", "resolution-subsets", "paper-scale-pc-ovc"]
 )
 def test_shipped_study_configs_load(name):
     study = load_study(f"configs/{name}.yaml")
