@@ -26,6 +26,7 @@ import io
 import json
 import math
 import os
+import queue as queue_module
 import re
 import sys
 import time
@@ -312,21 +313,38 @@ class _Job:
         return f"{self.arm.slug}/{self.run_ids[0]:04d}-{self.run_ids[-1]:04d}"
 
 
-def _init_worker() -> None:
-    """Worker start: one thread per library, set before numba and torch start their pools.
+#: The progress queue of a worker process (set by :func:`_init_worker`).
+_PROGRESS_QUEUE: Any = None
+
+
+def _init_worker(queue: Any = None) -> None:
+    """Worker start: one thread per library, die with the study, report progress to ``queue``.
 
     Two workers whose numba thread pools were sized for every core slowed each other down more
     than tenfold on this 2-core machine (1,450 -> 95 agent-steps/s each for 4 latent water-maze
-    agents); ``torch.set_num_threads`` later is not enough.
+    agents); ``torch.set_num_threads`` later is not enough, so the sizes are set here, before
+    numba and torch start their pools. On Linux the worker also asks to be killed when the study
+    process dies: a study stopped with ``kill`` (no Ctrl-C reaches its workers) must not leave
+    workers computing chunks nobody will store.
     """
+    global _PROGRESS_QUEUE
     for name in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[name] = "1"
+    _PROGRESS_QUEUE = queue
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        pr_set_pdeathsig = 1
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGKILL))
+        if os.getppid() == 1:  # the study died before the request took effect
+            os._exit(1)
 
 
-def _worker(request: ChunkRequest, key: str, queue: Any) -> ArmResult:
-    """Run one chunk in a worker process, reporting progress through the queue."""
-    if queue is not None:
-        request.progress = lambda minutes: queue.put((key, minutes))
+def _worker(request: ChunkRequest, key: str) -> ArmResult:
+    """Run one chunk in a worker process, reporting progress through the worker's queue."""
+    if _PROGRESS_QUEUE is not None:
+        request.progress = lambda minutes: _PROGRESS_QUEUE.put((key, minutes))
     return run_chunk(request)
 
 
@@ -429,17 +447,22 @@ def _execute(jobs: list[_Job], out: Path, study: StudySpec, workers: int, progre
     import multiprocessing
 
     context = multiprocessing.get_context("spawn")
-    manager = context.Manager()
-    queue = manager.Queue()
+    # A plain queue handed to the workers at start (no manager process that could outlive a
+    # killed study).
+    queue = context.Queue()
     pool = ProcessPoolExecutor(
-        max_workers=min(workers, len(jobs)), mp_context=context, initializer=_init_worker
+        max_workers=min(workers, len(jobs)), mp_context=context, initializer=_init_worker,
+        initargs=(queue,),
     )
     try:
-        futures = {pool.submit(_worker, job.request, job.key, queue): job for job in jobs}
+        futures = {pool.submit(_worker, job.request, job.key): job for job in jobs}
         while futures:
             ready, _ = wait(futures, timeout=0.5, return_when=FIRST_COMPLETED)
-            while not queue.empty():
-                key, value = queue.get()
+            while True:
+                try:
+                    key, value = queue.get_nowait()
+                except queue_module.Empty:
+                    break
                 minutes[key] = value
             for future in ready:
                 job = futures.pop(future)
@@ -456,7 +479,7 @@ def _execute(jobs: list[_Job], out: Path, study: StudySpec, workers: int, progre
         raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
-        manager.shutdown()
+        queue.close()
         bar.close()
     return failures
 

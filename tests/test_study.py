@@ -1,7 +1,13 @@
 """The study runner: per-run files, resume without redoing or losing runs, config checks."""
 
 import json
+import os
 import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -225,3 +231,60 @@ def test_study_config_errors_name_the_bad_key(tmp_path, yaml_text, message):
 def test_shipped_study_configs_load(name):
     study = load_study(f"configs/{name}.yaml")
     assert study.arms and json.dumps(study.resolved())
+
+
+def _children(pid: int) -> list[int]:
+    """Live child processes of ``pid`` (Linux /proc)."""
+    children = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            children.append(int(stat.parent.name))
+    return children
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_killed_study_takes_its_workers_with_it(tmp_path):
+    # Two real worker processes on a long random-policy study; `kill` (SIGTERM) reaches only the
+    # study process, and the workers must not go on computing chunks nobody will store.
+    config = tmp_path / "s.yaml"
+    config.write_text("name: s\nruns: 2\nminutes: 30\narms:\n  - {name: A, kind: random}\n"
+                      "  - {name: B, kind: random}\n")
+    code = ("from pathlib import Path\nfrom neorl_torch.study import load_study, run_study\n"
+            f"run_study(load_study({str(config)!r}), Path({str(tmp_path / 'out')!r}), "
+            "workers=2, progress=False)\n")
+    study = subprocess.Popen([sys.executable, "-c", code], cwd=tmp_path)
+    workers: list[int] = []
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and len(workers) < 2:
+            time.sleep(0.5)
+            assert study.poll() is None, "the study process ended before it was killed"
+            # the pool's workers are the children that are not the resource tracker
+            workers = [p for p in _children(study.pid)
+                       if "resource_tracker" not in Path(f"/proc/{p}/cmdline").read_text()]
+        assert len(workers) >= 2, "the study did not start its workers"
+        time.sleep(2.0)  # let them import and start their chunks
+        study.send_signal(signal.SIGTERM)
+        study.wait(timeout=30)
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and any(_alive(p) for p in workers):
+            time.sleep(0.2)
+        assert not any(_alive(p) for p in workers)
+    finally:
+        if study.poll() is None:
+            study.kill()
+        for pid in workers:  # never leave a stray worker behind, even when the test fails
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
