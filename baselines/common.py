@@ -124,25 +124,6 @@ def check_bool(params: dict[str, Any], key: str, where: str) -> None:
         raise ConfigError(f"{where}.{key} must be true or false, got {params[key]!r}")
 
 
-TASKS = ("waterworld", "watermaze")
-
-
-def check_task(task: str, supported: tuple[str, ...], what: str, where: str) -> None:
-    """Raise ConfigError unless ``task`` is one ``what`` (e.g. "kind 'chase'") supports.
-
-    Called by the arms' ``validate_*`` hooks, so a study is refused before any run starts.
-    """
-    from neorl_torch.config import ConfigError
-
-    if task not in TASKS:
-        raise ConfigError(f"{where}: task must be one of {list(TASKS)}, got task={task!r}")
-    if task not in supported:
-        raise ConfigError(
-            f"{where}: {what} runs on task {' or '.join(map(repr, supported))} only, got "
-            f"task={task!r}"
-        )
-
-
 def args_from_request(args_cls: type, request: ChunkRequest) -> Any:
     """The ``Args`` of a chunk: the defaults, overridden by the request and its params."""
     return args_cls(

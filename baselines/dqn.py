@@ -161,7 +161,6 @@ from baselines.common import (
     check_choice,
     check_keys,
     check_number,
-    check_task,
     common,
     parse_args,
     run_generators,
@@ -170,7 +169,7 @@ from baselines.common import (
     total_steps,
 )
 from neorl_torch import keys
-from neorl_torch.arms import ArmResult, ChunkRequest
+from neorl_torch.arms import TASKS, ArmResult, ChunkRequest, check_task
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
 from neorl_torch.envs.watermaze import PIXELS, REACHED, WaterMazeConfig, WaterMazeTorchEnv
@@ -288,7 +287,7 @@ def check_observation(task: str, observation: str, where: str) -> None:
     """
     from neorl_torch.config import ConfigError
 
-    check_task(task, ("waterworld", "watermaze"), "kind 'dqn'", where)
+    check_task(task, TASKS, "kind 'dqn'", where)
     if observation == "pixels" and task != "watermaze":
         raise ConfigError(
             f"{where}.observation='pixels' reads the water maze's image and needs "

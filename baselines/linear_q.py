@@ -65,14 +65,13 @@ from baselines.common import (
     check_bool,
     check_keys,
     check_number,
-    check_task,
     common,
     parse_args,
     run_script,
     total_steps,
 )
 from neorl_torch import keys
-from neorl_torch.arms import ArmResult, ChunkRequest
+from neorl_torch.arms import ArmResult, ChunkRequest, check_task
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.envs.engine import KIND_GREEN
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv

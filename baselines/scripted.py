@@ -60,14 +60,13 @@ from baselines.common import (
     args_from_request,
     check_keys,
     check_number,
-    check_task,
     common,
     parse_args,
     run_script,
     total_steps,
 )
 from neorl_torch import keys
-from neorl_torch.arms import ArmResult, ChunkRequest
+from neorl_torch.arms import TASKS, ArmResult, ChunkRequest, check_task
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.envs.engine import ACTION_DIRECTIONS, KIND_GREEN, KIND_RED
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
@@ -114,7 +113,7 @@ CHASE_PARAMS = algorithm_fields(Args)
 def validate_random(params: dict[str, Any], where: str, task: str = "waterworld") -> None:
     """The random arm takes no parameters and runs on either task."""
     check_keys(params, [], where)
-    check_task(task, ("waterworld", "watermaze"), "kind 'random'", where)
+    check_task(task, TASKS, "kind 'random'", where)
 
 
 def validate_chase(params: dict[str, Any], where: str, task: str = "waterworld") -> None:

@@ -79,6 +79,26 @@ class ArmResult:
     metrics: dict[str, np.ndarray] = field(default_factory=dict)
 
 
+#: The tasks a study can run: WaterWorld and the water maze built on its engine.
+TASKS = ("waterworld", "watermaze")
+
+
+def check_task(task: str, supported: tuple[str, ...], what: str, where: str) -> None:
+    """Raise ConfigError unless ``task`` is one ``what`` (e.g. "kind 'chase'") supports.
+
+    Called by the arms' ``validate_*`` hooks, so a study is refused before any run starts.
+    """
+    from neorl_torch.config import ConfigError
+
+    if task not in TASKS:
+        raise ConfigError(f"{where}: task must be one of {list(TASKS)}, got task={task!r}")
+    if task not in supported:
+        raise ConfigError(
+            f"{where}: {what} runs on task {' or '.join(map(repr, supported))} only, got "
+            f"task={task!r}"
+        )
+
+
 #: kind -> "module:function" of its runner, imported when first used.
 ARM_KINDS: dict[str, str] = {
     "neorl": "neorl_torch.arms:run_neorl",
@@ -157,8 +177,8 @@ def _neorl_config(params: dict[str, Any], where: str) -> Any:
 MAZE_ONLY_KEYS = ("modality", "encoder", "pairs", "calibration_steps", "anticipation")
 
 
-def validate_neorl(params: dict[str, Any], where: str, task: str = "waterworld") -> None:
-    """Check a neoRL arm's parameters for its task.
+def validate_neorl(params: dict[str, Any], where: str, task: str = "waterworld") -> Any:
+    """Check a neoRL arm's parameters for its task; return its AgentConfig.
 
     They are ``agent`` (AgentConfig fields), ``batch_seconds`` and ``desire_after_minutes``
     (latent learning: desire nothing until then); on task ``watermaze`` also ``modality``
@@ -168,9 +188,8 @@ def validate_neorl(params: dict[str, Any], where: str, task: str = "waterworld")
     from neorl_torch.agent import ANTICIPATIONS
     from neorl_torch.config import ConfigError
 
-    _neorl_config(params, where)
-    if task not in ("waterworld", "watermaze"):
-        raise ConfigError(f"{where}: task must be 'waterworld' or 'watermaze', got task={task!r}")
+    agent = _neorl_config(params, where)
+    check_task(task, TASKS, "kind 'neorl'", where)
     if task == "waterworld":
         maze_keys = [key for key in MAZE_ONLY_KEYS if key in params]
         if maze_keys:
@@ -210,6 +229,7 @@ def validate_neorl(params: dict[str, Any], where: str, task: str = "waterworld")
         isinstance(after, (int, float)) and not isinstance(after, bool) and after >= 0
     ):
         raise ConfigError(f"{where}.desire_after_minutes must be a number >= 0, got {after!r}")
+    return agent
 
 
 def run_neorl(request: ChunkRequest) -> ArmResult:
@@ -220,8 +240,7 @@ def run_neorl(request: ChunkRequest) -> ArmResult:
     from neorl_torch.training import NeoRLTrainer
 
     params = request.params
-    validate_neorl(params, request.arm, request.task)
-    agent = _neorl_config(params, request.arm)
+    agent = validate_neorl(params, request.arm, request.task)
     maze = request.task == "watermaze"
     config = TrainConfig(
         name=request.arm.replace("/", "-") or "neorl",

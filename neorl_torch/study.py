@@ -40,6 +40,7 @@ import numpy as np
 
 from neorl_torch.arms import (
     ARM_KINDS,
+    TASKS,
     ArmResult,
     ChunkRequest,
     relative_cost,
@@ -187,7 +188,7 @@ def validate_study(study: StudySpec) -> None:
     if not (isinstance(study.minutes, (int, float)) and math.isfinite(study.minutes)
             and study.minutes > 0):
         raise ConfigError(f"minutes must be a number > 0, got minutes={study.minutes!r}")
-    if study.task not in ("waterworld", "watermaze"):
+    if study.task not in TASKS:
         raise ConfigError(f"task must be 'waterworld' or 'watermaze', got task={study.task!r}")
     try:
         world = study.world()
