@@ -27,6 +27,8 @@ import multiprocessing
 import os
 import time
 
+from neorl_torch.threads import single_thread_libraries
+
 
 def _rss_mib() -> float:
     with open("/proc/self/status") as status:
@@ -71,11 +73,6 @@ def measure(agents: int, coupling: str, threads: int, game_seconds: float, seed:
     }
 
 
-def _init_worker() -> None:
-    for name in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ[name] = "1"
-
-
 def _child(args: tuple) -> dict:
     return measure(*args)
 
@@ -90,7 +87,7 @@ def scaling(batch_sizes: list[int], game_seconds: float) -> None:
     print(f"{'B':>5} {'agent-steps/s':>14} {'ms per step':>12} {'RSS MiB':>8}")
     ms = []
     for B in batch_sizes:
-        with context.Pool(1, initializer=_init_worker) as pool:
+        with context.Pool(1, initializer=single_thread_libraries) as pool:
             r = pool.apply(measure, (B, "per-map", 1, game_seconds))
         ms.append(B / r["agent_steps_per_s"] * 1e3)
         print(f"{B:>5} {r['agent_steps_per_s']:>14,.0f} {ms[-1]:>12.3f} {r['rss_mib']:>8.0f}",
@@ -119,7 +116,7 @@ def main() -> None:
           f"{'B/agent-step':>13} {'weights MiB':>12} {'RSS MiB':>8}")
     # Every measurement runs in a fresh process, so its resident memory is its own; the
     # two-process runs size numba's and OpenMP's pools to one thread before they start, as the
-    # study runner does (see neorl_torch.study._init_worker).
+    # study runner does (neorl_torch.threads.single_thread_libraries).
     context = multiprocessing.get_context("spawn")
     for coupling in args.couplings.split(","):
         with context.Pool(1) as pool:
@@ -128,7 +125,7 @@ def main() -> None:
         with context.Pool(1) as pool:
             two = pool.apply(measure, (B, coupling, 2, args.seconds))
         rows.append(("1 process, 2 threads", two))
-        with context.Pool(2, initializer=_init_worker) as pool:
+        with context.Pool(2, initializer=single_thread_libraries) as pool:
             halves = pool.map(_child, [(B // 2, coupling, 1, args.seconds, s) for s in (0, 1)])
         both = {
             "agent_steps_per_s": sum(h["agent_steps_per_s"] for h in halves),

@@ -57,6 +57,7 @@ from neorl_torch.metrics import (
     summarize,
     window_rate,
 )
+from neorl_torch.threads import single_thread_libraries
 
 RUN_FILE_VERSION = 1
 MAX_CHUNK_RUNS = 25
@@ -329,8 +330,7 @@ def _init_worker(queue: Any = None) -> None:
     workers computing chunks nobody will store.
     """
     global _PROGRESS_QUEUE
-    for name in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ[name] = "1"
+    single_thread_libraries()
     _PROGRESS_QUEUE = queue
     if sys.platform.startswith("linux"):
         import ctypes
@@ -542,13 +542,19 @@ def load_arm_runs(study: StudySpec, out: Path, arm: ArmSpec) -> list[dict[str, A
     return runs
 
 
-def write_summary(study: StudySpec, out: Path) -> list[dict[str, Any]]:
-    """Write summary.csv, summary.md and proficiency.png from the saved runs."""
+def write_summary(
+    study: StudySpec, out: Path, runs_by_arm: dict[str, list[dict[str, Any]]] | None = None
+) -> list[dict[str, Any]]:
+    """Write summary.csv, summary.md and proficiency.png from the saved runs.
+
+    ``runs_by_arm`` (arm name -> :func:`load_arm_runs`) saves reading the files again.
+    """
     from neorl_torch.plots import plot_proficiency
 
     rows, curves = [], {}
     for arm in study.arms:
-        runs = load_arm_runs(study, out, arm)
+        runs = (runs_by_arm[arm.name] if runs_by_arm is not None
+                else load_arm_runs(study, out, arm))
         row = {"arm": arm.name, "kind": arm.kind, "runs": len(runs),
                "runs_planned": study.arm_runs(arm), "minutes": study.arm_minutes(arm)}
         if runs:
@@ -665,8 +671,10 @@ def plot_command(args: argparse.Namespace) -> int:
     arms = [ArmSpec(**arm) for arm in data.pop("arms")]
     study = StudySpec(arms=arms, **data)
     windows = [parse_window(text) for text in getattr(args, "window", None) or []]
-    table = window_table(study, out, windows) if windows else None  # bad windows fail first
-    rows = write_summary(study, out)
+    runs_by_arm = {arm.name: load_arm_runs(study, out, arm) for arm in study.arms}
+    # Bad windows fail before anything is written.
+    table = window_table(study, runs_by_arm, windows) if windows else None
+    rows = write_summary(study, out, runs_by_arm)
     _print_outputs(study, out, rows)
     if table is not None:
         _write_text(out / "windows.md", table)
@@ -686,8 +694,11 @@ def parse_window(text: str) -> tuple[float, float]:
     return float(match[1]), float(match[2])
 
 
-def window_table(study: StudySpec, out: Path, windows: list[tuple[float, float]]) -> str:
+def window_table(study: StudySpec, runs_by_arm: dict[str, list[dict[str, Any]]],
+                 windows: list[tuple[float, float]]) -> str:
     """Markdown table: per arm, mean R/s over each game-minute window with its 95 % interval.
+
+    ``runs_by_arm`` maps each arm's name to its finished runs (:func:`load_arm_runs`).
 
     An arm shorter than a window gets "-" in that cell (its minutes are in the table); a window
     past every arm's end is a ConfigError. An arm with no finished run is listed with 0 runs.
@@ -703,7 +714,7 @@ def window_table(study: StudySpec, out: Path, windows: list[tuple[float, float]]
     lines = [f"# {study.name}: mean R/s per game-minute window", "", head,
              "|---|---:|---:|" + "---:|" * len(windows)]
     for arm in study.arms:
-        runs = load_arm_runs(study, out, arm)
+        runs = runs_by_arm[arm.name]
         minutes = study.arm_minutes(arm)
         if not runs:
             lines.append(f"| {arm.name} | 0 | {minutes:g} |" + " |" * len(windows))
