@@ -102,9 +102,28 @@ def test_dqn_observation_modes_have_the_documented_input_widths():
     np.testing.assert_array_equal(blocks[..., 1:, :].sum(-1), 6 * kinds)
 
 
+def _transitions(key: str, observations: torch.Tensor):
+    """Replay-like transitions [n - 1, runs] between consecutive observations [n, runs, ...]."""
+    from tensordict import TensorDict
+
+    n, runs = observations.shape[:2]
+    return TensorDict(
+        {
+            key: observations[:-1],
+            keys.ACTION: torch.randint(0, 4, (n - 1, runs)),
+            keys.NEXT: {
+                key: observations[1:],
+                keys.REWARD: torch.randn(n - 1, runs, 1),
+                keys.DONE: torch.zeros(n - 1, runs, 1, dtype=torch.bool),
+                keys.TERMINATED: torch.zeros(n - 1, runs, 1, dtype=torch.bool),
+            },
+        },
+        batch_size=[n - 1, runs],
+    )
+
+
 @pytest.mark.parametrize("observation", ["vector", "nres"])
 def test_dqn_gradient_of_one_runs_loss_touches_only_its_own_network(observation):
-    from tensordict import TensorDict
     from torchrl.objectives import DQNLoss, SoftUpdate
 
     from baselines.dqn import Args, make_q_network
@@ -113,19 +132,7 @@ def test_dqn_gradient_of_one_runs_loss_touches_only_its_own_network(observation)
     actor = make_q_network(Args(observation=observation, hidden=8), WaterWorldConfig(),
                            list(range(runs)), seed=0)
     obs = _observations(runs, n=6)
-    sample = TensorDict(
-        {
-            keys.OBSERVATION: obs[:-1],
-            keys.ACTION: torch.randint(0, 4, (5, runs)),
-            keys.NEXT: {
-                keys.OBSERVATION: obs[1:],
-                keys.REWARD: torch.randn(5, runs, 1),
-                keys.DONE: torch.zeros(5, runs, 1, dtype=torch.bool),
-                keys.TERMINATED: torch.zeros(5, runs, 1, dtype=torch.bool),
-            },
-        },
-        batch_size=[5, runs],
-    )
+    sample = _transitions(keys.OBSERVATION, obs)
     loss = DQNLoss(actor, action_space="categorical", delay_value=True, reduction="none")
     loss.make_value_estimator(gamma=0.99)
     SoftUpdate(loss, tau=0.005)
@@ -333,7 +340,6 @@ def _maze_pixels(runs: int, n: int = 6) -> torch.Tensor:
 
 
 def test_dqn_pixel_networks_are_independent_across_runs():
-    from tensordict import TensorDict
     from torchrl.objectives import DQNLoss, SoftUpdate
 
     from baselines.dqn import Args, make_q_network
@@ -350,19 +356,7 @@ def test_dqn_pixel_networks_are_independent_across_runs():
     )
     # The gradient of run 0's loss touches only run 0's parameters (uint8 frames, as replayed).
     stored = (frames * 255).round().to(torch.uint8)
-    sample = TensorDict(
-        {
-            PIXELS: stored[:-1],
-            keys.ACTION: torch.randint(0, 4, (5, runs)),
-            keys.NEXT: {
-                PIXELS: stored[1:],
-                keys.REWARD: torch.randn(5, runs, 1),
-                keys.DONE: torch.zeros(5, runs, 1, dtype=torch.bool),
-                keys.TERMINATED: torch.zeros(5, runs, 1, dtype=torch.bool),
-            },
-        },
-        batch_size=[5, runs],
-    )
+    sample = _transitions(PIXELS, stored)
     loss = DQNLoss(actor, action_space="categorical", delay_value=True, double_dqn=True,
                    reduction="none")
     loss.make_value_estimator(gamma=0.99)
