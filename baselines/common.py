@@ -25,7 +25,7 @@ import torch
 from tensordict import TensorDictBase
 
 from neorl_torch import keys
-from neorl_torch.arms import ArmResult, ChunkRequest, _late_escape_latency
+from neorl_torch.arms import ArmResult, ChunkRequest, late_escape_latency, record_escapes
 from neorl_torch.envs.engine import KIND_GREEN, KIND_RED
 from neorl_torch.envs.watermaze import REACHED, TRIAL_STEPS
 from neorl_torch.metrics import (
@@ -233,11 +233,9 @@ class Recorder:
         """
         reward, green, red = batch_outcome(next_td)
         T = reward.shape[1]
-        if self.maze:  # (game second at the end of the step, trial length in s) of each reach
-            dt = self.world.dt
-            steps = next_td.get(TRIAL_STEPS).numpy()
-            for r, t in zip(*np.nonzero(green), strict=True):
-                self.escapes[r].append(((self.step + t + 1) * dt, float(steps[r, t]) * dt))
+        if self.maze:  # green are the platform reaches
+            record_escapes(self.escapes, green, next_td.get(TRIAL_STEPS).numpy(), self.step,
+                           self.world.dt)
         self.binner.update(reward)
         self._green.append(green.sum(axis=1, keepdims=True))
         self._red.append(red.sum(axis=1, keepdims=True))
@@ -282,7 +280,7 @@ class Recorder:
             self._last_progress = self.request.minutes
         metrics = {}
         if self.maze:
-            metrics["escape_latency_s"] = _late_escape_latency(
+            metrics["escape_latency_s"] = late_escape_latency(
                 {"escapes": self.escapes}, self.num_runs, self.request.minutes * 60
             )
         return ArmResult(

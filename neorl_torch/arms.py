@@ -288,7 +288,7 @@ def run_neorl(request: ChunkRequest) -> ArmResult:
         request.progress(request.minutes)
     metrics = {}
     if maze:
-        metrics["escape_latency_s"] = _late_escape_latency(
+        metrics["escape_latency_s"] = late_escape_latency(
             trainer.extra_state, len(request.run_ids), request.minutes * 60
         )
     return ArmResult(
@@ -364,20 +364,36 @@ def _maze_parts(request: ChunkRequest, agent_config: Any, seed: int) -> tuple[An
     return env, agents
 
 
+def record_escapes(
+    records: list[list[tuple[float, float]]], reached: np.ndarray, trial_steps: np.ndarray,
+    start_step: int, dt: float,
+) -> None:
+    """Append (game second, escape latency in s) of every platform reach of a batch [R, T].
+
+    Args:
+        records: one list per run, appended to.
+        reached (array, [R, T]): the platform was reached, per run and step of the batch.
+        trial_steps (int array, [R, T]): the env's ``trial_steps`` (the trial's length on a reach).
+        start_step (int): game steps done before the batch.
+        dt (float): game seconds per step.
+    """
+    for r, t in zip(*np.nonzero(reached), strict=True):
+        records[int(r)].append(((start_step + int(t) + 1) * dt, float(trial_steps[r, t]) * dt))
+
+
 def _record_escapes(trainer: Any, batch: Any) -> None:
     """Keep (game second, escape latency in s) of every platform reach, per run."""
     from neorl_torch.envs.watermaze import REACHED, TRIAL_STEPS
 
     nxt = batch.get("next")
-    reached, steps = nxt.get(REACHED).numpy(), nxt.get(TRIAL_STEPS).numpy()
-    dt = 1.0 / trainer.steps_per_second
-    start = trainer.step  # steps done before this batch (the trainer advances it afterwards)
+    reached = nxt.get(REACHED).numpy()
     records = trainer.extra_state.setdefault("escapes", [[] for _ in range(reached.shape[0])])
-    for r, t in zip(*np.nonzero(reached), strict=True):
-        records[int(r)].append(((start + int(t) + 1) * dt, float(steps[r, t]) * dt))
+    # trainer.step: steps done before this batch (the trainer advances it afterwards).
+    record_escapes(records, reached, nxt.get(TRIAL_STEPS).numpy(), trainer.step,
+                   1.0 / trainer.steps_per_second)
 
 
-def _late_escape_latency(extra: dict, runs: int, total_seconds: float) -> np.ndarray:
+def late_escape_latency(extra: dict, runs: int, total_seconds: float) -> np.ndarray:
     """Per run: mean escape latency (s) of the trials ending in the last 10 % of game time."""
     escapes = extra.get("escapes", [[] for _ in range(runs)])
     out = np.full(runs, np.nan)
