@@ -122,9 +122,29 @@ def _transitions(key: str, observations: torch.Tensor):
     )
 
 
+def _run0_loss_gradients(actor, sample, double_dqn: bool) -> list:
+    """Backpropagate run 0's DQN loss on ``sample`` [n, runs]; assert it reaches run 0's
+    parameters only, and return the parameters."""
+    from torchrl.objectives import DQNLoss, SoftUpdate
+
+    runs = sample.batch_size[1]
+    loss = DQNLoss(actor, action_space="categorical", delay_value=True, double_dqn=double_dqn,
+                   reduction="none")
+    loss.make_value_estimator(gamma=0.99)
+    SoftUpdate(loss, tau=0.005)
+    out = loss(sample)["loss"]
+    assert out.shape == tuple(sample.batch_size)
+    out[:, 0].mean().backward()
+    params = list(loss.parameters())
+    for p in params:
+        assert p.shape[0] == runs
+        assert p.grad[0].abs().sum() > 0
+        assert p.grad[1:].abs().sum() == 0
+    return params
+
+
 @pytest.mark.parametrize("observation", ["vector", "nres"])
 def test_dqn_gradient_of_one_runs_loss_touches_only_its_own_network(observation):
-    from torchrl.objectives import DQNLoss, SoftUpdate
 
     from baselines.dqn import Args, make_q_network
 
@@ -132,19 +152,8 @@ def test_dqn_gradient_of_one_runs_loss_touches_only_its_own_network(observation)
     actor = make_q_network(Args(observation=observation, hidden=8), WaterWorldConfig(),
                            list(range(runs)), seed=0)
     obs = _observations(runs, n=6)
-    sample = _transitions(keys.OBSERVATION, obs)
-    loss = DQNLoss(actor, action_space="categorical", delay_value=True, reduction="none")
-    loss.make_value_estimator(gamma=0.99)
-    SoftUpdate(loss, tau=0.005)
-    out = loss(sample)["loss"]
-    assert out.shape == (5, runs)
-    out[:, 0].mean().backward()
-    params = list(loss.parameters())
+    params = _run0_loss_gradients(actor, _transitions(keys.OBSERVATION, obs), double_dqn=False)
     assert params
-    for p in params:
-        assert p.shape[0] == runs
-        assert p.grad[0].abs().sum() > 0
-        assert p.grad[1:].abs().sum() == 0
 
 
 def test_dqn_networks_of_a_run_do_not_depend_on_the_chunk():
@@ -340,7 +349,6 @@ def _maze_pixels(runs: int, n: int = 6) -> torch.Tensor:
 
 
 def test_dqn_pixel_networks_are_independent_across_runs():
-    from torchrl.objectives import DQNLoss, SoftUpdate
 
     from baselines.dqn import Args, make_q_network
     from neorl_torch.envs.watermaze import PIXELS, WaterMazeConfig
@@ -356,20 +364,8 @@ def test_dqn_pixel_networks_are_independent_across_runs():
     )
     # The gradient of run 0's loss touches only run 0's parameters (uint8 frames, as replayed).
     stored = (frames * 255).round().to(torch.uint8)
-    sample = _transitions(PIXELS, stored)
-    loss = DQNLoss(actor, action_space="categorical", delay_value=True, double_dqn=True,
-                   reduction="none")
-    loss.make_value_estimator(gamma=0.99)
-    SoftUpdate(loss, tau=0.005)
-    out = loss(sample)["loss"]
-    assert out.shape == (5, runs)
-    out[:, 0].mean().backward()
-    params = list(loss.parameters())
+    params = _run0_loss_gradients(actor, _transitions(PIXELS, stored), double_dqn=True)
     assert len(params) == 8  # 2 convolutions and 2 dense layers, weight and bias each
-    for p in params:
-        assert p.shape[0] == runs
-        assert p.grad[0].abs().sum() > 0
-        assert p.grad[1:].abs().sum() == 0
     # A run's initial network does not depend on the chunk it is in.
     alone = make_q_network(args, WaterMazeConfig(), [1], seed=0)
     for a, b in zip(actor.parameters(), alone.parameters(), strict=True):
