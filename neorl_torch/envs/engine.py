@@ -9,6 +9,11 @@ with ``pymunk.batch`` and applies WaterWorld's responses (wall clamp, creep refl
 catch and respawn) as array operations. No Python code runs per body and step, only per event
 (a catch or a board reset), which is rare.
 
+By default (``physics="numba"``) the same rules run in two compiled loops that do pymunk's
+arithmetic for this setup exactly (positions ``p + v dt``, the disc and wall-capsule overlap
+tests), so no pymunk space is built or stepped; the result is the same to the bit, which the tests
+check by stepping both side by side (:mod:`neorl_torch.envs._engine_kernels`).
+
 Coordinates handed out are *local* to each world: pixels, origin top-left, x right, y down.
 """
 
@@ -21,6 +26,7 @@ import numpy as np
 import pymunk
 import pymunk.batch as pmb
 
+from neorl_torch.envs import _engine_kernels as _kernels
 from neorl_torch.envs import render
 from neorl_torch.envs.config import WaterWorldConfig
 
@@ -28,6 +34,9 @@ from neorl_torch.envs.config import WaterWorldConfig
 ACTION_DIRECTIONS = np.array([[0.0, -1.0], [0.0, 1.0], [1.0, 0.0], [-1.0, 0.0]])
 NUM_ACTIONS = 4
 ACTION_NAMES = ("N", "S", "E", "W")
+
+#: How the engine integrates and detects contacts (see ``WaterWorldEngine``).
+PHYSICS = ("numba", "pymunk")
 
 #: Creep kinds (the values of ``creep_kind``).
 KIND_GREEN = 0
@@ -82,6 +91,10 @@ class WaterWorldEngine:
             spawn_key=(world_ids[b],))``. ``None`` draws fresh entropy.
         world_ids (sequence of int, optional): the id of each world, defaults to ``0..B-1``. World b
             of a batch equals a single world (B = 1) whose id is ``world_ids[b]``, bit for bit.
+        physics (str): ``"numba"`` (default) steps the worlds in compiled loops that do pymunk's
+            arithmetic exactly (:mod:`neorl_torch.envs._engine_kernels`); ``"pymunk"`` runs the
+            same rules on a pymunk space, the reference the tests hold the loops to. Both give the
+            same bits.
 
     State (all float64, local pixel coordinates): ``agent_position`` [B, 2], ``agent_velocity``
     [B, 2] (px/s), ``creep_position`` [B, C, 2], ``creep_velocity`` [B, C, 2] (px/s),
@@ -94,8 +107,12 @@ class WaterWorldEngine:
         num_worlds: int = 1,
         seed: int | None = None,
         world_ids: np.ndarray | list[int] | None = None,
+        physics: str = "numba",
     ) -> None:
         self.config = config if config is not None else WaterWorldConfig()
+        if physics not in PHYSICS:
+            raise ValueError(f"physics must be one of {PHYSICS}, got physics={physics!r}")
+        self.physics = physics
         if not isinstance(num_worlds, (int, np.integer)) or isinstance(num_worlds, bool) \
                 or num_worlds < 1:
             raise ValueError(f"num_worlds must be an integer >= 1, got num_worlds={num_worlds!r}")
@@ -128,7 +145,16 @@ class WaterWorldEngine:
         self._lo_global = self._origin + self._lo  # [B, 2]
         self._hi_global = self._origin + self._hi  # [B, 2]
 
-        self._build_space(thickness)
+        # The wall capsules' axis lines (their inner faces lie on the world's edges), for the
+        # compiled step: low and high wall per axis, global px, computed as pymunk gets them.
+        self._wall_lo = self._origin + (-thickness)
+        self._wall_hi = self._origin + (W + thickness)
+        self._wall_reach2 = (r + thickness) * (r + thickness)
+        self._catch_reach2 = (r + r) * (r + r)
+        if physics == "pymunk":
+            self._build_space(thickness)
+        else:
+            self._num_records = B * (1 + C)
 
         # Body records in pymunk's iteration order, [B, 1 + C, 4]: (x, y, vx, vy), global
         # coordinates; record 0 of a world is its agent, records 1..C its creeps.
@@ -281,6 +307,8 @@ class WaterWorldEngine:
         if not self._has_reset:
             raise RuntimeError("call reset() before step()")
         actions = self.validate_actions(actions)
+        if self.physics == "numba":
+            return self._step_compiled(actions)
         cfg = self.config
         bodies = self._bodies
         agents = bodies[:, 0]  # [B, 4] view
@@ -350,6 +378,50 @@ class WaterWorldEngine:
             board_reset=board_reset,
         )
 
+    def _step_compiled(self, actions: np.ndarray) -> StepEvents:
+        """:meth:`step` with validated actions, in the compiled loops (same rules, same bits)."""
+        cfg = self.config
+        B, C = self.num_worlds, self.num_creeps
+        caught = np.empty((B, C), dtype=bool)
+        contact_position = np.empty((B, C, 2))
+        contact_kind = np.empty((B, C), dtype=np.int64)
+        reward = np.empty(B)
+        no_green = np.empty(B, dtype=bool)
+        catches = _kernels.agent_phase(
+            self._bodies, actions, ACTION_DIRECTIONS, cfg.agent_acceleration, cfg.agent_damping,
+            cfg.dt, self._lo_global, self._hi_global, self._wall_lo, self._wall_hi,
+            self._wall_reach2, self._catch_reach2, self._origin, self._creep_kind,
+            self._kind_reward, caught, contact_position, contact_kind, reward, no_green,
+        )
+        if catches:
+            board_reset = self._respawn(caught)
+        else:
+            # Nothing respawned: the boards to reset are those that had no green to begin with.
+            board_reset = no_green
+            if board_reset.any():
+                for b in np.flatnonzero(board_reset):
+                    self._reset_board(int(b))
+        _kernels.creep_phase(
+            self._bodies, cfg.dt, self._lo_global, self._hi_global, self._wall_lo, self._wall_hi,
+            self._wall_reach2, self._creep_direction, self._creep_speed, self._creep_jitter,
+        )
+        return StepEvents(
+            reward=reward,
+            caught=caught,
+            contact_position=contact_position,
+            contact_kind=contact_kind,
+            board_reset=board_reset,
+        )
+
+    def _respawn(self, caught: np.ndarray) -> np.ndarray:
+        """Replace the caught creeps, then reset every board left without a green creep."""
+        for b, c in zip(*np.nonzero(caught), strict=True):
+            self._spawn(int(b), int(c))
+        board_reset = ~(self._creep_kind == KIND_GREEN).any(axis=1)
+        for b in np.flatnonzero(board_reset):
+            self._reset_board(int(b))
+        return board_reset
+
     def _advance(self, phase: int) -> tuple[np.ndarray, np.ndarray]:
         """One pymunk step of dt with the records in ``self._send``; returns the phase's contacts.
 
@@ -397,6 +469,8 @@ class WaterWorldEngine:
         """Check an action batch and return it as int64 [B]; raise ``ValueError`` if it is bad."""
         a = np.asarray(actions)
         B = self.num_worlds
+        if a.dtype == np.int64 and a.shape == (B,) and _kernels.actions_in_range(a, NUM_ACTIONS):
+            return a  # the common case, checked in one compiled pass
         if a.shape != (B,):
             raise ValueError(
                 f"actions must have shape ({B},), one per world, got shape {tuple(a.shape)}"
