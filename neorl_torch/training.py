@@ -28,6 +28,7 @@ from neorl_torch.config import AgentConfig, TrainConfig, to_dict
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.envs.engine import KIND_GREEN, KIND_RED
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
+from neorl_torch.lean import LeanLoop, lean_supported
 from neorl_torch.metrics import BIN_SECONDS, RewardBinner, steps_per_bin_for
 from neorl_torch.nres.modalities import Modality, ObjectVectorCells, PlaceCells
 
@@ -113,6 +114,10 @@ class NeoRLTrainer:
         on_batch (callable, optional): ``on_batch(trainer, batch)`` after each batch is learned,
             for task metrics; it may keep its data in ``trainer.extra_state`` (a dict of plain
             values), which checkpoints save and restore.
+        lean (bool): where the setup allows (:func:`~neorl_torch.lean.lean_supported`, no
+            ``on_batch``), drive the env's engine directly instead of through a Collector: the
+            same data to the bit, several times faster (:mod:`neorl_torch.lean`). False always
+            uses the Collector.
     """
 
     def __init__(
@@ -127,8 +132,10 @@ class NeoRLTrainer:
         env: Any = None,
         agent: NeoRLAgent | None = None,
         on_batch: Callable[[NeoRLTrainer, TensorDictBase], None] | None = None,
+        lean: bool = True,
     ) -> None:
         config.validate()
+        self.lean = lean
         self.config = config
         self.world = config.world_config()
         self.run_ids = list(range(config.runs)) if run_ids is None else list(run_ids)
@@ -208,21 +215,15 @@ class NeoRLTrainer:
     # ------------------------------------------------------------------ the loop
     def train(self, resume: bool = True) -> TrainResult:
         """Run (or finish) the training; returns the per-run reward bins."""
-        from torchrl.collectors import Collector
-
         state = self._load_checkpoint() if resume else None
         if state is not None:
             # The collector's first reset hands out the restored worlds.
             self.env.load_world_state(state["world"])
         R, T = len(self.run_ids), self.steps_per_batch
-        collector = Collector(
-            self.env,
-            self.agent,
-            frames_per_batch=R * T,
-            total_frames=-1,
-            auto_register_policy_transforms=False,
-            track_traj_ids=False,
-        )
+        if self.lean and self.on_batch is None and lean_supported(self.env, self.agent):
+            source: Any = LeanLoop(self.env, self.agent, T)
+        else:
+            source = _CollectorLoop(self.env, self.agent, T, self.on_batch, self)
         # The collector ran the policy once to learn its outputs: restore the agent after that,
         # so a resumed run draws exactly what the uninterrupted one would have.
         start_step = 0
@@ -250,15 +251,10 @@ class NeoRLTrainer:
         next_map = (self.step // map_every + 1) * map_every if map_every > 0 else None
         window: dict[str, list[np.ndarray]] = {"reward": [], "green": [], "red": [], "td": []}
         try:
-            batches = iter(collector)
             while self.step < self.total_steps:
                 if self.on_phase is not None:
                     self.on_phase(self, self.step)
-                batch = next(batches)
-                learned = self.agent.learn(batch)
-                if self.on_batch is not None:
-                    self.on_batch(self, batch)
-                reward, green, red = _batch_outcome(batch)
+                learned, reward, green, red = source.next_batch()
                 self.binner.update(reward)
                 self._green.append(green.sum(axis=1, keepdims=True))
                 self._red.append(red.sum(axis=1, keepdims=True))
@@ -277,13 +273,13 @@ class NeoRLTrainer:
                         t_log, steps_at_log = now, self.step
                         window = {key: [] for key in window}
                     if next_map is not None and self.step >= next_map:
-                        self._log_value_map(logger, batch[:, -1].get(keys.NEXT))
+                        self._log_value_map(logger, source.last_state())
                         next_map += map_every
                 if time.perf_counter() - t_checkpoint >= self.config.checkpoint_every_seconds:
                     self.save_checkpoint()
                     t_checkpoint = time.perf_counter()
         finally:
-            collector.shutdown()
+            source.close()
             bar.close()
             if logger is not None:
                 logger.close()
@@ -328,6 +324,40 @@ class NeoRLTrainer:
             self.world.world_size,
         )
         logger.image(f"value_map/run{self.run_ids[0]}", image, self.step)
+
+
+class _CollectorLoop:
+    """Batches from a torchrl Collector with the agent as its policy, learned as they come."""
+
+    def __init__(self, env: Any, agent: NeoRLAgent, steps_per_batch: int,
+                 on_batch: Callable[[NeoRLTrainer, TensorDictBase], None] | None,
+                 trainer: NeoRLTrainer) -> None:
+        from torchrl.collectors import Collector
+
+        self.agent, self.on_batch, self.trainer = agent, on_batch, trainer
+        self.collector = Collector(
+            env,
+            agent,
+            frames_per_batch=env.batch_size[0] * steps_per_batch,
+            total_frames=-1,
+            auto_register_policy_transforms=False,
+            track_traj_ids=False,
+        )
+        self._batches = iter(self.collector)
+        self._batch: TensorDictBase | None = None
+
+    def next_batch(self) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray]:
+        batch = self._batch = next(self._batches)
+        learned = self.agent.learn(batch)
+        if self.on_batch is not None:
+            self.on_batch(self.trainer, batch)
+        return (learned, *_batch_outcome(batch))
+
+    def last_state(self) -> TensorDictBase:
+        return self._batch[:, -1].get(keys.NEXT)
+
+    def close(self) -> None:
+        self.collector.shutdown()
 
 
 def _batch_outcome(batch: TensorDictBase) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

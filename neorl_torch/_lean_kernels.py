@@ -1,0 +1,282 @@
+"""Fused CPU kernels (numba) for the trainer's lean loop over the WaterWorld engine.
+
+One call per step chooses every run's action straight from the engine's bodies: tile indices of
+the place-cell (PC) and object-vector (OVC) streams, desire weights, the desire-weighted OVF
+lookup, the random tie-break and epsilon; a second call computes the features of the states the
+step arrived in, for learning. Each does the arithmetic of the torch and numba code it replaces,
+in the same order and the same precision, so the lean loop's actions, features and weights are
+those of the torchrl Collector loop to the bit (the tests run both):
+
+- env values are float32 roundings of float64 local coordinates (``WaterWorldTorchEnv``);
+- tile indices: ``u = (p - lo) / span * N`` in float64, ``floor``, clamp to ``[0, N - 1]``
+  (:meth:`~neorl_torch.nres.tile_map.MultiResolutionMap.indices`);
+- PC desire: each creep's tiles with share 1, or, when any creep of the batch lies exactly on an
+  interior grid line, the four corner tiles with share 1/4
+  (:meth:`~neorl_torch.nres.tile_map.MultiResolutionMap.element_tiles`); OVC desire: the
+  origin's tiles and shares;
+- lookup: ``desire_weighted_values`` of :mod:`neorl_torch._ovf_kernels`, summed over the
+  modalities in the agent's order, starting from zero;
+- action: greedy with ties broken by the larger ``1 + u``, a uniform random action with
+  probability epsilon (:meth:`~neorl_torch.agent.NeoRLAgent.forward`), with the counter-based
+  uniforms of :mod:`neorl_torch.random`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from neorl_torch._ovf_kernels import _FAST
+
+_M32 = np.uint64(0xFFFFFFFF)
+
+
+@njit(inline="always")
+def _mix32(x):  # pragma: no cover - compiled
+    """lowbias32 on a uint32 value held in a uint64 (as :func:`neorl_torch.random._mix32`)."""
+    x = x ^ (x >> np.uint64(16))
+    x = (x * np.uint64(0x7FEB352D)) & _M32
+    x = x ^ (x >> np.uint64(15))
+    x = (x * np.uint64(0x846CA68B)) & _M32
+    return x ^ (x >> np.uint64(16))
+
+
+@njit(inline="always")
+def _uniform(key, step_mix, lane):  # pragma: no cover - compiled
+    """Uniform ``lane`` of a run with key ``key`` at the step whose mixed counter is step_mix."""
+    h = _mix32((np.uint64(key) & _M32) ^ step_mix)
+    lanes = (np.uint64(lane) * np.uint64(0x85EBCA6B) + np.uint64(0x27D4EB2F)) & _M32
+    return np.float64(_mix32(h ^ lanes)) * (1.0 / 4294967296.0)
+
+
+@njit(inline="always")
+def _tile(x, y, lo, span, n, n_max, stride, offset):  # pragma: no cover - compiled
+    """Active feature of one resolution for the point (x, y) (float64)."""
+    ux = (x - lo[0]) / span[0] * n
+    uy = (y - lo[1]) / span[1] * n
+    ix = min(max(np.floor(ux), 0.0), n_max)
+    iy = min(max(np.floor(uy), 0.0), n_max)
+    return np.int64(ix) + np.int64(iy) * stride + offset
+
+
+@njit(inline="always")
+def _add_values(w, phi, k, v, f0, width, k0, offset, tile_blocks, A, out):
+    """out[a] += v * Q_k(x, a) over the blocks reading OVF k (as desire_weighted_values)."""
+    for m in range(tile_blocks.shape[1]):  # pragma: no cover - compiled
+        j = tile_blocks[k, m]
+        if j < 0:
+            break
+        wj = width[j]
+        base = offset[j] + (phi[j] - f0[j]) * A * wj + (k - k0[j])
+        for a in range(A):
+            out[a] += v * w[base + a * wj]
+
+
+@njit(cache=True)
+def pc_on_grid_line(bodies, origin, lo, span, n):  # pragma: no cover - compiled
+    """Whether any creep of the batch lies exactly on an interior grid line of the PC map.
+
+    Then the PC desire of every run uses the four corner tiles (``element_tiles``).
+    """
+    B = bodies.shape[0]
+    C = bodies.shape[1] - 1
+    for b in range(B):
+        for c in range(C):
+            for axis in range(2):
+                p = np.float64(np.float32(bodies[b, 1 + c, axis] - origin[b, axis]))
+                unit = (p - lo[axis]) / span[axis]
+                for i in range(n.shape[0]):
+                    u = unit * n[i]
+                    if u == np.floor(u) and u > 0.0 and u < n[i]:
+                        return True
+    return False
+
+
+@njit(parallel=True, cache=True, fastmath=_FAST)
+def act(
+    bodies, origin, creep_kind, desire_by_kind, keys, counter, epsilon, num_actions,
+    order, corner,
+    pc_w, pc_lo, pc_span, pc_n, pc_stride, pc_offsets, pc_f0, pc_width, pc_k0, pc_offset,
+    pc_blocks,
+    ovc_w, ovc_lo, ovc_span, ovc_n, ovc_stride, ovc_offsets, ovc_f0, ovc_width, ovc_k0,
+    ovc_offset, ovc_blocks, ovc_tiles, ovc_shares,
+    t, actions, pc_phi, ovc_phi,
+):  # pragma: no cover - compiled
+    """Every run's action for the worlds' current state, and the features of that state.
+
+    Args:
+        bodies (float64 [R, 1 + C, 4]): the engine's body records (global px).
+        origin (float64 [R, 2]): each world's top-left corner.
+        creep_kind (int64 [R, C]): kinds.
+        desire_by_kind (float32 [R, 2]): desire of a green and of a red creep, per run.
+        keys (int64 [R]): the runs' random keys.
+        counter (int): the agents' step counter (which uniforms to draw).
+        epsilon (float): exploration rate.
+        num_actions (int): A.
+        order (int64 [2]): modality codes in the agent's order (0 PC, 1 OVC, -1 none).
+        corner (bool): PC desire on corner tiles (see :func:`pc_on_grid_line`).
+        pc_w (float32 [R, P]): the PC layer's weights (``pc_*`` its map and block tables).
+        pc_lo (float64 [2]): the PC map's box corner; pc_span (float64 [2]) its side.
+        pc_n (float64 [M]): resolutions; pc_stride (int64 [M]) the same as integers.
+        pc_offsets (int64 [M]): first feature of each resolution.
+        pc_f0, pc_width, pc_k0, pc_offset (int64 [n]): the layer's block tables.
+        pc_blocks (int64 [K, L]): blocks reading each OVF.
+        ovc_w, ovc_lo, ovc_span, ovc_n, ovc_stride, ovc_offsets, ovc_f0, ovc_width, ovc_k0,
+        ovc_offset, ovc_blocks: the same for OVC.
+        ovc_tiles (int64 [U]), ovc_shares (float32 [U]): the origin's tiles and shares.
+        t (int): step of the batch the features go to.
+        actions (int64 [R, T], out): column t gets the actions.
+        pc_phi (int64 [R, T, 1, M], out), ovc_phi (int64 [R, T, C, M], out): column t gets the
+            features (unused arrays of a missing modality may be empty).
+    """
+    R = bodies.shape[0]
+    C = bodies.shape[1] - 1
+    A = num_actions
+    M_pc = pc_n.shape[0]
+    M_ovc = ovc_n.shape[0]
+    step_mix = _mix32((np.uint64(counter) * np.uint64(0x9E3779B9) + np.uint64(0x632BE5AB)) & _M32)
+    for r in prange(R):
+        total = np.zeros(A, dtype=np.float32)
+        q = np.empty(A, dtype=np.float32)
+        ax = np.float32(bodies[r, 0, 0] - origin[r, 0])
+        ay = np.float32(bodies[r, 0, 1] - origin[r, 1])
+        for slot in range(2):
+            code = order[slot]
+            if code < 0:
+                continue
+            for a in range(A):
+                q[a] = 0.0
+            if code == 0:
+                phi = pc_phi[r, t, 0]
+                for i in range(M_pc):
+                    phi[i] = _tile(np.float64(ax), np.float64(ay), pc_lo, pc_span, pc_n[i],
+                                   pc_n[i] - 1.0, pc_stride[i], pc_offsets[i])
+                for c in range(C):
+                    value = desire_by_kind[r, creep_kind[r, c]]
+                    cx = np.float64(np.float32(bodies[r, 1 + c, 0] - origin[r, 0]))
+                    cy = np.float64(np.float32(bodies[r, 1 + c, 1] - origin[r, 1]))
+                    for i in range(M_pc):
+                        n = pc_n[i]
+                        ux = (cx - pc_lo[0]) / pc_span[0] * n
+                        uy = (cy - pc_lo[1]) / pc_span[1] * n
+                        fx = np.floor(ux)
+                        fy = np.floor(uy)
+                        upper_x = np.int64(min(max(fx, 0.0), n - 1.0))
+                        upper_y = np.int64(min(max(fy, 0.0), n - 1.0))
+                        stride = pc_stride[i]
+                        base = pc_offsets[i]
+                        if not corner:
+                            v = np.float32(1.0) * value
+                            if v != 0.0:
+                                k = base + upper_y * stride + upper_x
+                                _add_values(pc_w[r], phi, k, v, pc_f0, pc_width, pc_k0,
+                                            pc_offset, pc_blocks, A, q)
+                            continue
+                        lower_x = upper_x - 1 if (ux == fx and ux > 0.0 and ux < n) else upper_x
+                        lower_y = upper_y - 1 if (uy == fy and uy > 0.0 and uy < n) else upper_y
+                        v = np.float32(0.25) * value
+                        if v == 0.0:
+                            continue
+                        for corner_index in range(4):
+                            ix = lower_x if corner_index % 2 == 0 else upper_x
+                            iy = lower_y if corner_index < 2 else upper_y
+                            k = base + iy * stride + ix
+                            _add_values(pc_w[r], phi, k, v, pc_f0, pc_width, pc_k0, pc_offset,
+                                        pc_blocks, A, q)
+            else:
+                for c in range(C):
+                    phi = ovc_phi[r, t, c]
+                    cx = np.float32(bodies[r, 1 + c, 0] - origin[r, 0])
+                    cy = np.float32(bodies[r, 1 + c, 1] - origin[r, 1])
+                    px = np.float64(np.float32(ax - cx))
+                    py = np.float64(np.float32(ay - cy))
+                    for i in range(M_ovc):
+                        phi[i] = _tile(px, py, ovc_lo, ovc_span, ovc_n[i], ovc_n[i] - 1.0,
+                                       ovc_stride[i], ovc_offsets[i])
+                    value = desire_by_kind[r, creep_kind[r, c]]
+                    for d in range(ovc_tiles.shape[0]):
+                        v = value * ovc_shares[d]
+                        if v == 0.0:
+                            continue
+                        _add_values(ovc_w[r], phi, ovc_tiles[d], v, ovc_f0, ovc_width, ovc_k0,
+                                    ovc_offset, ovc_blocks, A, q)
+            for a in range(A):
+                total[a] += q[a]
+        # Greedy on the total, ties broken by 1 + u; epsilon-random otherwise.
+        best = total[0]
+        for a in range(1, A):
+            best = max(best, total[a])
+        greedy = 0
+        score = -1.0
+        for a in range(A):
+            s = (1.0 + _uniform(keys[r], step_mix, a)) if total[a] == best else 0.0
+            if s > score:
+                score = s
+                greedy = a
+        if _uniform(keys[r], step_mix, A) < epsilon:
+            actions[r, t] = min(np.int64(_uniform(keys[r], step_mix, A + 1) * A), A - 1)
+        else:
+            actions[r, t] = greedy
+
+
+@njit(cache=True)
+def arrived(
+    bodies, origin, caught, contact_position, contact_kind, reward, board_reset,
+    pc_lo, pc_span, pc_n, pc_stride, pc_offsets,
+    ovc_lo, ovc_span, ovc_n, ovc_stride, ovc_offsets,
+    t, pc_next, ovc_next, pc_valid, ovc_valid, rewards, green, red,
+):  # pragma: no cover - compiled
+    """Features of the states a step arrived in, and the step's outcome, into column t.
+
+    x' of PC is the agent's new position; x' of an OVC stream is the agent minus its creep, at
+    the catch test if the creep was caught (``ObjectVectorCells.next_navigation_points``). A board
+    reset makes every stream's transition invalid.
+
+    Args:
+        bodies (float64 [R, 1 + C, 4]): body records after the step.
+        origin (float64 [R, 2]): each world's top-left corner.
+        caught (bool [R, C]), contact_position (float64 [R, C, 2]), contact_kind (int64 [R, C]),
+        reward (float64 [R]), board_reset (bool [R]): the step's events.
+        pc_lo, pc_span, pc_n, pc_stride, pc_offsets: the PC map (as in :func:`act`; an empty
+            ``pc_n`` skips PC).
+        ovc_lo, ovc_span, ovc_n, ovc_stride, ovc_offsets: the OVC map (empty ``ovc_n``: none).
+        t (int): column.
+        pc_next (int64 [R, T, 1, M]), ovc_next (int64 [R, T, C, M]): features at x' (out).
+        pc_valid (bool [R, T, 1]), ovc_valid (bool [R, T, C]): transitions to learn (out).
+        rewards (float64 [R, T]): the reward as the env reports it (float32) (out).
+        green, red (int64 [R, T]): catches of each kind (out).
+    """
+    R = bodies.shape[0]
+    C = bodies.shape[1] - 1
+    for r in range(R):
+        ax = np.float32(bodies[r, 0, 0] - origin[r, 0])
+        ay = np.float32(bodies[r, 0, 1] - origin[r, 1])
+        valid = not board_reset[r]
+        for i in range(pc_n.shape[0]):
+            pc_next[r, t, 0, i] = _tile(np.float64(ax), np.float64(ay), pc_lo, pc_span, pc_n[i],
+                                        pc_n[i] - 1.0, pc_stride[i], pc_offsets[i])
+        if pc_n.shape[0]:
+            pc_valid[r, t, 0] = valid
+        n_green = 0
+        n_red = 0
+        for c in range(C):
+            if caught[r, c]:
+                cx = np.float32(contact_position[r, c, 0])
+                cy = np.float32(contact_position[r, c, 1])
+                if contact_kind[r, c] == 0:
+                    n_green += 1
+                else:
+                    n_red += 1
+            else:
+                cx = np.float32(bodies[r, 1 + c, 0] - origin[r, 0])
+                cy = np.float32(bodies[r, 1 + c, 1] - origin[r, 1])
+            if ovc_n.shape[0]:
+                px = np.float64(np.float32(ax - cx))
+                py = np.float64(np.float32(ay - cy))
+                for i in range(ovc_n.shape[0]):
+                    ovc_next[r, t, c, i] = _tile(px, py, ovc_lo, ovc_span, ovc_n[i],
+                                                 ovc_n[i] - 1.0, ovc_stride[i], ovc_offsets[i])
+                ovc_valid[r, t, c] = valid
+        rewards[r, t] = np.float64(np.float32(reward[r]))
+        green[r, t] = n_green
+        red[r, t] = n_red

@@ -1,0 +1,191 @@
+"""The trainer's lean loop: neoRL agents on the WaterWorld engine without per-step TensorDicts.
+
+The torchrl env and Collector stay the public face of training (and the loop for every other
+setup); for the common case, PC and/or OVC agents with element desire on ``WaterWorldTorchEnv``,
+:class:`NeoRLTrainer` drives the env's batched engine directly instead. Each step is three
+compiled calls (choose the actions from the bodies, step the worlds, read the arrived states) and
+each batch one TD update per modality, on the same numbers in the same order as the Collector
+loop, so actions, weights and rewards are identical to the bit (``tests/test_lean.py`` runs both).
+Per step that saves the env wrapper, the Collector and some twenty small tensor calls of the agent
+(about 1 ms at B = 100 on the machine of the README).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+from neorl_torch import _lean_kernels as kernels
+from neorl_torch.agent import LearnStats, NeoRLAgent
+from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
+from neorl_torch.nres.modalities import ObjectVectorCells, PlaceCells
+
+_PC, _OVC = 0, 1
+
+
+def lean_supported(env: Any, agent: Any) -> bool:
+    """Whether :class:`LeanLoop` can stand in for the Collector loop with these parts.
+
+    It needs the WaterWorld torchrl env on the CPU and a neoRL agent whose modalities are place
+    cells and/or object vector cells with element desire and no extra feature maps, on the
+    numba backend.
+    """
+    if type(env) is not WaterWorldTorchEnv or env.device.type != "cpu":
+        return False
+    if type(agent) is not NeoRLAgent or env.engine.physics != "numba":
+        return False
+    kinds = [type(m) for m in agent.modalities]
+    if len(kinds) > 2 or len(set(kinds)) != len(kinds):
+        return False
+    for m in agent.modalities:
+        if type(m) not in (PlaceCells, ObjectVectorCells) or m.extra_maps:
+            return False
+        if m.desire_source != "elements" or agent.layers[m.name].backend != "numba":
+            return False
+    return True
+
+
+def _map_tables(modality: Any) -> tuple[np.ndarray, ...]:
+    nav = modality.navigation_map
+    return (
+        nav.lo.numpy().astype(np.float64),
+        nav._span.numpy().astype(np.float64),
+        np.array(nav.resolutions, dtype=np.float64),
+        np.array(nav.resolutions, dtype=np.int64),
+        nav.offsets.numpy().astype(np.int64),
+    )
+
+
+def _layer_tables(layer: Any) -> tuple[np.ndarray, ...]:
+    t = layer._tables
+    return (layer.weights.numpy(), t["f0"], t["width"], t["k0"], t["offset"], t["tile_blocks"])
+
+
+class LeanLoop:
+    """Collects and learns batches of T steps for R runs straight on the engine.
+
+    Built where the trainer would build its Collector: it resets the worlds (unless a restored
+    world state is pending) and counts one step of the agents' random counter, as the
+    Collector's probe of the policy does, so the two loops draw the same numbers.
+
+    Args:
+        env (WaterWorldTorchEnv): the batched env; its engine is stepped directly.
+        agent (NeoRLAgent): the agents (see :func:`lean_supported`).
+        steps_per_batch (int): T.
+    """
+
+    def __init__(self, env: WaterWorldTorchEnv, agent: NeoRLAgent, steps_per_batch: int) -> None:
+        if not lean_supported(env, agent):
+            raise ValueError("LeanLoop needs WaterWorldTorchEnv and PC/OVC element-desire agents")
+        self.env, self.agent, self.T = env, agent, steps_per_batch
+        engine = self.engine = env.engine
+        R, C, T = engine.num_worlds, engine.num_creeps, steps_per_batch
+        if getattr(env, "_resume_pending", False):
+            env._resume_pending = False  # a restored world state stands in for the reset
+        else:
+            engine.reset()
+        agent._steps_taken += 1  # the Collector's probe call of the policy
+        self.order = np.full(2, -1, dtype=np.int64)
+        empty_i, empty_f = np.zeros(0, dtype=np.int64), np.zeros(0)
+        self.pc = self.ovc = None
+        for slot, m in enumerate(agent.modalities):
+            code = _PC if isinstance(m, PlaceCells) else _OVC
+            self.order[slot] = code
+            M = m.navigation_map.num_resolutions
+            S = 1 if code == _PC else C
+            parts = {
+                "modality": m,
+                "layer": agent.layers[m.name],
+                "map": _map_tables(m),
+                "phi": torch.zeros(R, T, S, M, dtype=torch.long),
+                "next_phi": torch.zeros(R, T, S, M, dtype=torch.long),
+                "valid": torch.zeros(R, T, S, dtype=torch.bool),
+            }
+            if code == _PC:
+                self.pc = parts
+            else:
+                self.ovc = parts
+        blank_map = (np.zeros(2), np.ones(2), empty_f, empty_i, empty_i)
+        blank_layer = (np.zeros((R, 0), dtype=np.float32), empty_i, empty_i, empty_i, empty_i,
+                       np.zeros((0, 1), dtype=np.int64))
+        blank_phi = np.zeros((R, T, 0, 0), dtype=np.int64)
+        blank_valid = np.zeros((R, T, 0), dtype=bool)
+        self._pc_map = self.pc["map"] if self.pc else blank_map
+        self._ovc_map = self.ovc["map"] if self.ovc else blank_map
+        self._pc_layer = _layer_tables(self.pc["layer"]) if self.pc else blank_layer
+        self._ovc_layer = _layer_tables(self.ovc["layer"]) if self.ovc else blank_layer
+        if self.ovc:
+            ovc = self.ovc["modality"]
+            self._ovc_origin = (ovc._origin_tiles.numpy().astype(np.int64),
+                                ovc._origin_shares.numpy().astype(np.float32))
+        else:
+            self._ovc_origin = (empty_i, np.zeros(0, dtype=np.float32))
+        self._out = {}
+        for name, parts in (("pc", self.pc), ("ovc", self.ovc)):
+            for field in ("phi", "next_phi"):
+                self._out[f"{name}_{field}"] = parts[field].numpy() if parts else blank_phi
+            self._out[f"{name}_valid"] = parts["valid"].numpy() if parts else blank_valid
+        self.actions = torch.zeros(R, T, dtype=torch.long)
+        self.rewards = np.zeros((R, T))
+        self.green = np.zeros((R, T), dtype=np.int64)
+        self.red = np.zeros((R, T), dtype=np.int64)
+        self._keys = agent._keys.numpy()
+        self._last_events = None
+
+    def next_batch(self) -> tuple[LearnStats, np.ndarray, np.ndarray, np.ndarray]:
+        """Collect T steps, learn from them; returns the learning stats and the batch's reward,
+        green and red catches per run and step, each [R, T]."""
+        agent, engine = self.agent, self.engine
+        counter = int(agent._steps_taken)
+        actions = self.actions.numpy()
+        o = self._out
+        pc_map, ovc_map = self._pc_map, self._ovc_map
+        pc_n = pc_map[2]
+        for t in range(self.T):
+            corner = bool(pc_n.size) and kernels.pc_on_grid_line(
+                engine._bodies, engine._origin, pc_map[0], pc_map[1], pc_n
+            )
+            kernels.act(
+                engine._bodies, engine._origin, engine._creep_kind,
+                agent.desire_by_kind.numpy(), self._keys, counter, agent.epsilon,
+                agent.num_actions, self.order, corner,
+                self._pc_layer[0], *pc_map, *self._pc_layer[1:],
+                self._ovc_layer[0], *ovc_map, *self._ovc_layer[1:], *self._ovc_origin,
+                t, actions, o["pc_phi"], o["ovc_phi"],
+            )
+            counter += 1
+            events = engine._step_compiled(actions[:, t])
+            kernels.arrived(
+                engine._bodies, engine._origin, events.caught, events.contact_position,
+                events.contact_kind, events.reward, events.board_reset,
+                *pc_map, *ovc_map, t, o["pc_next_phi"], o["ovc_next_phi"], o["pc_valid"],
+                o["ovc_valid"], self.rewards, self.green, self.red,
+            )
+            self._last_events = events
+        agent._steps_taken.fill_(counter)
+        return self._learn(), self.rewards, self.green, self.red
+
+    def _learn(self) -> LearnStats:
+        agent = self.agent
+        if not agent.learning:
+            return LearnStats({m.name: torch.zeros(agent.num_runs) for m in agent.modalities}, 0)
+        errors = {}
+        for parts in (self.pc, self.ovc):
+            if parts is None:
+                continue
+            errors[parts["modality"].name] = parts["layer"].td_update(
+                parts["phi"], self.actions, parts["next_phi"], parts["valid"], agent.alpha,
+                agent.gamma,
+            )
+        return LearnStats({m.name: errors[m.name] for m in agent.modalities}, self.T)
+
+    def last_state(self) -> TensorDictBase:
+        """The state the last step arrived in, with the env's keys (for value maps)."""
+        state = self.env._state(self._last_events)
+        return TensorDict(state, batch_size=self.env.batch_size)
+
+    def close(self) -> None:
+        """Nothing to release (the Collector loop shuts its collector down)."""

@@ -1,0 +1,93 @@
+"""The trainer's lean loop gives the Collector loop's results to the bit."""
+
+import numpy as np
+import pytest
+import torch
+
+from neorl_torch.config import AgentConfig, TrainConfig
+from neorl_torch.envs import KIND_GREEN, KIND_RED
+from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
+from neorl_torch.lean import LeanLoop, lean_supported
+from neorl_torch.training import NeoRLTrainer, build_agent
+
+
+def _config(agent, runs=3, minutes=0.1, **changes):
+    return TrainConfig(name="lean", runs=runs, minutes=minutes, seed=4, agent=agent,
+                       value_map_every_minutes=0.0, checkpoint_every_seconds=1e9, **changes)
+
+
+def _train(config, lean, env=None, agent=None, on_phase=None):
+    trainer = NeoRLTrainer(config, None, tensorboard=False, progress=False, lean=lean, env=env,
+                           agent=agent, on_phase=on_phase)
+    return trainer, trainer.train()
+
+
+def _assert_same(a, b):
+    (ta, ra), (tb, rb) = a, b
+    assert ra.rewards.tobytes() == rb.rewards.tobytes()
+    assert np.array_equal(ra.green, rb.green) and np.array_equal(ra.red, rb.red)
+    for name, layer in ta.agent.layers.items():
+        assert torch.equal(layer.weights, tb.agent.layers[name].weights), name
+    assert int(ta.agent._steps_taken) == int(tb.agent._steps_taken)
+    wa, wb = ta.env.world_state(), tb.env.world_state()
+    assert wa["bodies"].tobytes() == wb["bodies"].tobytes() and wa["rng"] == wb["rng"]
+
+
+@pytest.mark.parametrize(
+    "agent",
+    [
+        AgentConfig(modalities=["pc", "ovc"]),
+        AgentConfig(modalities=["ovc", "pc"], coupling="all-maps", resolutions=[2, 3, 4]),
+        AgentConfig(modalities=["pc"], epsilon=0.3, desire=[1.0, 0.5]),
+        AgentConfig(modalities=["ovc"], resolutions=[3, 6]),
+    ],
+    ids=["pc+ovc", "ovc+pc-all-maps", "pc-explore", "ovc"],
+)
+def test_lean_loop_equals_collector_loop(agent):
+    config = _config(agent, batch_seconds=0.1)
+    lean = _train(config, True)
+    assert isinstance(lean[0], NeoRLTrainer) and lean[1].rewards.shape == (3, 30)
+    _assert_same(lean, _train(config, False))
+    assert any(layer.weights.abs().sum() > 0 for layer in lean[0].agent.layers.values())
+
+
+def test_lean_loop_follows_desire_changes_between_batches():
+    def on_phase(trainer, step):
+        trainer.agent.set_desire([0.0, 0.0] if step < 100 else [1.0, -1.0])
+
+    config = _config(AgentConfig(modalities=["pc", "ovc"]))
+    _assert_same(_train(config, True, on_phase=on_phase), _train(config, False, on_phase=on_phase))
+
+
+def test_lean_loop_equals_collector_loop_with_creeps_on_grid_lines():
+    # A creep exactly on an interior grid line switches every run's PC desire to corner tiles
+    # (DESIGN section 6): the lean kernel must make the same switch. Weights are random so that
+    # the desire-weighted values, not ties, choose the actions.
+    results = []
+    for lean in (True, False):
+        config = _config(AgentConfig(modalities=["pc", "ovc"]), runs=4, minutes=0.02)
+        env = WaterWorldTorchEnv(4, config.world_config(), seed=config.seed)
+        env.engine.reset()
+        env.engine.set_creep(1, 0, (125.0, 100.0), kind=KIND_GREEN)  # x on the middle line
+        env.engine.set_creep(2, 1, (62.5, 187.5), kind=KIND_RED)  # a corner at even N
+        env.load_world_state(env.world_state())
+        agent = build_agent(config.agent, config.world_config(), list(range(4)), config.seed)
+        generator = torch.Generator().manual_seed(0)
+        for layer in agent.layers.values():
+            layer.weights.copy_(torch.rand(layer.weights.shape, generator=generator))
+        results.append(_train(config, lean, env=env, agent=agent))
+    _assert_same(*results)
+
+
+def test_lean_loop_is_used_only_where_it_applies():
+    config = _config(AgentConfig(modalities=["pc", "ovc"]))
+    trainer = NeoRLTrainer(config, None, tensorboard=False, progress=False)
+    assert lean_supported(trainer.env, trainer.agent)
+    speed = _config(AgentConfig(modalities=["pc"], resolutions=[2, 3], velocity_resolutions=[2, 3]))
+    trainer = NeoRLTrainer(speed, None, tensorboard=False, progress=False)
+    assert not lean_supported(trainer.env, trainer.agent)  # extra maps: the Collector loop
+    torch_backend = _config(AgentConfig(modalities=["pc"], backend="torch"))
+    trainer = NeoRLTrainer(torch_backend, None, tensorboard=False, progress=False)
+    assert not lean_supported(trainer.env, trainer.agent)
+    with pytest.raises(ValueError, match="LeanLoop needs"):
+        LeanLoop(trainer.env, trainer.agent, 10)
