@@ -4,8 +4,13 @@ An agent-step is one env step of one world, the agent's action and its OVF updat
 Collector feeding 0.2 s batches to NeoRLAgent.learn, exactly as training does). Reported for the
 per-map and all-maps couplings:
 
-- one process, one thread; one process, two threads (numba and torch);
+- one process, one thread; the same through the torchrl Collector instead of the trainer's lean
+  loop; one process, two threads (numba and torch);
 - two processes with B/2 agents each, run at the same time (how studies use both cores);
+
+beside each, the memory bandwidth of the same process measured right after it (a plain copy and a
+random-row gather) and the rate as a fraction of the bound that bandwidth implies for the bytes of
+weights an agent-step touches;
 
 with the bytes of weights each agent-step touches and the resident memory of the process (each
 measurement runs in a fresh process; a bare process with the libraries imported holds about
@@ -30,6 +35,39 @@ import time
 from neorl_torch.threads import single_thread_libraries
 
 
+def bandwidth(weight_bytes: int, seconds: float = 0.5) -> dict:
+    """This process's memory bandwidth now, in GB/s: a plain copy and a random-row gather.
+
+    The copy streams a 256 MiB array into another (bytes read plus written). The gather reads
+    rows of 2 KiB (the size of a block's rows at the finest resolutions) at random from a buffer
+    as large as the agents' weights (at least 64 MiB, so it is not cached), as an agent-step reads
+    its weights. Each is timed for about ``seconds`` and the best repeat is kept.
+    """
+    import numpy as np
+
+    from neorl_torch._ovf_kernels import gather_rows
+
+    a = np.ones(2**26, dtype=np.float32)
+    b = np.empty_like(a)
+    best_copy = _best_rate(lambda: np.copyto(b, a), 2 * a.nbytes, seconds)
+    row = 512  # floats
+    table = np.ones((max(weight_bytes, 2**26) // (4 * row), row), dtype=np.float32)
+    rows = np.random.default_rng(0).integers(0, table.shape[0], 20_000)
+    gather_rows(table, rows[:10])  # compile
+    best_gather = _best_rate(lambda: gather_rows(table, rows), rows.size * row * 4, seconds)
+    return {"copy_gbps": best_copy / 1e9, "gather_gbps": best_gather / 1e9}
+
+
+def _best_rate(work, nbytes: int, seconds: float) -> float:
+    work()
+    best, start = 0.0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        t = time.perf_counter()
+        work()
+        best = max(best, nbytes / (time.perf_counter() - t))
+    return best
+
+
 def _rss_mib() -> float:
     with open("/proc/self/status") as status:
         for line in status:
@@ -38,8 +76,13 @@ def _rss_mib() -> float:
     return float("nan")
 
 
-def measure(agents: int, coupling: str, threads: int, game_seconds: float, seed: int = 0) -> dict:
-    """Train ``agents`` PC+OVC agents for ``game_seconds`` (after a warm-up); return the rates."""
+def measure(agents: int, coupling: str, threads: int, game_seconds: float, seed: int = 0,
+            lean: bool = True) -> dict:
+    """Train ``agents`` PC+OVC agents for ``game_seconds`` (after a warm-up); return the rates.
+
+    The process's memory bandwidth is measured right after (:func:`bandwidth`); ``lean=False``
+    trains through the torchrl Collector instead of the trainer's lean loop.
+    """
     import torch
 
     from neorl_torch.config import AgentConfig, TrainConfig
@@ -51,7 +94,7 @@ def measure(agents: int, coupling: str, threads: int, game_seconds: float, seed:
         agent=AgentConfig(modalities=["pc", "ovc"], coupling=coupling),
         threads=threads, value_map_every_minutes=0, checkpoint_every_seconds=1e9,
     )
-    trainer = NeoRLTrainer(config, None, tensorboard=False, progress=False)
+    trainer = NeoRLTrainer(config, None, tensorboard=False, progress=False, lean=lean)
     marks = {}
     steps_per_second = trainer.world.steps_per_second
 
@@ -65,11 +108,13 @@ def measure(agents: int, coupling: str, threads: int, game_seconds: float, seed:
     t0, step0 = marks["start"]
     steps = trainer.step - step0
     torch.set_num_threads(1)
+    rss = _rss_mib()
     return {
         "agent_steps_per_s": agents * steps / (end - t0),
         "bytes_per_agent_step": trainer.agent.bytes_touched_per_agent_step(),
         "weight_mib": trainer.agent.weight_bytes() / 2**20,
-        "rss_mib": _rss_mib(),
+        "rss_mib": rss,
+        **bandwidth(trainer.agent.weight_bytes()),
     }
 
 
@@ -111,9 +156,13 @@ def main() -> None:
         return
     B = args.agents
     print(f"neoRL PC+OVC multi-resolution (N2..N13), B = {B} agents, {args.seconds:g} game s "
-          f"after a 2 s warm-up; cores: {os.cpu_count()}")
-    print(f"{'coupling':<9} {'setup':<34} {'agent-steps/s':>14} {'ratio':>6} "
-          f"{'B/agent-step':>13} {'weights MiB':>12} {'RSS MiB':>8}")
+          f"after a 2 s warm-up; cores: {os.cpu_count()}; load average {os.getloadavg()[0]:.1f}")
+    print("bounds: the agent-steps/s this process's memory bandwidth would allow if an agent-step "
+          "cost only its bytes of weights, by a plain copy (copy) or a random 2 KiB-row gather "
+          "(gather), measured in the same process right after; 'of copy' = rate / that bound")
+    print(f"{'coupling':<9} {'setup':<36} {'agent-steps/s':>14} {'ratio':>6} "
+          f"{'B/agent-step':>13} {'weights MiB':>12} {'RSS MiB':>8} {'copy GB/s':>10} "
+          f"{'gather GB/s':>12} {'of copy':>8} {'of gather':>10}")
     # Every measurement runs in a fresh process, so its resident memory is its own; the
     # two-process runs size numba's and OpenMP's pools to one thread before they start, as the
     # study runner does (neorl_torch.threads.single_thread_libraries).
@@ -123,22 +172,25 @@ def main() -> None:
             base = pool.apply(measure, (B, coupling, 1, args.seconds))
         rows = [("1 process, 1 thread", base)]
         with context.Pool(1) as pool:
-            two = pool.apply(measure, (B, coupling, 2, args.seconds))
-        rows.append(("1 process, 2 threads", two))
+            rows.append(("1 process, 1 thread, Collector loop",
+                         pool.apply(measure, (B, coupling, 1, args.seconds, 0, False))))
+        with context.Pool(1) as pool:
+            rows.append(("1 process, 2 threads", pool.apply(measure, (B, coupling, 2,
+                                                                     args.seconds))))
         with context.Pool(2, initializer=single_thread_libraries) as pool:
             halves = pool.map(_child, [(B // 2, coupling, 1, args.seconds, s) for s in (0, 1)])
-        both = {
-            "agent_steps_per_s": sum(h["agent_steps_per_s"] for h in halves),
-            "bytes_per_agent_step": halves[0]["bytes_per_agent_step"],
-            "weight_mib": sum(h["weight_mib"] for h in halves),
-            "rss_mib": sum(h["rss_mib"] for h in halves),
-        }
+        both = {key: sum(h[key] for h in halves) for key in halves[0]}
+        both["bytes_per_agent_step"] = halves[0]["bytes_per_agent_step"]
         rows.append((f"2 processes x {B // 2} agents (sum)", both))
         for name, r in rows:
+            rate, nbytes = r["agent_steps_per_s"], r["bytes_per_agent_step"]
             print(
-                f"{coupling:<9} {name:<34} {r['agent_steps_per_s']:>14,.0f} "
-                f"{r['agent_steps_per_s'] / base['agent_steps_per_s']:>5.2f}x "
-                f"{r['bytes_per_agent_step']:>13,} {r['weight_mib']:>12.1f} {r['rss_mib']:>8.0f}"
+                f"{coupling:<9} {name:<36} {rate:>14,.0f} "
+                f"{rate / base['agent_steps_per_s']:>5.2f}x "
+                f"{nbytes:>13,} {r['weight_mib']:>12.1f} {r['rss_mib']:>8.0f} "
+                f"{r['copy_gbps']:>10.1f} {r['gather_gbps']:>12.1f} "
+                f"{rate * nbytes / (r['copy_gbps'] * 1e9):>8.1%} "
+                f"{rate * nbytes / (r['gather_gbps'] * 1e9):>10.1%}"
             )
 
 

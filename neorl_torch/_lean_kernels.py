@@ -115,19 +115,35 @@ def act(
         num_actions (int): A.
         order (int64 [2]): modality codes in the agent's order (0 PC, 1 OVC, -1 none).
         corner (bool): PC desire on corner tiles (see :func:`pc_on_grid_line`).
-        pc_w (float32 [R, P]): the PC layer's weights (``pc_*`` its map and block tables).
-        pc_lo (float64 [2]): the PC map's box corner; pc_span (float64 [2]) its side.
-        pc_n (float64 [M]): resolutions; pc_stride (int64 [M]) the same as integers.
+        pc_w (float32 [R, P]): the PC layer's weights.
+        pc_lo (float64 [2]): the PC map's box corner.
+        pc_span (float64 [2]): the PC map's box side.
+        pc_n (float64 [M]): resolutions.
+        pc_stride (int64 [M]): resolutions as integers.
         pc_offsets (int64 [M]): first feature of each resolution.
-        pc_f0, pc_width, pc_k0, pc_offset (int64 [n]): the layer's block tables.
+        pc_f0 (int64 [n]): the PC layer's first feature of each block.
+        pc_width (int64 [n]): OVFs reading each block.
+        pc_k0 (int64 [n]): first OVF reading each block.
+        pc_offset (int64 [n]): where each block's weights start.
         pc_blocks (int64 [K, L]): blocks reading each OVF.
-        ovc_w, ovc_lo, ovc_span, ovc_n, ovc_stride, ovc_offsets, ovc_f0, ovc_width, ovc_k0,
-        ovc_offset, ovc_blocks: the same for OVC.
-        ovc_tiles (int64 [U]), ovc_shares (float32 [U]): the origin's tiles and shares.
+        ovc_w (float32 [R, P]): the OVC layer's weights.
+        ovc_lo (float64 [2]): as pc_lo, for OVC.
+        ovc_span (float64 [2]): as pc_span, for OVC.
+        ovc_n (float64 [M]): as pc_n, for OVC.
+        ovc_stride (int64 [M]): as pc_stride, for OVC.
+        ovc_offsets (int64 [M]): as pc_offsets, for OVC.
+        ovc_f0 (int64 [n]): as pc_f0, for OVC.
+        ovc_width (int64 [n]): as pc_width, for OVC.
+        ovc_k0 (int64 [n]): as pc_k0, for OVC.
+        ovc_offset (int64 [n]): as pc_offset, for OVC.
+        ovc_blocks (int64 [K, L]): as pc_blocks, for OVC.
+        ovc_tiles (int64 [U]): the origin's tiles.
+        ovc_shares (float32 [U]): the origin's shares.
         t (int): step of the batch the features go to.
         actions (int64 [R, T], out): column t gets the actions.
-        pc_phi (int64 [R, T, 1, M], out), ovc_phi (int64 [R, T, C, M], out): column t gets the
-            features (unused arrays of a missing modality may be empty).
+        pc_phi (int64 [R, T, 1, M], out): column t gets the PC features (may be empty without
+            PC).
+        ovc_phi (int64 [R, T, C, M], out): column t gets the OVC features (may be empty).
     """
     R = bodies.shape[0]
     C = bodies.shape[1] - 1
@@ -235,16 +251,29 @@ def arrived(
     Args:
         bodies (float64 [R, 1 + C, 4]): body records after the step.
         origin (float64 [R, 2]): each world's top-left corner.
-        caught (bool [R, C]), contact_position (float64 [R, C, 2]), contact_kind (int64 [R, C]),
-        reward (float64 [R]), board_reset (bool [R]): the step's events.
-        pc_lo, pc_span, pc_n, pc_stride, pc_offsets: the PC map (as in :func:`act`; an empty
-            ``pc_n`` skips PC).
-        ovc_lo, ovc_span, ovc_n, ovc_stride, ovc_offsets: the OVC map (empty ``ovc_n``: none).
+        caught (bool [R, C]): the step's catches.
+        contact_position (float64 [R, C, 2]): creep centres at the catch test (local px).
+        contact_kind (int64 [R, C]): creep kinds at the catch test.
+        reward (float64 [R]): the step's reward.
+        board_reset (bool [R]): the board was reset.
+        pc_lo (float64 [2]): as in :func:`act`.
+        pc_span (float64 [2]): as in :func:`act`.
+        pc_n (float64 [M]): as in :func:`act`; empty skips PC.
+        pc_stride (int64 [M]): as in :func:`act`.
+        pc_offsets (int64 [M]): as in :func:`act`.
+        ovc_lo (float64 [2]): as in :func:`act`.
+        ovc_span (float64 [2]): as in :func:`act`.
+        ovc_n (float64 [M]): as in :func:`act`; empty skips OVC.
+        ovc_stride (int64 [M]): as in :func:`act`.
+        ovc_offsets (int64 [M]): as in :func:`act`.
         t (int): column.
-        pc_next (int64 [R, T, 1, M]), ovc_next (int64 [R, T, C, M]): features at x' (out).
-        pc_valid (bool [R, T, 1]), ovc_valid (bool [R, T, C]): transitions to learn (out).
-        rewards (float64 [R, T]): the reward as the env reports it (float32) (out).
-        green, red (int64 [R, T]): catches of each kind (out).
+        pc_next (int64 [R, T, 1, M], out): PC features at x'.
+        ovc_next (int64 [R, T, C, M], out): OVC features at x'.
+        pc_valid (bool [R, T, 1], out): PC transitions to learn.
+        ovc_valid (bool [R, T, C], out): OVC transitions to learn.
+        rewards (float64 [R, T], out): the reward as the env reports it (float32).
+        green (int64 [R, T], out): green catches.
+        red (int64 [R, T], out): red catches.
     """
     R = bodies.shape[0]
     C = bodies.shape[1] - 1

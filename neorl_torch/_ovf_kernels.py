@@ -172,3 +172,18 @@ def desire_weighted_values(
                     base = offset[j] + (phi[r, s, j] - f0[j]) * A * wj + (k - k0[j])
                     for a in range(A):
                         out[r, a] += v * w[base + a * wj]
+
+
+@njit(cache=True)
+def gather_rows(table, rows):  # pragma: no cover - compiled
+    """Sum of the rows ``rows`` of ``table`` (float32 [N, width]).
+
+    A random-row read, for the benchmark's memory-bandwidth bound.
+    """
+    total = np.float32(0.0)
+    width = table.shape[1]
+    for i in range(rows.shape[0]):
+        row = table[rows[i]]
+        for c in range(width):
+            total += row[c]
+    return total

@@ -136,8 +136,12 @@ class LeanLoop:
         self._last_events = None
 
     def next_batch(self) -> tuple[LearnStats, np.ndarray, np.ndarray, np.ndarray]:
-        """Collect T steps, learn from them; returns the learning stats and the batch's reward,
-        green and red catches per run and step, each [R, T]."""
+        """Collect T steps and learn from them.
+
+        Returns:
+            The learning stats, and the batch's reward, green and red catches per run and step,
+            each [R, T].
+        """
         agent, engine = self.agent, self.engine
         counter = int(agent._steps_taken)
         actions = self.actions.numpy()

@@ -1,0 +1,100 @@
+"""Before/after in one run: agent-steps/s of two source trees, measured interleaved.
+
+On a shared machine absolute rates drift from minute to minute, so a speed-up is only worth the
+ratio of two measurements taken side by side. This script trains neoRL PC+OVC agents (as
+``bench_agent.py`` does) with the code of two checkouts, alternating which goes first, several
+times, and prints each run, the medians and their ratio, with the machine's load average.
+
+    python benchmarks/ab.py --before ../main-old --agents 100 --processes 2 --repeats 3
+
+``--before`` and ``--after`` are source trees (folders holding ``neorl_torch/``); each child
+process puts its tree first on ``PYTHONPATH`` and sizes the numerical libraries to one thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+CHILD = r"""
+import json, sys, time
+agents, coupling = int(sys.argv[1]), sys.argv[2]
+seconds, seed = float(sys.argv[3]), int(sys.argv[4])
+import torch
+torch.set_num_threads(1)
+from neorl_torch.config import AgentConfig, TrainConfig
+from neorl_torch.training import NeoRLTrainer
+warmup = 2.0
+config = TrainConfig(name="ab", runs=agents, minutes=(seconds + warmup) / 60, seed=seed,
+                     agent=AgentConfig(modalities=["pc", "ovc"], coupling=coupling), threads=1,
+                     value_map_every_minutes=0, checkpoint_every_seconds=1e9)
+trainer = NeoRLTrainer(config, None, tensorboard=False, progress=False)
+marks = {}
+def mark(trainer, step):
+    if step >= warmup * trainer.steps_per_second and "start" not in marks:
+        marks["start"] = (time.perf_counter(), step)
+trainer.on_phase = mark
+trainer.train(resume=False)
+end = time.perf_counter()
+t0, step0 = marks["start"]
+rss = [int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmRSS:")][0]
+print(json.dumps({"rate": agents * (trainer.step - step0) / (end - t0), "rss_mib": rss / 1024,
+                  "rewards": float(trainer.binner.bins.sum())}))
+"""
+
+
+def run_tree(tree: Path, agents: int, processes: int, coupling: str, seconds: float) -> dict:
+    """Agent-steps/s of ``processes`` concurrent children of ``agents / processes`` runs each."""
+    env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1",
+               MKL_NUM_THREADS="1")
+    children = [
+        subprocess.Popen(
+            [sys.executable, "-c", CHILD, str(agents // processes), coupling, str(seconds),
+             str(seed)],
+            env=env, stdout=subprocess.PIPE, text=True,
+        )
+        for seed in range(processes)
+    ]
+    results = [json.loads(child.communicate()[0].strip().splitlines()[-1]) for child in children]
+    return {
+        "rate": sum(r["rate"] for r in results),
+        "rss_mib": sum(r["rss_mib"] for r in results),
+        "rewards": sum(r["rewards"] for r in results),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--before", required=True, type=Path, help="source tree of the baseline")
+    parser.add_argument("--after", type=Path, default=Path(__file__).resolve().parents[1],
+                        help="source tree measured against it (default: this checkout)")
+    parser.add_argument("--agents", type=int, default=100, help="B, runs over all processes")
+    parser.add_argument("--processes", type=int, default=2)
+    parser.add_argument("--coupling", default="per-map")
+    parser.add_argument("--seconds", type=float, default=10.0, help="game seconds measured")
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    trees = {"before": args.before.resolve(), "after": args.after.resolve()}
+    rates: dict[str, list[float]] = {"before": [], "after": []}
+    print(f"{args.coupling}, B = {args.agents} in {args.processes} process(es), "
+          f"{args.seconds:g} game s each; load {os.getloadavg()[0]:.1f}")
+    for repeat in range(args.repeats):
+        order = ["before", "after"] if repeat % 2 == 0 else ["after", "before"]
+        for name in order:
+            r = run_tree(trees[name], args.agents, args.processes, args.coupling, args.seconds)
+            rates[name].append(r["rate"])
+            print(f"  repeat {repeat} {name:6s} {r['rate']:10,.0f} agent-steps/s  RSS "
+                  f"{r['rss_mib']:6.0f} MiB  reward sum {r['rewards']:.0f}  "
+                  f"load {os.getloadavg()[0]:.1f}", flush=True)
+    before, after = statistics.median(rates["before"]), statistics.median(rates["after"])
+    print(f"median before {before:,.0f}, after {after:,.0f} agent-steps/s: "
+          f"{after / before:.2f}x")
+
+
+if __name__ == "__main__":
+    main()
