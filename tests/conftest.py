@@ -6,10 +6,26 @@ which tests ran before, so a test passes or fails the same alone, in the suite, 
 clone. numpy is only used through seeded ``Generator`` objects, so it needs no reset.
 """
 
+import os
 import random
 
 import pytest
 import torch
+
+try:  # the fuzzing suite (tests/fuzz) uses hypothesis, from the dev extra
+    from hypothesis import HealthCheck, settings
+except ImportError:  # pragma: no cover
+    settings = None
+
+if settings is not None:
+    # CI: few examples, the same ones every run (derandomize), no example database on disk, so
+    # the suite stays fast and deterministic. HYPOTHESIS_PROFILE=thorough searches much longer.
+    common = {"deadline": None, "database": None,
+              "suppress_health_check": [HealthCheck.too_slow, HealthCheck.data_too_large,
+                                        HealthCheck.function_scoped_fixture]}
+    settings.register_profile("ci", max_examples=40, derandomize=True, **common)
+    settings.register_profile("thorough", max_examples=2000, **common)
+    settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
 @pytest.fixture(autouse=True)

@@ -112,12 +112,27 @@ def _require(
         _fail(name, value, allowed)
 
 
+class UnknownParameterError(TypeError, ValueError):
+    """An env constructor got a keyword it does not know.
+
+    A ``TypeError``, as Python raises for an unexpected keyword argument (clients such as torchrl's
+    ``GymEnv`` try optional keywords such as ``frameskip`` and drop them on a ``TypeError``), and a
+    ``ValueError`` like every other bad parameter of the project.
+    """
+
+
 def config_from(cls: type, config: object | None, params: dict[str, object]) -> object:
     """A config of dataclass ``cls``: ``config`` itself, or built from keyword fields ``params``.
 
     Used by every env face so that ``Env(config=...)`` and ``Env(world_size=..., ...)`` both work;
-    giving both, or a field ``cls`` does not have, raises ``ValueError`` naming them.
+    giving both raises ``ValueError``; a field ``cls`` does not have raises
+    :class:`UnknownParameterError` (a ``TypeError`` and a ``ValueError``) naming it.
     """
+    if config is not None and not isinstance(config, cls):
+        raise ValueError(
+            f"config must be a {cls.__name__} (or pass its fields as keywords), got "
+            f"config={config!r} of type {type(config).__name__}"
+        )
     if config is not None and params:
         raise ValueError(
             f"pass either config or {cls.__name__} fields, not both; got config and "
@@ -128,8 +143,8 @@ def config_from(cls: type, config: object | None, params: dict[str, object]) -> 
     known = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(params) - known)
     if unknown:
-        raise ValueError(
-            f"unknown {cls.__name__.removesuffix('Config')} parameters {unknown}; "
-            f"allowed: {sorted(known)}"
+        raise UnknownParameterError(
+            f"unknown {cls.__name__.removesuffix('Config')} parameters {unknown}: unexpected "
+            f"keyword argument {unknown[0]!r}; allowed: {sorted(known)}"
         )
     return cls(**params)

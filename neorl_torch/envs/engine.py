@@ -46,6 +46,10 @@ KIND_RED = 1
 #: world's placement (and therefore its floating-point arithmetic) depends on its id alone.
 _GRID_COLUMNS = 16
 
+#: World ids lie in 0..MAX_WORLD_ID - 1: a world's place in the shared space grows with its id,
+#: and far from the origin float64 coordinates would lose the precision the physics needs.
+MAX_WORLD_ID = 2**20
+
 # Wall sides, in the order of the wall-contact columns: x low, x high, y low, y high.
 _LEFT, _RIGHT, _TOP, _BOTTOM = range(4)
 
@@ -121,9 +125,19 @@ class WaterWorldEngine:
         if world_ids is None:
             world_ids = np.arange(B)
         world_ids = np.asarray(world_ids)
-        if world_ids.shape != (B,) or world_ids.dtype.kind not in "iu" or (world_ids < 0).any():
+        if world_ids.shape != (B,) or world_ids.dtype.kind not in "iu" or (world_ids < 0).any() \
+                or (world_ids >= MAX_WORLD_ID).any():
             raise ValueError(
-                f"world_ids must be {B} non-negative integers (one per world), got {world_ids!r}"
+                f"world_ids must be {B} non-negative integers below {MAX_WORLD_ID} (one per "
+                f"world), got world_ids={world_ids.tolist() if world_ids.ndim else world_ids!r}"
+            )
+        ids, counts = np.unique(world_ids, return_counts=True)
+        if (counts > 1).any():
+            # Worlds are laid out in the shared space by id: two worlds with one id would be one
+            # place, their bodies touching each other.
+            raise ValueError(
+                f"world_ids must be distinct (each id is one place in the shared space), got "
+                f"{world_ids.tolist()} with {ids[counts > 1].tolist()} more than once"
             )
         self.world_ids = world_ids.astype(np.int64)
 
@@ -247,6 +261,15 @@ class WaterWorldEngine:
             )
             for i in self.world_ids
         ]
+
+    def stream_states(self, mask: np.ndarray) -> list[dict]:
+        """The random streams' states of the worlds in bool mask [B], in world order."""
+        return [self._rngs[b].bit_generator.state for b in np.flatnonzero(mask)]
+
+    def set_stream_states(self, mask: np.ndarray, states: list[dict]) -> None:
+        """Put back :meth:`stream_states` of the same mask."""
+        for b, state in zip(np.flatnonzero(mask), states, strict=True):
+            self._rngs[b].bit_generator.state = state
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Start worlds afresh: agent at the centre at rest, every creep newly spawned.
@@ -487,7 +510,8 @@ class WaterWorldEngine:
                     f"actions must be integers in 0..3, got {a[bad].tolist()} "
                     f"at worlds {bad.tolist()}"
                 )
-        elif a.dtype.kind not in "iub":
+        elif a.dtype.kind not in "iu":
+            # bool too: True is no action name, and taking it as 1 (S) would hide a bug.
             raise ValueError(f"actions must be integers in 0..3, got dtype {a.dtype}")
         bad = np.flatnonzero((a < 0) | (a >= NUM_ACTIONS))
         if bad.size:

@@ -370,6 +370,8 @@ class WaterMaze:
     def render(self, world: int = 0, size: int | None = None) -> np.ndarray:
         """An RGB frame of one maze for humans, [size, size, 3] uint8, with the platform shown.
 
+        The walls are a grey band along the edges, the cues on them, the discs on top.
+
         ``size`` defaults to world_size px.
         """
         W = self.config.world_size
@@ -381,6 +383,7 @@ class WaterMaze:
         for box, _, colour in LANDMARKS:
             cover = _box_coverage(box, size, W)[..., None]
             image = image * (1.0 - cover) + np.asarray(colour, np.float64) * cover
+        render.draw_walls(image)
         centres = np.stack([self._platform, self.agent_position[world]])
         covers = _disc_coverage(centres, self.radius, coords, scale)
         for cover, colour in zip(covers, (PLATFORM_COLOUR, render.AGENT), strict=True):

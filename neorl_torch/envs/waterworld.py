@@ -10,8 +10,16 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from neorl_torch.envs import render
 from neorl_torch.envs.config import WaterWorldConfig, config_from
-from neorl_torch.envs.engine import KIND_GREEN, KIND_RED, NUM_ACTIONS, StepEvents, WaterWorldEngine
+from neorl_torch.envs.engine import (
+    KIND_GREEN,
+    KIND_RED,
+    MAX_WORLD_ID,
+    NUM_ACTIONS,
+    StepEvents,
+    WaterWorldEngine,
+)
 
 
 def observation_space(config: WaterWorldConfig) -> spaces.Box:
@@ -25,6 +33,25 @@ def observation_space(config: WaterWorldConfig) -> spaces.Box:
 
 def _make_config(config: WaterWorldConfig | None, params: dict[str, Any]) -> WaterWorldConfig:
     return config_from(WaterWorldConfig, config, params)
+
+
+def _check_render_mode(render_mode: object, allowed: list[str]) -> None:
+    if render_mode is not None and render_mode not in allowed:
+        raise ValueError(
+            f"render_mode must be None or one of {allowed}, got render_mode={render_mode!r}"
+        )
+
+
+def _check_seed(seed: object) -> int | None:
+    """A reset seed as a Python int (numpy integers too), or None; anything else is refused."""
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(
+            f"seed must be None or one non-negative integer (for a vector env: one for the whole "
+            f"batch, world b draws from (seed, b)), got seed={seed!r}"
+        )
+    return int(seed)
 
 
 def _events_info(events: StepEvents, world: int | slice) -> dict[str, Any]:
@@ -85,14 +112,23 @@ class WaterWorldEnv(gym.Env):
     ## Arguments
     | Parameter    | Type              | Default | Description                                    |
     |--------------|-------------------|---------|------------------------------------------------|
-    | render_mode  | str or None       | None    | ``"rgb_array"`` draws discs with numpy         |
+    | render_mode  | str or None       | None    | ``"rgb_array"`` frames drawn with numpy;       |
+    |              |                   |         | ``"human"`` shows them in a pygame window (the |
+    |              |                   |         | ``render`` extra: ``neorl-torch[render]``)     |
     | world_index  | int               | 0       | id of the world: seeded like world b of a batch |
     | config       | WaterWorldConfig  | None    | all parameters; or pass its fields as keywords |
 
     ## Vectorized environment
     ``gymnasium.make_vec("neorl_torch/WaterWorld-v0", num_envs=B,
     vectorization_mode="vector_entry_point")`` gives :class:`WaterWorldVectorEnv`, all B worlds
-    in one engine.
+    in one engine. The two vectorisations map one ``reset(seed=s)`` to different worlds:
+
+    * ``vector_entry_point``: world b draws from ``(s, b)``, as ``WaterWorldEnv(world_index=b)``
+      reset with seed ``s``;
+    * ``sync`` / ``async`` (Gymnasium's wrappers of B single envs, each ``world_index=0``): env b
+      is reset with seed ``s + b``, so it draws from ``(s + b, 0)``.
+
+    Both are deterministic for a given seed, but they are not the same B worlds.
 
     ## Version History
     * v0: first version (disc contact; agent bounds [r, W - r] on both axes).
@@ -108,7 +144,12 @@ class WaterWorldEnv(gym.Env):
         False
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
+    # "human" is offered where pygame is installed (asking for it without pygame still explains
+    # what to install), so that Gymnasium's env checker, which tries every mode, passes either way.
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": [*(["human"] if render.human_available() else []), "rgb_array"],
+        "render_fps": 50,
+    }
 
     def __init__(
         self,
@@ -118,25 +159,31 @@ class WaterWorldEnv(gym.Env):
         **params: Any,
     ) -> None:
         self.config = _make_config(config, params)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+        if render_mode != "human":  # "human" without pygame: HumanWindow says what to install
+            _check_render_mode(render_mode, self.metadata["render_modes"])
+        if isinstance(world_index, bool) or not isinstance(world_index, (int, np.integer)):
             raise ValueError(
-                f"render_mode must be None or one of {self.metadata['render_modes']}, "
-                f"got render_mode={render_mode!r}"
+                f"world_index must be an integer in 0..{MAX_WORLD_ID - 1}, "
+                f"got world_index={world_index!r}"
             )
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": self.config.steps_per_second}
         self.engine = WaterWorldEngine(self.config, 1, world_ids=[world_index])
         self.action_space = spaces.Discrete(NUM_ACTIONS)
         self.observation_space = observation_space(self.config)
+        self._window = render.HumanWindow() if render_mode == "human" else None
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset the world; a given seed reseeds it, otherwise its random stream continues."""
+        seed = _check_seed(seed)
         super().reset(seed=seed)
         if seed is not None:
             self.engine.seed(seed)
         self.engine.reset()
+        if self._window is not None:
+            self.render()
         C = self.config.num_creeps
         info = {
             "caught": np.zeros(C, bool),
@@ -158,13 +205,28 @@ class WaterWorldEnv(gym.Env):
             )
         events = self.engine.step(a.reshape(1))
         obs = self.engine.observation()[0]
+        if self._window is not None:
+            self.render()
         return obs, float(events.reward[0]), False, False, _events_info(events, 0)
 
     def render(self) -> np.ndarray | None:
-        """The current frame as an RGB array (``render_mode="rgb_array"``), else None."""
+        """The current frame as an RGB array (``render_mode="rgb_array"``), else None.
+
+        With ``render_mode="human"`` the frame is shown in a pygame window at ``render_fps``
+        (reset and step call this themselves) and None is returned.
+        """
         if self.render_mode == "rgb_array":
             return self.engine.render(0)
+        if self._window is not None:
+            self._window.show(self.engine.render(0), self.metadata["render_fps"])
         return None
+
+    def close(self) -> None:
+        """Close the pygame window of ``render_mode="human"``, if any."""
+        if self._window is not None:
+            self._window.close()
+            self._window = None
+        super().close()
 
 
 class WaterWorldVectorEnv(VectorEnv):
@@ -172,19 +234,36 @@ class WaterWorldVectorEnv(VectorEnv):
 
     World b is seeded like a single :class:`WaterWorldEnv` with ``world_index=b`` and the same
     seed. Nothing terminates; with ``max_episode_steps`` a world is truncated after that many
-    steps and reset in the same call (``AutoresetMode.SAME_STEP``).
+    steps and then reset as ``autoreset_mode`` says (Gymnasium's modes,
+    https://farama.org/Vector-Autoreset-Mode):
+
+    * ``NEXT_STEP`` (the default, as Gymnasium's own vector envs): the step that truncates
+      returns the world's last observation; the next step resets the world instead of stepping
+      it (its action is ignored) and returns the first observation with reward 0 and no flags.
+      Gymnasium's vector wrappers (``NormalizeObservation``, ``DtypeObservation``, ...) need it.
+    * ``SAME_STEP``: the step that truncates resets the world at once and returns its first
+      observation; ``info["final_obs"]`` holds the last one, for the worlds marked in
+      ``info["_final_obs"]`` (it is there on every step; unmarked worlds hold the observation of
+      the step). torchrl's ``GymWrapper`` takes this mode or ``DISABLED``.
+    * ``DISABLED``: nothing is reset by itself; ``reset(options={"reset_mask": mask})`` resets
+      the worlds of a bool mask [B]. Stepping a truncated world before that raises.
+
+    A world's random stream does not depend on the mode: a world reset by ``NEXT_STEP`` draws
+    its fresh board from where its stream stood when it was truncated, as in the other modes.
 
     Args:
         num_envs (int): B.
         max_episode_steps (int, optional): truncation horizon in steps; None for no limit.
         render_mode (str, optional): ``"rgb_array"`` renders every world.
+        autoreset_mode (AutoresetMode or str, optional): ``NEXT_STEP`` (default), ``SAME_STEP``
+            or ``DISABLED``; also the ``autoreset_mode`` attribute and metadata key.
         config (WaterWorldConfig, optional): parameters; or pass its fields as keywords.
     """
 
     metadata: ClassVar[dict[str, Any]] = {
         "render_modes": ["rgb_array"],
         "render_fps": 50,
-        "autoreset_mode": AutoresetMode.SAME_STEP,
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
     }
 
     def __init__(
@@ -192,54 +271,123 @@ class WaterWorldVectorEnv(VectorEnv):
         num_envs: int = 1,
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         config: WaterWorldConfig | None = None,
         **params: Any,
     ) -> None:
         self.config = _make_config(config, params)
         if max_episode_steps is not None and (
-            not isinstance(max_episode_steps, int) or max_episode_steps < 1
+            isinstance(max_episode_steps, bool)
+            or not isinstance(max_episode_steps, (int, np.integer))
+            or max_episode_steps < 1
         ):
             raise ValueError(
                 f"max_episode_steps must be None or an integer >= 1, "
                 f"got max_episode_steps={max_episode_steps!r}"
             )
+        _check_render_mode(render_mode, self.metadata["render_modes"])
+        self.autoreset_mode = _autoreset_mode(autoreset_mode)
+        self.metadata = {
+            **self.metadata,
+            "render_fps": self.config.steps_per_second,
+            "autoreset_mode": self.autoreset_mode,
+        }
         self.engine = WaterWorldEngine(self.config, num_envs)
         self.num_envs = num_envs
         self.render_mode = render_mode
-        self.max_episode_steps = max_episode_steps
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         self.single_action_space = spaces.Discrete(NUM_ACTIONS)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.single_observation_space = observation_space(self.config)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self._elapsed = np.zeros(num_envs, dtype=np.int64)
         self._every_world = np.ones(num_envs, dtype=bool)
+        # Worlds truncated by the last step: reset by the next step (NEXT_STEP) or awaiting a
+        # masked reset (DISABLED).
+        self._ended = np.zeros(num_envs, dtype=bool)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Reset all worlds; an int seed reseeds the batch (world b like world_index=b)."""
+        """Reset all worlds; an int seed reseeds the batch (world b like world_index=b).
+
+        ``options={"reset_mask": mask}`` (bool [B]) resets only the worlds of the mask, without
+        a seed.
+        """
         # Checked before super().reset, which would reject a list of seeds with a vaguer error.
-        if seed is not None and not isinstance(seed, (int, np.integer)):
+        if seed is not None and (
+            isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0
+        ):
             raise ValueError(
                 f"seed must be one int for the whole batch (world b draws from (seed, b)), "
-                f"got seed={seed!r}"
+                f"a non-negative integer or None, got seed={seed!r}"
             )
+        mask = self._reset_mask(options)
+        if mask is not None:
+            if seed is not None:
+                raise ValueError(
+                    "reset with options={'reset_mask': ...} takes no seed (a seed reseeds every "
+                    f"world of the batch), got seed={seed!r}"
+                )
+            self.engine.reset(mask)
+            self._elapsed[mask] = 0
+            self._ended[mask] = False
+            return self.engine.observation(), {}
+        seed = None if seed is None else int(seed)
         super().reset(seed=seed)
         if seed is not None:
-            self.engine.seed(int(seed))
+            self.engine.seed(seed)
         self.engine.reset()
         self._elapsed[:] = 0
+        self._ended[:] = False
         return self.engine.observation(), {}
+
+    def _reset_mask(self, options: dict[str, Any] | None) -> np.ndarray | None:
+        if options is None:
+            return None
+        if not isinstance(options, dict) or set(options) - {"reset_mask"}:
+            raise ValueError(
+                f"options must be None or {{'reset_mask': bool array of shape ({self.num_envs},)}}"
+                f", got options={options!r}"
+            )
+        if "reset_mask" not in options:
+            return None
+        mask = np.asarray(options["reset_mask"])
+        if mask.shape != (self.num_envs,) or mask.dtype != bool:
+            raise ValueError(
+                f"options['reset_mask'] must be a bool array of shape ({self.num_envs},), got "
+                f"{options['reset_mask']!r}"
+            )
+        return mask
 
     def step(
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Step all worlds; a world that reaches ``max_episode_steps`` is reset at once.
+        """Step all worlds; a world that reaches ``max_episode_steps`` is truncated.
 
-        ``AutoresetMode.SAME_STEP``: a truncated world's returned observation is its first one
-        after the reset; ``info["final_obs"]`` holds its last one (masked by ``"_final_obs"``).
+        What follows a truncation depends on ``autoreset_mode`` (see the class).
         """
+        actions = self.engine.validate_actions(actions)
+        ended = self._ended
+        if self.autoreset_mode == AutoresetMode.DISABLED and ended.any():
+            raise RuntimeError(
+                f"worlds {np.flatnonzero(ended).tolist()} were truncated: with "
+                f"autoreset_mode=DISABLED reset them with reset(options={{'reset_mask': mask}}) "
+                f"before the next step"
+            )
+        restart = ended.any()  # NEXT_STEP: these worlds are reset in this step, not stepped
+        if restart:
+            # Their streams are put back after the step, so that the fresh board is drawn from
+            # where each stream stood at the truncation.
+            streams = self.engine.stream_states(ended)
         events = self.engine.step(actions)
+        reward = events.reward
+        if restart:
+            self.engine.set_stream_states(ended, streams)
+            self.engine.reset(ended)
+            self._elapsed[ended] = -1  # counted up to 0 below
+            reward = np.where(ended, 0.0, reward)
+            events = _quiet_events(events, ended, self.engine)
         self._elapsed += 1
         info = _events_info(events, slice(None))
         # Gymnasium's vector convention: "_key" marks the worlds that carry "key" (here all).
@@ -247,16 +395,56 @@ class WaterWorldVectorEnv(VectorEnv):
         truncated = np.zeros(self.num_envs, dtype=bool)
         if self.max_episode_steps is not None:
             truncated = self._elapsed >= self.max_episode_steps
-        if truncated.any():
+        self._ended = np.zeros(self.num_envs, dtype=bool)
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            # On every step, so that a reader of final_obs (torchrl's GymWrapper) always finds a
+            # valid observation; "_final_obs" marks the worlds where it is a final one.
             info["final_obs"] = self.engine.observation()
             info["_final_obs"] = truncated
-            self.engine.reset(truncated)
-            self._elapsed[truncated] = 0
+            if truncated.any():
+                self.engine.reset(truncated)
+                self._elapsed[truncated] = 0
+        elif truncated.any():
+            self._ended = truncated.copy()
         terminated = np.zeros(self.num_envs, dtype=bool)
-        return self.engine.observation(), events.reward, terminated, truncated, info
+        return self.engine.observation(), reward, terminated, truncated, info
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One RGB frame per world (``render_mode="rgb_array"``), else None."""
         if self.render_mode == "rgb_array":
             return tuple(self.engine.render(b) for b in range(self.num_envs))
         return None
+
+
+def _autoreset_mode(mode: object) -> AutoresetMode:
+    if isinstance(mode, AutoresetMode):
+        return mode
+    names = [m.value for m in AutoresetMode]
+    try:
+        return AutoresetMode(mode)
+    except ValueError:
+        pass
+    if isinstance(mode, str) and mode.upper() in AutoresetMode.__members__:
+        return AutoresetMode[mode.upper()]
+    raise ValueError(
+        f"autoreset_mode must be an AutoresetMode or one of {names}, got autoreset_mode={mode!r}"
+    )
+
+
+def _quiet_events(events: StepEvents, worlds: np.ndarray, engine: WaterWorldEngine) -> StepEvents:
+    """``events`` with the worlds of mask ``worlds`` as after a reset: nothing happened there."""
+    caught = events.caught.copy()
+    caught[worlds] = False
+    contact_position = events.contact_position.copy()
+    contact_position[worlds] = engine.creep_position[worlds]
+    contact_kind = events.contact_kind.copy()
+    contact_kind[worlds] = engine.creep_kind[worlds]
+    board_reset = events.board_reset.copy()
+    board_reset[worlds] = False
+    return StepEvents(
+        reward=np.where(worlds, 0.0, events.reward),
+        caught=caught,
+        contact_position=contact_position,
+        contact_kind=contact_kind,
+        board_reset=board_reset,
+    )

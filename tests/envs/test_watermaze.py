@@ -272,3 +272,20 @@ def test_escape_latencies_match_the_env_in_a_rollout():
         starts = np.concatenate([[-1], ends[:-1]])  # the first trial began at the reset
         np.testing.assert_allclose(latencies[b], (ends - starts) * env.config.dt)
     assert all(len(x) >= 2 for x in latencies)  # several trials per world (6 and 7 here)
+
+
+def test_render_shows_the_walls_and_the_pixels_do_not_change():
+    env = WaterMazeTorchEnv(1, seed=0)
+    td = env.reset()
+    frame = env.render()
+    wall = (90, 90, 90)
+    assert tuple(frame[0, 125]) == tuple(frame[249, 125]) == tuple(frame[125, 0]) == wall
+    assert tuple(frame[125, 249]) == wall
+    # The agent's observation has no walls drawn: its edges are the background or the cues.
+    assert (td[PIXELS][0, 0, 16, 0] == 1.0).item()
+
+
+@pytest.mark.parametrize("world_ids", [[0, 0], [3, 1, 3]])
+def test_two_mazes_with_one_id_are_refused(world_ids):
+    with pytest.raises(ValueError, match="world_ids must be distinct"):
+        WaterMazeTorchEnv(len(world_ids), seed=0, world_ids=world_ids)

@@ -758,9 +758,10 @@ def test_invalid_scenario_setup_raises_and_changes_nothing(call, message):
 
 # ---------------------------------------------------------------- rendering
 WHITE, GREEN, RED, AGENT = (255, 255, 255), (40, 140, 40), (150, 95, 95), (60, 60, 140)
+WALL = (90, 90, 90)
 
 
-def test_render_draws_discs_in_design_colours_on_white():
+def test_render_draws_discs_in_design_colours_on_white_inside_the_walls():
     engine = quiet_engine()
     engine.set_agent(0, (150.0, 150.0))
     engine.set_creep(0, 0, (50.0, 60.0), kind=KIND_GREEN)
@@ -773,7 +774,9 @@ def test_render_draws_discs_in_design_colours_on_white():
     np.testing.assert_array_equal(image[40, 200], RED)
     np.testing.assert_array_equal(image[200, 40], GREEN)
     np.testing.assert_array_equal(image[150, 150], AGENT)
-    for row, col in [(0, 0), (249, 249), (0, 249), (249, 0), (125, 100), (150, 150 + int(R) + 1)]:
+    for row, col in [(0, 0), (249, 249), (0, 249), (249, 0), (0, 125), (125, 249)]:
+        np.testing.assert_array_equal(image[row, col], WALL)  # the walls: a band on the edges
+    for row, col in [(3, 3), (246, 246), (3, 246), (246, 3), (125, 100), (150, 150 + int(R) + 1)]:
         np.testing.assert_array_equal(image[row, col], WHITE)
     # Each disc has radius r: its area is pi r^2 up to a rim of pixels.
     agent_pixels = int((image == AGENT).all(axis=-1).sum())
@@ -781,7 +784,7 @@ def test_render_draws_discs_in_design_colours_on_white():
     red_pixels = int((image == RED).all(axis=-1).sum())
     assert red_pixels == pytest.approx(agent_pixels, abs=2 * math.pi * R)
     colours = {tuple(c) for c in image.reshape(-1, 3)}
-    assert colours == {WHITE, GREEN, RED, AGENT}
+    assert colours == {WHITE, GREEN, RED, AGENT, WALL}
 
 
 def test_render_scales_to_the_requested_size():

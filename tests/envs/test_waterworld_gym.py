@@ -142,13 +142,13 @@ def test_vector_info_reports_catches_per_world():
 
 
 def test_vector_env_truncates_and_resets_in_the_same_step():
-    envs = WaterWorldVectorEnv(num_envs=2, max_episode_steps=4)
+    envs = WaterWorldVectorEnv(num_envs=2, max_episode_steps=4, autoreset_mode="SameStep")
     envs.reset(seed=1)
     for t in range(1, 5):
         obs, _, terminated, truncated, info = envs.step(np.array([2, 2]))
         assert not terminated.any()
         if t < 4:
-            assert not truncated.any() and "final_obs" not in info
+            assert not truncated.any() and not info["_final_obs"].any()
     assert truncated.all()
     # SAME_STEP autoreset: the returned observation is the fresh board, final_obs the last one.
     np.testing.assert_array_equal(obs[:, :4], [[125.0, 125.0, 0.0, 0.0]] * 2)
@@ -168,6 +168,7 @@ def test_vector_env_truncates_and_resets_in_the_same_step():
         ([0, 1], "action must be one integer in 0..3 (0=N, 1=S, 2=E, 3=W), got shape (2,)"),
         (np.array([2]), "action must be one integer in 0..3 (0=N, 1=S, 2=E, 3=W), got shape (1,)"),
         ("E", "actions must be integers in 0..3, got dtype <U1"),
+        (True, "actions must be integers in 0..3, got dtype bool"),
     ],
 )
 def test_single_env_rejects_an_invalid_action_and_leaves_the_world_unchanged(action, message):
@@ -216,7 +217,8 @@ def test_step_before_reset_raises():
         (lambda: WaterWorldEnv(speed=3), "unknown WaterWorld parameters ['speed']"),
         (lambda: WaterWorldEnv(config=WaterWorldConfig(), world_size=100.0),
          "pass either config or WaterWorldConfig fields, not both"),
-        (lambda: WaterWorldEnv(render_mode="human"),
+        (lambda: WaterWorldEnv(render_mode="ansi"), "'rgb_array'], got render_mode='ansi'"),
+        (lambda: WaterWorldVectorEnv(render_mode="human"),
          "render_mode must be None or one of ['rgb_array'], got render_mode='human'"),
         (lambda: WaterWorldEnv(radius=0.0), "WaterWorldConfig.radius must be"),
         (lambda: WaterWorldVectorEnv(num_envs=2, max_episode_steps=0),
@@ -255,3 +257,67 @@ def test_engine_of_the_single_env_is_world_zero_by_default():
     engine = WaterWorldEngine(num_worlds=1, seed=2)
     engine.reset()
     assert_same_state(snapshot(env.engine), snapshot(engine))
+
+
+def test_an_unknown_keyword_is_a_type_error_as_python_says_it():
+    # torchrl's GymEnv passes frameskip and retries without it on exactly this TypeError.
+    with pytest.raises(TypeError, match=re.escape("unexpected keyword argument 'frameskip'")):
+        gym.make(ENV_ID, frameskip=1)
+    with pytest.raises(TypeError, match=re.escape("unexpected keyword argument 'colour'")):
+        WaterWorldVectorEnv(2, colour="red")
+    with pytest.raises(ValueError, match=re.escape("allowed: ['agent_acceleration'")):
+        WaterWorldEnv(speed=3)  # still a ValueError, like every other bad parameter
+
+
+@pytest.mark.parametrize("config", [{"world_size": 100.0}, "world_size=100"])
+def test_config_of_the_wrong_type_is_refused_by_name(config):
+    with pytest.raises(ValueError, match=re.escape("config must be a WaterWorldConfig")):
+        WaterWorldEnv(config=config)
+
+
+@pytest.mark.parametrize("seed", [np.int64(5), np.uint8(5)])
+def test_single_env_takes_numpy_integer_seeds_like_the_vector_env(seed):
+    obs, _ = WaterWorldEnv().reset(seed=seed)
+    np.testing.assert_array_equal(obs, WaterWorldEnv().reset(seed=5)[0])
+    np.testing.assert_array_equal(obs, WaterWorldVectorEnv(1).reset(seed=seed)[0][0])
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, True, "5", [5]])
+def test_single_env_refuses_other_seeds_naming_them(seed):
+    with pytest.raises(ValueError, match=re.escape(f"got seed={seed!r}")):
+        WaterWorldEnv().reset(seed=seed)
+
+
+@pytest.mark.parametrize("world_index", [-1, 1.0, True, "0", 2**20])
+def test_world_index_must_be_a_small_integer(world_index):
+    with pytest.raises(ValueError, match=r"world_index|world_ids"):
+        WaterWorldEnv(world_index=world_index)
+
+
+def test_human_render_without_pygame_names_the_extra(monkeypatch):
+    monkeypatch.setitem(__import__("sys").modules, "pygame", None)  # import pygame fails
+    with pytest.raises(gym.error.DependencyNotInstalled,
+                       match=re.escape('pip install "neorl-torch[render]"')):
+        WaterWorldEnv(render_mode="human")
+
+
+def test_human_render_shows_frames_in_a_pygame_window(monkeypatch):
+    pytest.importorskip("pygame")
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    env = WaterWorldEnv(render_mode="human", steps_per_second=1000)
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step(2)
+    assert env.render() is None
+    env.close()
+
+
+def test_frames_show_the_walls():
+    env = WaterWorldEnv(render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    wall = np.array([90, 90, 90])
+    for edge in (frame[0], frame[-1], frame[:, 0], frame[:, -1]):
+        # The walls run along every edge (a creep against a wall may cover a little of one).
+        assert (edge == wall).all(axis=-1).mean() > 0.5
+    assert not (frame[10:-10, 10:-10] == wall).all(axis=-1).any()

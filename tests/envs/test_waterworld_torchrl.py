@@ -193,3 +193,29 @@ def test_rollout_keeps_the_tensors_of_every_step_apart():
         td[keys.ACTION] = torch.tensor([1, 1])
         td = step_mdp(env.step(td))
     torch.testing.assert_close(first["next", keys.OBSERVATION], kept, rtol=0, atol=0)
+
+
+def test_two_worlds_with_one_id_are_refused_not_overlaid():
+    # Issue 11, defect 2: world ids place worlds in one pymunk space; two worlds with one id were
+    # laid on top of each other and touched each other's bodies.
+    with pytest.raises(ValueError, match=re.escape(
+            "world_ids must be distinct (each id is one place in the shared space), got [0, 0] "
+            "with [0] more than once")):
+        WaterWorldTorchEnv(2, world_ids=[0, 0])
+    with pytest.raises(ValueError, match="world_ids must be distinct"):
+        WaterWorldTorchEnv(3, world_ids=np.array([5, 2, 5]))
+    # Distinct ids in any order still equal the lone worlds.
+    env = WaterWorldTorchEnv(2, seed=4, world_ids=[7, 2])
+    lone = WaterWorldTorchEnv(1, seed=4, world_ids=[2])
+    td, lone_td = env.reset(), lone.reset()
+    for _ in range(50):
+        td["action"] = torch.tensor([1, 2])
+        lone_td["action"] = torch.tensor([2])
+        td = step_mdp(env.step(td))
+        lone_td = step_mdp(lone.step(lone_td))
+        assert torch.equal(td["observation"][1], lone_td["observation"][0])
+
+
+def test_an_unknown_keyword_is_a_type_error_on_the_torchrl_faces():
+    with pytest.raises(TypeError, match=re.escape("unexpected keyword argument 'frameskip'")):
+        WaterWorldTorchEnv(2, frameskip=4)
