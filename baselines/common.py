@@ -1,10 +1,7 @@
 """Plumbing the baselines share: parameter checks, seeds, reward bins, progress, logs, the CLI.
 
-Nothing here is part of any algorithm. :class:`Recorder` does for a baseline what
-:class:`~neorl_torch.training.NeoRLTrainer` does around the neoRL agent: it bins the true game
-reward of every step in 0.2 s bins (:class:`~neorl_torch.metrics.RewardBinner`), counts catches per
-collector batch, reports progress about every 0.05 game minutes, writes the trainer's TensorBoard
-tags against game steps and builds the :class:`~neorl_torch.arms.ArmResult`.
+Nothing here is part of any algorithm. Bins, progress and logs of a chunk are the
+:class:`~neorl_torch.train.recorder.Recorder`'s (re-exported here with its helpers).
 """
 
 from __future__ import annotations
@@ -16,30 +13,19 @@ import inspect
 import itertools
 import math
 import textwrap
-import time
 import typing
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import torch
-from tensordict import TensorDictBase
 
-from neorl_torch import keys
-from neorl_torch.arms import ArmResult, ChunkRequest, late_escape_latency, record_escapes
-from neorl_torch.envs.engine import KIND_GREEN, KIND_RED
-from neorl_torch.envs.watermaze import REACHED, TRIAL_STEPS
-from neorl_torch.metrics import (
+from neorl_torch.train.chunks import ArmResult, ChunkRequest
+from neorl_torch.train.metrics import (
     BIN_SECONDS,
-    RewardBinner,
     final_proficiency,
     reward_rate,
-    steps_per_bin_for,
 )
-
-#: Game minutes between two ``request.progress`` calls.
-PROGRESS_EVERY_MINUTES = 0.05
-#: Game seconds per collector batch and between two TensorBoard points (the trainer's defaults).
-BATCH_SECONDS = 0.2
 
 
 # ---------------------------------------------------------------------------- parameter checks
@@ -148,149 +134,9 @@ def torch_seed(seed: int, purpose: str) -> int:
 
 def run_generators(seed: int, run_ids: list[int], purpose: str) -> list[torch.Generator]:
     """One ``torch.Generator`` per run, seeded from (seed, run id, purpose)."""
-    from neorl_torch.random import run_keys
+    from neorl_torch.agent.random import run_keys
 
     return [torch.Generator().manual_seed(int(k)) for k in run_keys(seed, run_ids, purpose)]
-
-
-# ---------------------------------------------------------------------------- outcome, bins, logs
-def batch_outcome(next_td: TensorDictBase) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """True game reward, green and red catches per step of a ``("next", ...)`` batch [R, T].
-
-    The water maze has no creeps: its "green" are the platform reaches, its "red" are 0.
-    """
-    reward = next_td.get(keys.REWARD).reshape(next_td.shape).numpy().astype(np.float64)
-    if REACHED in next_td.keys():
-        green = next_td.get(REACHED).numpy().astype(np.int64)
-        return reward, green, np.zeros_like(green)
-    caught = next_td.get(keys.CAUGHT)
-    kind = next_td.get(keys.CONTACT_KIND)
-    green = (caught & (kind == KIND_GREEN)).sum(-1).numpy()
-    red = (caught & (kind == KIND_RED)).sum(-1).numpy()
-    return reward, green, red
-
-
-def total_steps(request: ChunkRequest, steps_per_batch: int) -> int:
-    """Game steps of the chunk, rounded up to whole batches (as the neoRL trainer does)."""
-    steps = request.minutes * 60 * request.world.steps_per_second
-    return max(1, math.ceil(steps / steps_per_batch - 1e-9)) * steps_per_batch
-
-
-class Recorder:
-    """Bins, catch counts, progress and TensorBoard scalars of one chunk, batch by batch.
-
-    On the water maze (``request.task == "watermaze"``) it also keeps (game second, escape
-    latency) of every platform reach and reports, as the neoRL arm does,
-    ``metrics["escape_latency_s"]``: per run, the mean escape latency (s) of the trials that end
-    in the last 10 % of game time (NaN if none).
-
-    Args:
-        request (ChunkRequest): the chunk (its progress callback, tb_dir, world).
-        hyperparameters (dict): written once to TensorBoard as a table.
-    """
-
-    def __init__(self, request: ChunkRequest, hyperparameters: dict[str, Any]) -> None:
-        self.request = request
-        self.num_runs = len(request.run_ids)
-        self.world = request.world
-        self.binner = RewardBinner(self.num_runs, steps_per_bin_for(BIN_SECONDS, self.world.dt))
-        self.step = 0
-        self._green: list[np.ndarray] = []
-        self._red: list[np.ndarray] = []
-        self.maze = request.task == "watermaze"
-        self.escapes: list[list[tuple[float, float]]] = [[] for _ in range(self.num_runs)]
-        self._last_progress = 0.0
-        self.logger = None
-        if request.tb_dir is not None:
-            from neorl_torch.tb import TBLogger
-
-            self.logger = TBLogger(request.tb_dir)
-            self.logger.hyperparameters(
-                {"arm": request.arm, "kind": request.kind, "run_ids": str(request.run_ids),
-                 "seed": request.seed, "minutes": request.minutes, **hyperparameters}
-            )
-        self._t_start = self._t_log = time.perf_counter()
-        self._steps_at_log = 0
-
-    def start(self) -> None:
-        """Start the wall clock (call right before the loop)."""
-        self._t_start = self._t_log = time.perf_counter()
-
-    def record(
-        self,
-        next_td: TensorDictBase,
-        losses: dict[str, float] | None = None,
-        learner_reward: torch.Tensor | None = None,
-    ) -> None:
-        """Take one batch.
-
-        Args:
-            next_td: the batch's ``("next", ...)`` TensorDict [R, T] (true game reward, catches).
-            losses: loss figures of the batch, logged under ``losses/`` unless they carry a
-                namespace of their own (``charts/epsilon``).
-            learner_reward (Tensor, [R, T] or [R, T, 1], optional): the reward the learner saw,
-                logged as ``charts/learner_reward_per_s``; the bins always hold the game's.
-        """
-        reward, green, red = batch_outcome(next_td)
-        T = reward.shape[1]
-        if self.maze:  # green are the platform reaches
-            record_escapes(self.escapes, green, next_td.get(TRIAL_STEPS).numpy(), self.step,
-                           self.world.dt)
-        self.binner.update(reward)
-        self._green.append(green.sum(axis=1, keepdims=True))
-        self._red.append(red.sum(axis=1, keepdims=True))
-        self.step += T
-        minutes = self.step / 60 / self.world.steps_per_second
-        if self.request.progress is not None and (
-            minutes - self._last_progress >= PROGRESS_EVERY_MINUTES - 1e-9
-        ):
-            self.request.progress(minutes)
-            self._last_progress = minutes
-        if self.logger is not None:
-            now = time.perf_counter()
-            seconds = T * self.world.dt
-            wall = now - self._t_log
-            metrics = {
-                "charts/proficiency": reward.sum(axis=1).mean() / seconds,
-                "charts/green_per_s": green.sum(axis=1).mean() / seconds,
-                "charts/red_per_s": red.sum(axis=1).mean() / seconds,
-                "time/agent_steps_per_s": (
-                    self.num_runs * (self.step - self._steps_at_log) / wall
-                    if wall > 0
-                    else math.nan
-                ),
-            }
-            if learner_reward is not None:
-                metrics["charts/learner_reward_per_s"] = (
-                    learner_reward.reshape(reward.shape).sum(-1).mean().item() / seconds
-                )
-            # Loss figures go under losses/ unless they carry their own namespace.
-            metrics.update({k if "/" in k else f"losses/{k}": v for k, v in (losses or {}).items()})
-            self.logger.scalars(metrics, self.step)
-            self._t_log, self._steps_at_log = now, self.step
-
-    def result(self) -> ArmResult:
-        """The chunk's result; closes the TensorBoard writer."""
-        wall = time.perf_counter() - self._t_start
-        if self.logger is not None:
-            self.logger.close()
-            self.logger = None
-        if self.request.progress is not None and self._last_progress < self.request.minutes:
-            self.request.progress(self.request.minutes)
-            self._last_progress = self.request.minutes
-        metrics = {}
-        if self.maze:
-            metrics["escape_latency_s"] = late_escape_latency(
-                {"escapes": self.escapes}, self.num_runs, self.request.minutes * 60
-            )
-        return ArmResult(
-            rewards=np.array(self.binner.bins),
-            agent_steps_per_second=self.num_runs * self.step / wall if wall > 0 else math.nan,
-            wall_seconds=wall,
-            green=np.concatenate(self._green, axis=1),
-            red=np.concatenate(self._red, axis=1),
-            metrics=metrics,
-        )
 
 
 # ---------------------------------------------------------------------------- CLI
@@ -342,21 +188,25 @@ def parse_args(args_cls: type, argv: list[str] | None = None, description: str =
     return args_cls(**vars(parser.parse_args(argv)))
 
 
-def run_script(kind: str, args: Any, params: dict[str, Any] | None = None) -> ArmResult:
+def run_script(
+    kind: str,
+    args: Any,
+    run: Callable[[ChunkRequest], ArmResult],
+    validate: Callable[[dict[str, Any], str, str], Any],
+    params: dict[str, Any] | None = None,
+) -> ArmResult:
     """Run ``args.runs`` runs of an arm kind as one chunk and print their proficiency.
 
-    The chunk goes through the arm interface (``validate_params``, ``run_chunk``); ``params``
+    The chunk goes through the arm interface (the kind's ``validate``, then ``run``); ``params``
     defaults to the algorithm fields of ``args``. ``args.task`` (if the ``Args`` have it) picks
     the task: WaterWorld or the water maze, each with its default config.
     """
     from pathlib import Path
 
-    from neorl_torch.arms import run_chunk, validate_params
-
     if params is None:
         params = {name: getattr(args, name) for name in algorithm_fields(type(args))}
     task = getattr(args, "task", "waterworld")
-    validate_params(kind, params, f"arm {kind}.params", task)
+    validate(params, f"arm {kind}.params", task)
     if task == "watermaze":
         from neorl_torch.envs.watermaze import WaterMazeConfig
 
@@ -377,7 +227,7 @@ def run_script(kind: str, args: Any, params: dict[str, Any] | None = None) -> Ar
         world=world,
         task=task,
     )
-    result = run_chunk(request)
+    result = run(request)
     rate = reward_rate(result.rewards)  # [R, nbins] R/s
     final = final_proficiency(rate)
     bins_per_minute = round(60 / BIN_SECONDS)

@@ -41,8 +41,8 @@ over its 5 steps and gamma^5 between decisions.
 Tuning search (4 runs x 10 game minutes, seed 1; R/s = mean over runs of the reward rate in game
 minutes 8-10; one setting changed at a time from the base: lr 5e-4, gamma 0.99, tau 0.005,
 2 x 128, batch 64, train_every 4, epsilon over 3 minutes, action_repeat 1, no double DQN;
-command ``python -m baselines.dqn --runs 4 --minutes 10 --action-repeat 1 --no-double-dqn
---observation vector [--key value ...]``). Uniform random actions give 0.08 R/s.
+command ``python -m neorl_torch.baselines.dqn --runs 4 --minutes 10 --action-repeat 1
+--no-double-dqn --observation vector [--key value ...]``). Uniform random actions give 0.08 R/s.
 
 | observation | change from the base                    | R/s, min 8-10 | agent-steps/s |
 |-------------|-----------------------------------------|---------------|---------------|
@@ -80,7 +80,7 @@ with agent-relative creep positions as input, the same DQN went from 0.67 to 1.0
 minutes. The NRES input is relative (OVC: agent - creep) and tile-coded, which is what makes it
 learnable here.
 
-With the defaults, 4 runs x 15 game minutes, seed 1 (``python -m baselines.dqn --runs 4
+With the defaults, 4 runs x 15 game minutes, seed 1 (``python -m neorl_torch.baselines.dqn --runs 4
 --observation nres``): nres 0.33 +- 0.23 R/s over the last 10 % (0.35 over the last 3 minutes;
 per minute .12 .12 .22 .19 .26 .25 .11 .23 .48 .30 .27 .46 .40 .30 .37; green 0.48/s, red
 0.21/s); vector 0.08 +- 0.04 R/s (as random; green 0.19/s, red 0.13/s).
@@ -116,7 +116,7 @@ batch, "red" = 0, and ``metrics["escape_latency_s"]``: per run, the mean escape 
 trials that end in the last 10 % of game time (as the neoRL arm), NaN if none.
 
 Tuning (4 runs x 8 game minutes, seed 1, maze defaults; one setting changed at a time;
-``python -m baselines.dqn --task watermaze --observation pixels --runs 4 --minutes 8
+``python -m neorl_torch.baselines.dqn --task watermaze --observation pixels --runs 4 --minutes 8
 [--key value ...]``; R/s = reaches per second in the last 10 %, latency = escape_latency_s
 (lat.) averaged over runs; steps/s = agent-steps/s, the machine loaded by other jobs):
 
@@ -152,9 +152,9 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torch import nn
 
-from baselines.common import (
-    BATCH_SECONDS,
-    Recorder,
+from neorl_torch import keys
+from neorl_torch.agent.random import run_keys, uniform
+from neorl_torch.baselines.common import (
     algorithm_fields,
     args_from_request,
     check_bool,
@@ -166,15 +166,13 @@ from baselines.common import (
     run_generators,
     run_script,
     torch_seed,
-    total_steps,
 )
-from neorl_torch import keys
-from neorl_torch.arms import TASKS, ArmResult, ChunkRequest, check_task
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
 from neorl_torch.envs.watermaze import PIXELS, REACHED, WaterMazeConfig, WaterMazeTorchEnv
 from neorl_torch.nres.modalities import ObjectVectorCells, PlaceCells
-from neorl_torch.random import run_keys, uniform
+from neorl_torch.train.chunks import TASKS, ArmResult, ChunkRequest, check_task
+from neorl_torch.train.recorder import BATCH_SECONDS, Recorder, total_steps
 
 OBSERVATIONS = ("vector", "nres", "pixels")
 #: Allowed action repeats: divisors of the 10 game steps of a 0.2 s batch.
@@ -767,9 +765,9 @@ def run(request: ChunkRequest) -> ArmResult:
 
 
 def main(argv: list[str] | None = None) -> ArmResult:
-    """``python -m baselines.dqn --runs 4 --minutes 2 --observation nres``."""
+    """``python -m neorl_torch.baselines.dqn --runs 4 --minutes 2 --observation nres``."""
     args = parse_args(Args, argv, description=__doc__.splitlines()[0])
-    return run_script("dqn", args)
+    return run_script("dqn", args, run, validate_dqn)
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ Unlike neoRL, this learner has one value function for the one task the reward de
 learn from reward what neoRL's desire supplies, and it cannot be re-targeted without relearning.
 
 Tuning search (4 runs x 10 game minutes, seed 1; R/s = mean over runs in game minutes 8-10;
-``python -m baselines.linear_q --runs 4 --minutes 10 [--key value ...]``):
+``python -m neorl_torch.baselines.linear_q --runs 4 --minutes 10 [--key value ...]``):
 
 | alpha | gamma | epsilon | share_ovc | R/s, min 8-10 | R/s per game minute 1..10                  |
 |-------|-------|---------|-----------|---------------|--------------------------------------------|
@@ -40,9 +40,10 @@ Chosen: alpha 0.4, gamma 0.98, epsilon 0.05, shared OVC block (per-slot blocks l
 from a third of the data and reach half the rate). Runs differ by about +-0.15 R/s at 4 runs, so
 alpha 0.4 vs 0.8 or gamma 0.98 vs 0.95 are not told apart; the small alphas are clearly slower.
 
-With the defaults, 10 runs x 15 game minutes, seed 1 (``python -m baselines.linear_q --runs 10``):
-0.62 +- 0.15 R/s over the last 10 % (green 0.47/s, red 0.08/s over the whole run); per game
-minute .04 .08 .13 .22 .25 .28 .41 .52 .55 .50 .46 .63 .58 .61 .64.
+With the defaults, 10 runs x 15 game minutes, seed 1
+(``python -m neorl_torch.baselines.linear_q --runs 10``): 0.62 +- 0.15 R/s over the last 10 %
+(green 0.47/s, red 0.08/s over the whole run); per game minute .04 .08 .13 .22 .25 .28 .41 .52
+.55 .50 .46 .63 .58 .61 .64.
 
 Speed: 7 817 agent-steps/s at R = 10 and 15 530 at R = 20 (2-minute chunks, 1 thread, while
 the 2-core machine ran about 4 other jobs).
@@ -57,9 +58,9 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from baselines.common import (
-    BATCH_SECONDS,
-    Recorder,
+from neorl_torch import keys
+from neorl_torch.agent.random import run_keys, uniform
+from neorl_torch.baselines.common import (
     algorithm_fields,
     args_from_request,
     check_bool,
@@ -68,15 +69,13 @@ from baselines.common import (
     common,
     parse_args,
     run_script,
-    total_steps,
 )
-from neorl_torch import keys
-from neorl_torch.arms import ArmResult, ChunkRequest, check_task
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.envs.engine import KIND_GREEN
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
 from neorl_torch.nres.modalities import ObjectVectorCells, PlaceCells
-from neorl_torch.random import run_keys, uniform
+from neorl_torch.train.chunks import ArmResult, ChunkRequest, check_task
+from neorl_torch.train.recorder import BATCH_SECONDS, Recorder, total_steps
 
 
 @dataclass
@@ -309,9 +308,9 @@ def run(request: ChunkRequest) -> ArmResult:
 
 
 def main(argv: list[str] | None = None) -> ArmResult:
-    """``python -m baselines.linear_q --runs 4 --minutes 2``."""
+    """``python -m neorl_torch.baselines.linear_q --runs 4 --minutes 2``."""
     args = parse_args(Args, argv, description=__doc__.splitlines()[0])
-    return run_script("linear-q", args)
+    return run_script("linear-q", args, run, validate_linear_q)
 
 
 if __name__ == "__main__":

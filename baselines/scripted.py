@@ -16,18 +16,19 @@ env directly, 0.2 s of game time (10 steps) per batch. ``random`` also runs on t
   agent's velocity closest to the desired one: ``argmin_a |v + acc * e_a - v_desired|``.
 
 Measured with the defaults (250 x 250, 50 steps/s, 3 creeps; 10 runs x 15 game minutes, seed 1;
-``python -m baselines.scripted --policy random --runs 10 --minutes 15``, and ``--policy chase``):
+``python -m neorl_torch.baselines.scripted --policy random --runs 10 --minutes 15``, and
+``--policy chase``):
 
 | policy | R/s, last 10 % | green/s | red/s | R/s per game minute, 1..15               |
 |--------|----------------|---------|-------|------------------------------------------|
 | random | 0.08 +- 0.05   | 0.25    | 0.17  | between 0.04 and 0.12                    |
 | chase  | 3.22 +- 0.14   | 3.63    | 0.45  | between 3.08 and 3.25 (no learning)      |
 
-On the water maze (defaults, 4 runs x 8 game minutes, seed 1; ``python -m baselines.scripted
---policy random --task watermaze --runs 4 --minutes 8``) random actions reach the platform
-0.12 +- 0.09 times per second over the last 10 % (0.11-0.17 per game minute), with an escape
-latency of 9.3 s (mean over runs of the found trials ending in the last 10 %; per run 16.0, 5.8,
-9.8, 5.7); 24 000 agent-steps/s at R = 10.
+On the water maze (defaults, 4 runs x 8 game minutes, seed 1;
+``python -m neorl_torch.baselines.scripted --policy random --task watermaze --runs 4 --minutes 8``)
+random actions reach the platform 0.12 +- 0.09 times per second over the last 10 % (0.11-0.17
+per game minute), with an escape latency of 9.3 s (mean over runs of the found trials ending in the
+last 10 %; per run 16.0, 5.8, 9.8, 5.7); 24 000 agent-steps/s at R = 10.
 
 Random matches DESIGN.md's reference for disc contact (0.25 green/s, 0.16 red/s). Speed
 (2-minute chunks, 1 thread, 2-core machine running about 4 other jobs): random 26 111
@@ -53,9 +54,9 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 
-from baselines.common import (
-    BATCH_SECONDS,
-    Recorder,
+from neorl_torch import keys
+from neorl_torch.agent.random import run_keys, uniform
+from neorl_torch.baselines.common import (
     algorithm_fields,
     args_from_request,
     check_keys,
@@ -63,15 +64,13 @@ from baselines.common import (
     common,
     parse_args,
     run_script,
-    total_steps,
 )
-from neorl_torch import keys
-from neorl_torch.arms import TASKS, ArmResult, ChunkRequest, check_task
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.envs.engine import ACTION_DIRECTIONS, KIND_GREEN, KIND_RED
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
 from neorl_torch.envs.watermaze import REACHED, TRIAL_STEPS, WaterMazeTorchEnv
-from neorl_torch.random import run_keys, uniform
+from neorl_torch.train.chunks import TASKS, ArmResult, ChunkRequest, check_task
+from neorl_torch.train.recorder import BATCH_SECONDS, Recorder, total_steps
 
 
 @dataclass
@@ -228,14 +227,16 @@ def run_chase(request: ChunkRequest) -> ArmResult:
 
 
 def main(argv: list[str] | None = None) -> ArmResult:
-    """``python -m baselines.scripted --policy chase --runs 8 --minutes 3``."""
+    """``python -m neorl_torch.baselines.scripted --policy chase --runs 8 --minutes 3``."""
     import sys
 
     args = parse_args(Args, argv, description=__doc__.splitlines()[0])
     if args.policy not in ("random", "chase"):
         sys.exit(f"--policy must be random or chase, got {args.policy!r}")
     params = {} if args.policy == "random" else {name: getattr(args, name) for name in CHASE_PARAMS}
-    return run_script(args.policy, args, params)
+    if args.policy == "random":
+        return run_script("random", args, run_random, validate_random, params)
+    return run_script("chase", args, run_chase, validate_chase, params)
 
 if __name__ == "__main__":
     main()

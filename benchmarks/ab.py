@@ -27,8 +27,9 @@ agents, coupling = int(sys.argv[1]), sys.argv[2]
 seconds, seed = float(sys.argv[3]), int(sys.argv[4])
 import torch
 torch.set_num_threads(1)
-from neorl_torch.config import AgentConfig, TrainConfig
-from neorl_torch.training import NeoRLTrainer
+from neorl_torch.agent.config import AgentConfig
+from neorl_torch.train.config import TrainConfig
+from neorl_torch.train.trainer import NeoRLTrainer
 warmup = 2.0
 config = TrainConfig(name="ab", runs=agents, minutes=(seconds + warmup) / 60, seed=seed,
                      agent=AgentConfig(modalities=["pc", "ovc"], coupling=coupling), threads=1,

@@ -45,7 +45,7 @@ def bandwidth(weight_bytes: int, seconds: float = 0.5) -> dict:
     """
     import numpy as np
 
-    from neorl_torch._ovf_kernels import gather_rows
+    from neorl_torch.agent._ovf_kernels import gather_rows
 
     a = np.ones(2**26, dtype=np.float32)
     b = np.empty_like(a)
@@ -85,8 +85,9 @@ def measure(agents: int, coupling: str, threads: int, game_seconds: float, seed:
     """
     import torch
 
-    from neorl_torch.config import AgentConfig, TrainConfig
-    from neorl_torch.training import NeoRLTrainer
+    from neorl_torch.agent.config import AgentConfig
+    from neorl_torch.train.config import TrainConfig
+    from neorl_torch.train.trainer import NeoRLTrainer
 
     warmup = 2.0
     config = TrainConfig(

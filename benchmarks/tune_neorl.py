@@ -13,9 +13,10 @@ import time
 
 import numpy as np
 
-from neorl_torch.config import AgentConfig, TrainConfig
-from neorl_torch.metrics import mean_interval
-from neorl_torch.training import NeoRLTrainer
+from neorl_torch.agent.config import AgentConfig
+from neorl_torch.train.config import TrainConfig
+from neorl_torch.train.metrics import mean_interval
+from neorl_torch.train.trainer import NeoRLTrainer
 
 
 def main() -> None:

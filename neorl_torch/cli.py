@@ -3,6 +3,7 @@
 Examples:
     neorl-torch train --config configs/pc-ovc.yaml
     neorl-torch study configs/quickstart.yaml
+    neorl-torch study quickstart          (a config shipped with the package, by name)
     neorl-torch plot results/quickstart
     neorl-torch plot results/compositionality --window 10-15 --window 25-30
 """
@@ -15,11 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
+from neorl_torch import __version__
+
 
 def _train(args: argparse.Namespace) -> int:
-    from neorl_torch.config import load_train_config
-    from neorl_torch.metrics import BIN_SECONDS, summarize
-    from neorl_torch.training import NeoRLTrainer
+    from neorl_torch.train.config import load_train_config
+    from neorl_torch.train.metrics import BIN_SECONDS, summarize
+    from neorl_torch.train.trainer import NeoRLTrainer
 
     overrides = {}
     if args.runs is not None:
@@ -45,13 +48,13 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _study(args: argparse.Namespace) -> int:
-    from neorl_torch.study import run_study_command
+    from neorl_torch.studies.runner import run_study_command
 
     return run_study_command(args)
 
 
 def _plot(args: argparse.Namespace) -> int:
-    from neorl_torch.study import plot_command
+    from neorl_torch.studies.report import plot_command
 
     return plot_command(args)
 
@@ -59,10 +62,12 @@ def _plot(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``neorl-torch`` command."""
     parser = argparse.ArgumentParser(prog="neorl-torch", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     train = sub.add_parser("train", help="train R independent neoRL runs of one config")
-    train.add_argument("--config", required=True, help="a YAML file in configs/")
+    train.add_argument("--config", required=True,
+                       help="a YAML file, or the name of a shipped config")
     train.add_argument("--out", help="output folder (default runs/<name>)")
     train.add_argument("--runs", type=int, help="override the config's number of runs")
     train.add_argument("--minutes", type=float, help="override the game minutes per run")
@@ -72,7 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     train.set_defaults(func=_train)
 
     study = sub.add_parser("study", help="run every arm of a study config, resumably")
-    study.add_argument("config", help="a study YAML file in configs/")
+    study.add_argument("config", help="a study YAML file, or the name of a shipped config "
+                       "(e.g. quickstart)")
     study.add_argument("--out", help="output folder (default results/<name>)")
     study.add_argument("--workers", type=int, help="worker processes (default: CPU cores)")
     study.add_argument("--runs", type=int, help="override the runs of every arm")

@@ -1,10 +1,18 @@
-"""WaterWorld: one engine on pymunk, with Gymnasium and torchrl faces.
+"""The tasks: WaterWorld and the water maze, one engine on pymunk with Gymnasium and torchrl faces.
 
-Registers ``neorl_torch/WaterWorld-v0`` with Gymnasium on import.
+Map: :mod:`~neorl_torch.envs.config` holds WaterWorld's validated parameters and
+:mod:`~neorl_torch.envs.engine` its rules (B worlds in numpy, one pymunk space each);
+:mod:`~neorl_torch.envs.waterworld` is the Gymnasium face (single and vector env, registered as
+``neorl_torch/WaterWorld-v0`` by ``import neorl_torch``) and :mod:`~neorl_torch.envs.torchrl_env`
+the batched torchrl face. :mod:`~neorl_torch.envs.base` says what every batched task env offers a
+trainer (:class:`~neorl_torch.envs.base.BatchedTaskEnv`: world state for checkpoints, steps per
+second). :mod:`~neorl_torch.envs.watermaze` is a Morris water maze on the same engine, with its
+escape-latency metric, and :mod:`~neorl_torch.envs.maze_encoder` the maze's self-supervised
+pixel autoencoder. :mod:`~neorl_torch.envs.render` draws frames. Nothing here imports another
+layer of the package.
 """
 
-from gymnasium.envs.registration import register, registry
-
+from neorl_torch import DEFAULT_EPISODE_STEPS
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.envs.engine import (
     ACTION_DIRECTIONS,
@@ -30,15 +38,3 @@ __all__ = [
     "WaterWorldEnv",
     "WaterWorldVectorEnv",
 ]
-
-#: Default time budget of the registered env: 15 game minutes at 50 steps per second.
-DEFAULT_EPISODE_STEPS = 15 * 60 * 50
-
-# ---- WaterWorld (continuing; the time limit is the only end) ----
-if "neorl_torch/WaterWorld-v0" not in registry:
-    register(
-        id="neorl_torch/WaterWorld-v0",
-        entry_point="neorl_torch.envs.waterworld:WaterWorldEnv",
-        vector_entry_point="neorl_torch.envs.waterworld:WaterWorldVectorEnv",
-        max_episode_steps=DEFAULT_EPISODE_STEPS,
-    )

@@ -8,15 +8,15 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
 
 from neorl_torch import keys
+from neorl_torch.envs.base import BatchedTaskEnv
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.envs.engine import NUM_ACTIONS, StepEvents, WaterWorldEngine
 from neorl_torch.envs.waterworld import _make_config
 
 
-class WaterWorldTorchEnv(EnvBase):
+class WaterWorldTorchEnv(BatchedTaskEnv):
     """B independent WaterWorlds as one torchrl env with ``batch_size=[B]``.
 
     The same engine as the Gymnasium faces, so the same seed gives the same worlds. Besides the
@@ -144,35 +144,11 @@ class WaterWorldTorchEnv(EnvBase):
         state[keys.TERMINATED] = state[keys.DONE].clone()
         return TensorDict._new_unsafe(state, batch_size=self.batch_size, device=self.device)
 
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
-        mask = None
-        if tensordict is not None and "_reset" in tensordict.keys():
-            mask = tensordict.get("_reset").reshape(-1).cpu().numpy()
-        if getattr(self, "_resume_pending", False) and mask is None:
-            self._resume_pending = False  # a restored world state stands in for the reset
-        else:
-            self.engine.reset(mask)
+    def _core(self) -> WaterWorldEngine:
+        return self.engine
+
+    def _reset_state(self) -> dict[str, torch.Tensor]:
         state = self._state(None)
         state[keys.DONE] = torch.zeros(self.batch_size[0], 1, dtype=torch.bool, device=self.device)
         state[keys.TERMINATED] = state[keys.DONE].clone()
-        return TensorDict._new_unsafe(state, batch_size=self.batch_size, device=self.device)
-
-    def world_state(self) -> dict:
-        """The engine's state (bodies, creeps, random streams), for checkpoints."""
-        return self.engine.state_dict()
-
-    def load_world_state(self, state: dict) -> None:
-        """Restore :meth:`world_state`.
-
-        The next full ``reset()`` (a collector's first) then hands out the restored worlds instead
-        of fresh ones, so collection resumes exactly.
-        """
-        self.engine.load_state_dict(state)
-        self._resume_pending = True
-
-    def _set_seed(self, seed: int | None) -> None:
-        self.engine.seed(seed)
-
-    def render(self, world: int = 0) -> np.ndarray:
-        """An RGB frame of world ``world``, [W, W, 3] uint8."""
-        return self.engine.render(world)
+        return state

@@ -30,10 +30,10 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
 
 from neorl_torch import keys
 from neorl_torch.envs import render
+from neorl_torch.envs.base import BatchedTaskEnv
 from neorl_torch.envs.config import WaterWorldConfig, config_from
 from neorl_torch.envs.engine import KIND_GREEN, NUM_ACTIONS, WaterWorldEngine
 
@@ -455,7 +455,7 @@ def _make_config(config: WaterMazeConfig | None, params: dict[str, Any]) -> Wate
     return config_from(WaterMazeConfig, config, params)
 
 
-class WaterMazeTorchEnv(EnvBase):
+class WaterMazeTorchEnv(BatchedTaskEnv):
     """B independent water mazes as one torchrl env with ``batch_size=[B]``.
 
     ## Description
@@ -609,36 +609,11 @@ class WaterMazeTorchEnv(EnvBase):
             self.device)
         return TensorDict._new_unsafe(state, batch_size=self.batch_size, device=self.device)
 
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
-        mask = None
-        if tensordict is not None and "_reset" in tensordict.keys():
-            mask = tensordict.get("_reset").reshape(-1).cpu().numpy()
-        if getattr(self, "_resume_pending", False) and mask is None:
-            self._resume_pending = False  # a restored world state stands in for the reset
-        else:
-            self.maze.reset(mask)
-        return TensorDict._new_unsafe(self._state(None), batch_size=self.batch_size,
-                                      device=self.device)
+    def _core(self) -> WaterMaze:
+        return self.maze
 
-    def world_state(self) -> dict:
-        """The mazes' state (engine, start streams, trial clocks), for checkpoints."""
-        return self.maze.state_dict()
-
-    def load_world_state(self, state: dict) -> None:
-        """Restore :meth:`world_state`.
-
-        The next full ``reset()`` (a collector's first) then hands out the restored mazes
-        instead of fresh ones, so collection resumes exactly.
-        """
-        self.maze.load_state_dict(state)
-        self._resume_pending = True
-
-    def _set_seed(self, seed: int | None) -> None:
-        self.maze.seed(seed)
-
-    def render(self, world: int = 0) -> np.ndarray:
-        """An RGB frame of maze ``world`` for humans (platform shown), [W, W, 3] uint8."""
-        return self.maze.render(world)
+    def _reset_state(self) -> dict[str, torch.Tensor]:
+        return self._state(None)
 
 
 def escape_latencies(
@@ -689,6 +664,34 @@ def escape_latencies(
             )
         ended = reached | board_reset
     return [trial_steps[r, ended[r]].astype(np.float64) * dt for r in range(reached.shape[0])]
+
+
+def record_escapes(
+    records: list[list[tuple[float, float]]], reached: np.ndarray, trial_steps: np.ndarray,
+    start_step: int, dt: float,
+) -> None:
+    """Append (game second, escape latency in s) of every platform reach of a batch [R, T].
+
+    Args:
+        records: one list per run, appended to.
+        reached (array, [R, T]): the platform was reached, per run and step of the batch.
+        trial_steps (int array, [R, T]): the env's ``trial_steps`` (the trial's length on a reach).
+        start_step (int): game steps done before the batch.
+        dt (float): game seconds per step.
+    """
+    for r, t in zip(*np.nonzero(reached), strict=True):
+        records[int(r)].append(((start_step + int(t) + 1) * dt, float(trial_steps[r, t]) * dt))
+
+
+def late_escape_latency(extra: dict, runs: int, total_seconds: float) -> np.ndarray:
+    """Per run: mean escape latency (s) of the trials ending in the last 10 % of game time."""
+    escapes = extra.get("escapes", [[] for _ in range(runs)])
+    out = np.full(runs, np.nan)
+    for r, trials in enumerate(escapes):
+        late = [latency for when, latency in trials if when >= 0.9 * total_seconds]
+        if late:
+            out[r] = float(np.mean(late))
+    return out
 
 
 def _as_numpy(x: np.ndarray | torch.Tensor) -> np.ndarray:

@@ -13,8 +13,8 @@ Desire in a latent space comes from one of two sources:
   an element's observation, under ``element_key`` as ``[B, E, ...]`` with rewards under
   ``element_reward_key`` ``[B, E]``); the element's latent point carries its reward, as in PC;
 - ``"anticipated"``: a per-tile estimate of the reward received on arriving in the tile, learned
-  by the agent (:meth:`neorl_torch.agent.NeoRLAgent.anticipated_reward`): the neoRL reading of
-  "anticipated reward" when nothing in the observation marks the goal.
+  by the agent (:meth:`neorl_torch.agent.policy.NeoRLAgent.anticipated_reward`): the neoRL reading
+  of "anticipated reward" when nothing in the observation marks the goal.
 
 Several pairs of dimensions combine like several modalities (:func:`latent_modalities`).
 """

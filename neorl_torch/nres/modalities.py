@@ -36,7 +36,7 @@ class Modality(ABC):
     extra_maps: tuple[MultiResolutionMap, ...] = ()
     #: Where the stream's desire comes from: ``"elements"`` (points with an anticipated reward,
     #: :meth:`desire`) or ``"anticipated"`` (a per-tile estimate of the reward received on
-    #: entering the tile, which the agent learns: :class:`~neorl_torch.agent.NeoRLAgent`).
+    #: entering the tile, which the agent learns: :class:`~neorl_torch.agent.policy.NeoRLAgent`).
     desire_source: str = "elements"
 
     @property

@@ -8,7 +8,7 @@ from tensordict import TensorDict
 from torch import nn
 
 from neorl_torch import keys
-from neorl_torch.agent import NeoRLAgent
+from neorl_torch.agent.policy import NeoRLAgent
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
 from neorl_torch.nres.latent import CoordinateEncoder, LatentModality, latent_modalities
 from neorl_torch.nres.modalities import PlaceCells

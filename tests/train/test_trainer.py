@@ -7,8 +7,10 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from neorl_torch.config import AgentConfig, ConfigError, TrainConfig, load_train_config
-from neorl_torch.training import NeoRLTrainer
+from neorl_torch.agent.config import AgentConfig
+from neorl_torch.config import ConfigError
+from neorl_torch.train.config import TrainConfig, load_train_config
+from neorl_torch.train.trainer import NeoRLTrainer
 
 
 def _config(**changes):

@@ -4,11 +4,12 @@ import numpy as np
 import pytest
 import torch
 
-from neorl_torch.config import AgentConfig, TrainConfig
+from neorl_torch.agent.config import AgentConfig, build_agent
 from neorl_torch.envs import KIND_GREEN, KIND_RED
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
-from neorl_torch.lean import LeanLoop, lean_supported
-from neorl_torch.training import NeoRLTrainer, build_agent
+from neorl_torch.train.config import TrainConfig
+from neorl_torch.train.lean import LeanLoop, lean_supported
+from neorl_torch.train.trainer import NeoRLTrainer
 
 
 def _config(agent, runs=3, minutes=0.1, **changes):

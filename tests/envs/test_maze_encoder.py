@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from neorl_torch.encoders import (
+from neorl_torch.envs.maze_encoder import (
     ConvAutoencoder,
     EncoderConfig,
     collect_frames,

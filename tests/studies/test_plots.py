@@ -1,4 +1,4 @@
-"""Tests for neorl_torch.plots: the proficiency figure is a valid PNG written atomically."""
+"""Tests for neorl_torch.studies.plots: the proficiency figure is a valid PNG written atomically."""
 
 import os
 import re
@@ -6,7 +6,7 @@ import re
 import numpy as np
 import pytest
 
-from neorl_torch.plots import arm_colors, plot_proficiency
+from neorl_torch.studies.plots import arm_colors, plot_proficiency
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 

@@ -8,8 +8,8 @@ import re
 import pytest
 import torch
 
+from neorl_torch.agent.ovf import OVFLayer, numba_available
 from neorl_torch.nres.tile_map import MultiResolutionMap, TileMap
-from neorl_torch.ovf import OVFLayer, numba_available
 
 BACKENDS = [
     "torch",

@@ -18,10 +18,10 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from neorl_torch import _lean_kernels as kernels
-from neorl_torch.agent import LearnStats, NeoRLAgent
+from neorl_torch.agent.policy import LearnStats, NeoRLAgent
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
 from neorl_torch.nres.modalities import ObjectVectorCells, PlaceCells
+from neorl_torch.train import _lean_kernels as kernels
 
 _PC, _OVC = 0, 1
 

@@ -14,11 +14,11 @@ those of the torchrl Collector loop to the bit (the tests run both):
   interior grid line, the four corner tiles with share 1/4
   (:meth:`~neorl_torch.nres.tile_map.MultiResolutionMap.element_tiles`); OVC desire: the
   origin's tiles and shares;
-- lookup: ``desire_weighted_values`` of :mod:`neorl_torch._ovf_kernels`, summed over the
+- lookup: ``desire_weighted_values`` of :mod:`neorl_torch.agent._ovf_kernels`, summed over the
   modalities in the agent's order, starting from zero;
 - action: greedy with ties broken by the larger ``1 + u``, a uniform random action with
   probability epsilon (:meth:`~neorl_torch.agent.NeoRLAgent.forward`), with the counter-based
-  uniforms of :mod:`neorl_torch.random`.
+  uniforms of :mod:`neorl_torch.agent.random`.
 """
 
 from __future__ import annotations
@@ -26,14 +26,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from neorl_torch._ovf_kernels import _FAST
+from neorl_torch.agent._ovf_kernels import _FAST
 
 _M32 = np.uint64(0xFFFFFFFF)
 
 
 @njit(inline="always")
 def _mix32(x):  # pragma: no cover - compiled
-    """lowbias32 on a uint32 value held in a uint64 (as :func:`neorl_torch.random._mix32`)."""
+    """lowbias32 on a uint32 value held in a uint64 (as :func:`neorl_torch.agent.random._mix32`)."""
     x = x ^ (x >> np.uint64(16))
     x = (x * np.uint64(0x7FEB352D)) & _M32
     x = x ^ (x >> np.uint64(15))

@@ -7,8 +7,8 @@ every OVF of a modality learns off-policy from every transition of every stream 
 whatever the agent was doing; reward plays no part in it. Desire is an input and can be replaced at
 any moment without touching the OVFs.
 
-Randomness is counter-based per run (:mod:`neorl_torch.random`): a run behaves the same whichever
-runs share its batch.
+Randomness is counter-based per run (:mod:`neorl_torch.agent.random`): a run behaves the same
+whichever runs share its batch.
 """
 
 from __future__ import annotations
@@ -22,9 +22,9 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from neorl_torch import keys
-from neorl_torch import random as counter_random
+from neorl_torch.agent import random as counter_random
+from neorl_torch.agent.ovf import OVFLayer
 from neorl_torch.nres.modalities import Modality
-from neorl_torch.ovf import OVFLayer
 
 #: Tensordict key of the agent's action values [R, A] (written by forward, for logging).
 ACTION_VALUE = "action_value"
@@ -56,7 +56,7 @@ class NeoRLAgent(TensorDictModuleBase):
     Args:
         modalities (sequence of Modality): e.g. ``[PlaceCells(), ObjectVectorCells()]``.
         num_runs (int): R.
-        coupling (str): ``"per-map"`` or ``"all-maps"`` (see :mod:`neorl_torch.ovf`).
+        coupling (str): ``"per-map"`` or ``"all-maps"`` (see :mod:`neorl_torch.agent.ovf`).
         alpha (float): TD step size, in (0, 1].
         gamma (float): discount of the OVFs, in [0, 1).
         epsilon (float): exploration rate: probability of a uniformly random action, in [0, 1].

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from neorl_torch.metrics import (
+from neorl_torch.train.metrics import (
     DEFAULT_CUTOFF_PER_MINUTE,
     DEFAULT_ORDER,
     bin_minutes,
@@ -124,19 +124,20 @@ def plot_proficiency(
     """Plots proficiency against game time for several arms and saves it as a PNG.
 
     For each arm, each run's binned rewards become a reward rate (R/s) and are smoothed with the
-    Butterworth low-pass of :func:`neorl_torch.metrics.butterworth_smooth`; the line is the mean
-    over runs and the shaded band the ``confidence`` Student-t interval over runs of the smoothed
-    curves. Smoothing each run before the interval (rather than smoothing the per-bin interval)
-    gives the interval of the smoothed mean itself; the line equals the smoothed mean because the
-    filter is linear. With one run the band is left out. The x-axis is game minutes since the agent
-    was created (bin centres), the y-axis proficiency in R/s, with a light line at 0.
+    Butterworth low-pass of :func:`neorl_torch.train.metrics.butterworth_smooth`; the line is the
+    mean over runs and the shaded band the ``confidence`` Student-t interval over runs of the
+    smoothed curves. Smoothing each run before the interval (rather than smoothing the per-bin
+    interval) gives the interval of the smoothed mean itself; the line equals the smoothed mean
+    because the filter is linear. With one run the band is left out. The x-axis is game minutes
+    since the agent was created (bin centres), the y-axis proficiency in R/s, with a light line at
+    0.
 
     The PNG is written to a temporary file in the same folder (created if missing) and renamed
     onto ``path`` with ``os.replace``, so a reader never sees a half-written figure.
 
     Args:
         curves (Mapping[str, array [R, nbins]]): per arm name, the summed reward per bin of each
-            of its R runs (as from :func:`neorl_torch.metrics.bin_rewards`, not divided by
+            of its R runs (as from :func:`neorl_torch.train.metrics.bin_rewards`, not divided by
             ``bin_seconds``). Arms may have different R and nbins. Drawn in the mapping's order.
         bin_seconds (float): game seconds per bin (the paper: 0.2 s).
         path (str or PathLike): where to write the PNG.

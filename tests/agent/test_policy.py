@@ -12,11 +12,11 @@ from tensordict import TensorDict
 from torchrl.envs.utils import step_mdp
 
 from neorl_torch import keys
-from neorl_torch.agent import ACTION_VALUE, NeoRLAgent
+from neorl_torch.agent.ovf import numba_available
+from neorl_torch.agent.policy import ACTION_VALUE, NeoRLAgent
 from neorl_torch.envs import ACTION_DIRECTIONS, KIND_GREEN, KIND_RED, WaterWorldConfig
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
 from neorl_torch.nres.modalities import ObjectVectorCells, PlaceCells
-from neorl_torch.ovf import numba_available
 
 BACKENDS = [
     "torch",

@@ -6,7 +6,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from neorl_torch import keys
-from neorl_torch.agent import NeoRLAgent
+from neorl_torch.agent.policy import NeoRLAgent
 
 
 @torch.no_grad()

@@ -9,10 +9,11 @@ import pytest
 import torch
 
 from neorl_torch import keys
-from neorl_torch.arms import ChunkRequest, run_chunk, validate_params
 from neorl_torch.config import ConfigError
 from neorl_torch.envs.config import WaterWorldConfig
-from neorl_torch.metrics import reward_rate
+from neorl_torch.studies.arms import run_chunk, validate_params
+from neorl_torch.train.chunks import ChunkRequest
+from neorl_torch.train.metrics import reward_rate
 
 #: Small DQN settings so a 0.05-minute chunk (150 steps) already takes gradient steps.
 SMALL_DQN = {"hidden": 16, "batch_size": 8, "buffer_size": 500, "learning_starts": 50}
@@ -83,7 +84,7 @@ def _observations(runs: int, n: int = 5) -> torch.Tensor:
 
 
 def test_dqn_observation_modes_have_the_documented_input_widths():
-    from baselines.dqn import QInput
+    from neorl_torch.baselines.dqn import QInput
 
     world = WaterWorldConfig()
     obs = _observations(2)
@@ -146,7 +147,7 @@ def _run0_loss_gradients(actor, sample, double_dqn: bool) -> list:
 @pytest.mark.parametrize("observation", ["vector", "nres"])
 def test_dqn_gradient_of_one_runs_loss_touches_only_its_own_network(observation):
 
-    from baselines.dqn import Args, make_q_network
+    from neorl_torch.baselines.dqn import Args, make_q_network
 
     runs = 3
     actor = make_q_network(Args(observation=observation, hidden=8), WaterWorldConfig(),
@@ -157,7 +158,7 @@ def test_dqn_gradient_of_one_runs_loss_touches_only_its_own_network(observation)
 
 
 def test_dqn_networks_of_a_run_do_not_depend_on_the_chunk():
-    from baselines.dqn import Args, make_q_network
+    from neorl_torch.baselines.dqn import Args, make_q_network
 
     args = Args(observation="vector", hidden=8)
     both = make_q_network(args, WaterWorldConfig(), [0, 1], seed=0)
@@ -170,7 +171,7 @@ def test_dqn_action_repeat_holds_each_decision_and_discounts_its_reward():
     from tensordict import TensorDict
     from tensordict.nn import TensorDictModule
 
-    from baselines.dqn import ActionRepeat, decisions
+    from neorl_torch.baselines.dqn import ActionRepeat, decisions
 
     counter = iter(range(100))
     inner = TensorDictModule(
@@ -255,7 +256,7 @@ def test_validate_rejects_bad_params_naming_the_key(kind, params, message):
 
 
 def test_validate_accepts_the_defaults():
-    from baselines import dqn, linear_q, scripted
+    from neorl_torch.baselines import dqn, linear_q, scripted
 
     for kind, module in [("dqn", dqn), ("linear-q", linear_q), ("chase", scripted)]:
         fields = module.PARAMS if hasattr(module, "PARAMS") else module.CHASE_PARAMS
@@ -303,7 +304,7 @@ def test_maze_baselines_return_reward_bins_reaches_and_escape_latency(kind, para
 
 
 def test_maze_escape_latency_is_the_mean_of_the_trials_ending_in_the_last_tenth():
-    from baselines.scripted import RandomPolicy
+    from neorl_torch.baselines.scripted import RandomPolicy
     from neorl_torch.envs.watermaze import (
         REACHED,
         TRIAL_STEPS,
@@ -350,7 +351,7 @@ def _maze_pixels(runs: int, n: int = 6) -> torch.Tensor:
 
 def test_dqn_pixel_networks_are_independent_across_runs():
 
-    from baselines.dqn import Args, make_q_network
+    from neorl_torch.baselines.dqn import Args, make_q_network
     from neorl_torch.envs.watermaze import PIXELS, WaterMazeConfig
 
     runs, args = 3, Args(observation="pixels", conv_channels=4, conv_hidden=8)
@@ -375,7 +376,7 @@ def test_dqn_pixel_networks_are_independent_across_runs():
 def test_dqn_decisions_end_at_a_reach_and_drop_the_rewards_after_it():
     from tensordict import TensorDict
 
-    from baselines.dqn import decisions
+    from neorl_torch.baselines.dqn import decisions
 
     R, T = 1, 10
     terminated = torch.zeros(R, T, 1, dtype=torch.bool)
@@ -431,7 +432,7 @@ def test_baselines_reject_a_task_they_cannot_run(kind, params, task, message):
 
 
 def test_dqn_pixels_runs_as_a_script_on_the_maze(capsys):
-    from baselines.dqn import main
+    from neorl_torch.baselines.dqn import main
 
     main(["--task", "watermaze", "--observation", "pixels", "--runs", "2", "--minutes", "0.05",
           "--conv-channels", "4", "--conv-hidden", "8", "--learning-starts", "50"])

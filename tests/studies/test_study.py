@@ -13,17 +13,13 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from neorl_torch import arms
-from neorl_torch.arms import ArmResult
 from neorl_torch.config import ConfigError
-from neorl_torch.study import (
-    _run_path,
-    auto_chunk_runs,
-    load_study,
-    plan_jobs,
-    plot_command,
-    run_study,
-)
+from neorl_torch.studies import arms
+from neorl_torch.studies.report import plot_command
+from neorl_torch.studies.runner import auto_chunk_runs, plan_jobs, run_study
+from neorl_torch.studies.runs import run_path
+from neorl_torch.studies.spec import load_study
+from neorl_torch.train.chunks import ArmResult
 
 CALLS: list[tuple[str, list[int]]] = []
 INTERRUPT_AFTER: list[int] = []
@@ -43,7 +39,7 @@ def fake_run(request):
 
 @pytest.fixture(autouse=True)
 def fake_kind(monkeypatch):
-    monkeypatch.setitem(arms.ARM_KINDS, "fake", f"{__name__}:fake_run")
+    monkeypatch.setitem(arms.ARM_KINDS, "fake", arms.ArmKind(fake_run))
     CALLS.clear()
     INTERRUPT_AFTER.clear()
 
@@ -75,11 +71,11 @@ def test_rerun_skips_finished_runs(tmp_path):
     study = load_study(_study_file(tmp_path))
     out = tmp_path / "out"
     run_study(study, out, workers=1, progress=False)
-    stamp = _run_path(out, study.arms[0], 1).stat().st_mtime_ns
+    stamp = run_path(out, study.arms[0], 1).stat().st_mtime_ns
     CALLS.clear()
     run_study(study, out, workers=1, progress=False)
     assert CALLS == []
-    assert _run_path(out, study.arms[0], 1).stat().st_mtime_ns == stamp
+    assert run_path(out, study.arms[0], 1).stat().st_mtime_ns == stamp
 
 
 def test_interrupted_study_resumes_without_redoing_or_losing_runs(tmp_path):
@@ -104,7 +100,7 @@ def test_corrupt_or_partial_run_file_is_detected_and_redone(tmp_path, damage):
     study = load_study(_study_file(tmp_path))
     out = tmp_path / "out"
     run_study(study, out, workers=1, progress=False)
-    path = _run_path(out, study.arms[1], 2)
+    path = run_path(out, study.arms[1], 2)
     if damage == "truncate":
         path.write_bytes(path.read_bytes()[:100])
     elif damage == "garbage":
@@ -253,7 +249,8 @@ def test_killed_study_takes_its_workers_with_it(tmp_path):
     config = tmp_path / "s.yaml"
     config.write_text("name: s\nruns: 2\nminutes: 30\narms:\n  - {name: A, kind: random}\n"
                       "  - {name: B, kind: random}\n")
-    code = ("from pathlib import Path\nfrom neorl_torch.study import load_study, run_study\n"
+    code = ("from pathlib import Path\n"
+            "from neorl_torch.studies.runner import load_study, run_study\n"
             f"run_study(load_study({str(config)!r}), Path({str(tmp_path / 'out')!r}), "
             "workers=2, progress=False)\n")
     study = subprocess.Popen([sys.executable, "-c", code], cwd=tmp_path)

@@ -23,54 +23,18 @@ import torch
 from tensordict import TensorDictBase
 
 from neorl_torch import keys
-from neorl_torch.agent import NeoRLAgent
-from neorl_torch.config import AgentConfig, TrainConfig, to_dict
-from neorl_torch.envs.config import WaterWorldConfig
+from neorl_torch.agent.config import build_agent
+from neorl_torch.agent.policy import NeoRLAgent
+from neorl_torch.config import to_dict
+from neorl_torch.envs.base import BatchedTaskEnv
 from neorl_torch.envs.engine import KIND_GREEN, KIND_RED
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
-from neorl_torch.lean import LeanLoop, lean_supported
-from neorl_torch.metrics import BIN_SECONDS, RewardBinner, steps_per_bin_for
-from neorl_torch.nres.modalities import Modality, ObjectVectorCells, PlaceCells
+from neorl_torch.train.config import TrainConfig
+from neorl_torch.train.lean import LeanLoop, lean_supported
+from neorl_torch.train.metrics import BIN_SECONDS, RewardBinner, steps_per_bin_for
 
 CHECKPOINT = "checkpoint.pt"
 CHECKPOINT_VERSION = 1
-
-
-def build_modalities(agent: AgentConfig, world: WaterWorldConfig) -> list[Modality]:
-    """The modalities an agent config names, sized for the world."""
-    common = {
-        "world_size": world.world_size,
-        "resolutions": agent.resolutions,
-        "velocity_resolutions": agent.velocity_resolutions,
-        "velocity_range": agent.velocity_range,
-    }
-    made = []
-    for name in agent.modalities:
-        if name == "pc":
-            made.append(PlaceCells(**common))
-        elif name == "ovc":
-            made.append(ObjectVectorCells(num_creeps=world.num_creeps, **common))
-        else:  # validated in AgentConfig; kept for new names added there
-            raise ValueError(f"unknown modality {name!r}")
-    return made
-
-
-def build_agent(
-    agent: AgentConfig, world: WaterWorldConfig, run_ids: Sequence[int], seed: int
-) -> NeoRLAgent:
-    """R = len(run_ids) neoRL agents as the config describes."""
-    return NeoRLAgent(
-        build_modalities(agent, world),
-        num_runs=len(run_ids),
-        coupling=agent.coupling,
-        alpha=agent.alpha,
-        gamma=agent.gamma,
-        epsilon=agent.epsilon,
-        desire=agent.desire,
-        seed=seed,
-        run_ids=list(run_ids),
-        backend=agent.backend,
-    )
 
 
 @dataclass
@@ -106,17 +70,16 @@ class NeoRLTrainer:
         progress (bool): show a progress bar in game minutes.
         on_phase (callable, optional): ``on_phase(trainer, step)`` is called before every
             batch, e.g. to switch desire on after a latent-learning phase.
-        env (EnvBase, optional): another batched task instead of the config's WaterWorld (for
-            example the water maze); it needs ``batch_size [R]``, ``config.steps_per_second``
-            and ``world_state()`` / ``load_world_state()``.
+        env (BatchedTaskEnv, optional): another batched task instead of the config's WaterWorld
+            (for example the water maze), with ``batch_size [R]``.
         agent (NeoRLAgent, optional): prebuilt agents (e.g. on a latent modality) instead of the
             config's.
         on_batch (callable, optional): ``on_batch(trainer, batch)`` after each batch is learned,
             for task metrics; it may keep its data in ``trainer.extra_state`` (a dict of plain
             values), which checkpoints save and restore.
-        lean (bool): where the setup allows (:func:`~neorl_torch.lean.lean_supported`, no
+        lean (bool): where the setup allows (:func:`~neorl_torch.train.lean.lean_supported`, no
             ``on_batch``), drive the env's engine directly instead of through a Collector: the
-            same data to the bit, several times faster (:mod:`neorl_torch.lean`). False always
+            same data to the bit, several times faster (:mod:`neorl_torch.train.lean`). False always
             uses the Collector.
     """
 
@@ -129,7 +92,7 @@ class NeoRLTrainer:
         progress: bool = True,
         on_phase: Callable[[NeoRLTrainer, int], None] | None = None,
         tb_dir: str | Path | None = None,
-        env: Any = None,
+        env: BatchedTaskEnv | None = None,
         agent: NeoRLAgent | None = None,
         on_batch: Callable[[NeoRLTrainer, TensorDictBase], None] | None = None,
         lean: bool = True,
@@ -236,7 +199,7 @@ class NeoRLTrainer:
             self._red = [state["red"]] if state["red"] is not None else []
         logger = None
         if self.tb_dir is not None:
-            from neorl_torch.tb import TBLogger
+            from neorl_torch.train.tb import TBLogger
 
             logger = TBLogger(self.tb_dir, purge_step=start_step or None)
             if start_step == 0:
@@ -312,8 +275,8 @@ class NeoRLTrainer:
         logger.scalars(metrics, self.step)
 
     def _log_value_map(self, logger: Any, state: TensorDictBase) -> None:
-        from neorl_torch.tb import value_map_image
-        from neorl_torch.value_map import value_map
+        from neorl_torch.train.tb import value_map_image
+        from neorl_torch.train.value_map import value_map
 
         values = value_map(self.agent, state, self.world.world_size, run=0)
         image = value_map_image(

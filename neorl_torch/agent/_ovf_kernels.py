@@ -3,8 +3,8 @@
 As tensor operations, one TD update is a chain of ~25 small gathers, reductions and scatters per
 feature block, and runs far below memory bandwidth on a CPU. These loops do the same arithmetic in
 one pass per transition, in parallel over runs (each run owns its own weights, so threads never
-share a write). ``neorl_torch.ovf`` keeps a pure-torch implementation of the same maths, which the
-tests compare against these kernels and which runs wherever numba is missing.
+share a write). ``neorl_torch.agent.ovf`` keeps a pure-torch implementation of the same maths,
+which the tests compare against these kernels and which runs wherever numba is missing.
 
 Weights are ``W [R, P]`` float32, one row per run; feature block j lives at ``offset[j]`` of a
 row as ``[F_j, A, width_j]`` and covers OVFs ``k0[j] .. k0[j] + width_j``.

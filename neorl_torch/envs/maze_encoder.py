@@ -21,10 +21,10 @@ Design, and why:
   images: the agent is a disc of a few pixels, and the pooled terms make the loss fall smoothly
   as the drawn disc nears the true one. Position-agnostic, so still self-supervised.
 
-Run ``python -m neorl_torch.encoders --out artifacts/watermaze_encoder.pt`` to train, save and
-print reconstruction loss and position-probe R^2. With the defaults (25,600 frames of 16 mazes,
-8 epochs, one thread; about 100 s of CPU on an idle core) we measured a held-out MSE of 0.00061
-(the mean frame: 0.0055) and a held-out linear position probe R^2 of 0.980 (x) and 0.985 (y)
+Run ``python -m neorl_torch.envs.maze_encoder --out artifacts/watermaze_encoder.pt`` to train,
+save and print reconstruction loss and position-probe R^2. With the defaults (25,600 frames of
+16 mazes, 8 epochs, one thread; about 100 s of CPU on an idle core) we measured a held-out MSE of
+0.00061 (the mean frame: 0.0055) and a held-out linear position probe R^2 of 0.980 (x) and 0.985 (y)
 from all 4 latent dims, 0.970 and 0.982 from the best two.
 """
 
@@ -531,7 +531,7 @@ def load_encoder(path: str | Path) -> tuple[PixelEncoder, dict[str, Any]]:
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Train the water-maze encoder, save it, print its reconstruction loss and probe R^2."""
     parser = argparse.ArgumentParser(
-        prog="python -m neorl_torch.encoders", description=main.__doc__)
+        prog="python -m neorl_torch.envs.maze_encoder", description=main.__doc__)
     parser.add_argument("--out", required=True, help="file to save the encoder to (torch.save)")
     defaults = EncoderConfig()
     parser.add_argument("--latent-dim", type=int, default=defaults.latent_dim)

@@ -1,4 +1,4 @@
-"""Tests for neorl_torch.metrics: bins, R/s, Butterworth smoothing, intervals, summaries."""
+"""Tests for neorl_torch.train.metrics: bins, R/s, Butterworth smoothing, intervals, summaries."""
 
 import math
 import re
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy.stats import t
 
-from neorl_torch import metrics
-from neorl_torch.metrics import (
+from neorl_torch.train import metrics
+from neorl_torch.train.metrics import (
     RewardBinner,
     bin_minutes,
     bin_rewards,

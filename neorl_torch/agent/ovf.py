@@ -20,8 +20,8 @@ in the number of features is ever built.
 
 Learning is closed-form off-policy Q-learning (semi-gradient), no autograd: DESIGN.md section 5.
 Two backends compute the same thing: fused numba kernels (``"numba"``, the default where numba is
-installed; see ``neorl_torch._ovf_kernels``) and plain torch tensor code (``"torch"``), which is
-the readable reference the tests hold the kernels to.
+installed; see ``neorl_torch.agent._ovf_kernels``) and plain torch tensor code (``"torch"``),
+which is the readable reference the tests hold the kernels to.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ BACKENDS = ("auto", "numba", "torch")
 def numba_available() -> bool:
     """Whether the fused kernels can be used (numba importable)."""
     try:
-        import neorl_torch._ovf_kernels  # noqa: F401
+        import neorl_torch.agent._ovf_kernels  # noqa: F401
     except ImportError:
         return False
     return True
@@ -270,7 +270,7 @@ class OVFLayer(nn.Module):
                 f"{tuple(desire.shape)}"
             )
         if self.backend == "numba":
-            from neorl_torch import _ovf_kernels
+            from neorl_torch.agent import _ovf_kernels
 
             out = torch.empty(self.num_runs, self.num_actions, dtype=torch.float32)
             t = self._tables
@@ -341,7 +341,7 @@ class OVFLayer(nn.Module):
             raise ValueError("td_update needs at least one step (T >= 1), got an empty batch")
         error = torch.zeros(R, dtype=torch.float64)
         if self.backend == "numba":
-            from neorl_torch import _ovf_kernels
+            from neorl_torch.agent import _ovf_kernels
 
             t = self._tables
             _ovf_kernels.td_batch(

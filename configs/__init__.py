@@ -1,0 +1,1 @@
+"""The configs shipped with the package: ``neorl-torch study quickstart`` finds them by name."""

@@ -1,0 +1,109 @@
+"""The neoRL agent's config section and the one function that builds agents from it."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from neorl_torch.agent.ovf import BACKENDS, COUPLINGS
+from neorl_torch.agent.policy import NeoRLAgent
+from neorl_torch.config import ConfigError, is_number, require_choice, require_range
+from neorl_torch.envs.config import WaterWorldConfig
+from neorl_torch.nres.modalities import Modality, ObjectVectorCells, PlaceCells
+from neorl_torch.nres.tile_map import PAPER_RESOLUTIONS
+
+MODALITY_NAMES = ("pc", "ovc")
+
+
+@dataclass
+class AgentConfig:
+    """The neoRL agent (DESIGN.md sections 3-6)."""
+
+    modalities: list[str] = field(default_factory=lambda: ["pc", "ovc"])
+    """NRES modalities the agent navigates by: any of "pc" (place cells), "ovc" (object vector)"""
+    resolutions: list[int] = field(default_factory=lambda: list(PAPER_RESOLUTIONS))
+    """tile map resolutions N (N x N tiles each)"""
+    coupling: str = "per-map"
+    """"per-map" (each resolution a tabular learner) or "all-maps" (tile coding)"""
+    alpha: float = 0.05
+    """TD step size"""
+    gamma: float = 0.99
+    """discount of every OVF, per game step"""
+    epsilon: float = 0.02
+    """exploration rate: probability of a uniformly random action per step"""
+    desire: list[float] = field(default_factory=lambda: [1.0, -1.0])
+    """anticipated reward (desire) of a green and of a red creep"""
+    velocity_resolutions: list[int] | None = None
+    """add a velocity map (speed cells) of the agent's velocity with these resolutions"""
+    velocity_range: float = 1000.0
+    """the velocity map covers [-velocity_range, velocity_range]^2 (px/s)"""
+    backend: str = "auto"
+    """OVF kernels: auto (numba if installed), numba or torch"""
+
+    def validate(self, where: str = "agent") -> None:
+        """Raise :class:`ConfigError` for a bad value."""
+        if not self.modalities or any(m not in MODALITY_NAMES for m in self.modalities) \
+                or len(set(self.modalities)) != len(self.modalities):
+            raise ConfigError(
+                f"{where}.modalities must be distinct names from {list(MODALITY_NAMES)}, "
+                f"got {self.modalities!r}"
+            )
+        _check_resolutions(f"{where}.resolutions", self.resolutions)
+        if self.velocity_resolutions is not None:
+            _check_resolutions(f"{where}.velocity_resolutions", self.velocity_resolutions)
+        require_choice(f"{where}.coupling", self.coupling, COUPLINGS)
+        require_choice(f"{where}.backend", self.backend, BACKENDS)
+        require_range(f"{where}.alpha", self.alpha, 0, 1, low_open=True)
+        require_range(f"{where}.gamma", self.gamma, 0, 1, high_open=True)
+        require_range(f"{where}.epsilon", self.epsilon, 0, 1)
+        require_range(f"{where}.velocity_range", self.velocity_range, 0, math.inf, low_open=True)
+        if len(self.desire) != 2 or not all(is_number(d) for d in self.desire):
+            raise ConfigError(
+                f"{where}.desire must be two numbers (green, red), got {self.desire!r}"
+            )
+
+
+def _check_resolutions(name: str, values: list[int]) -> None:
+    if not values or any(not isinstance(n, int) or n < 1 for n in values) \
+            or len(set(values)) != len(values):
+        raise ConfigError(f"{name} must be distinct positive integers, got {values!r}")
+
+
+def build_modalities(agent: AgentConfig, world: WaterWorldConfig) -> list[Modality]:
+    """The modalities an agent config names, sized for the world."""
+    common = {
+        "world_size": world.world_size,
+        "resolutions": agent.resolutions,
+        "velocity_resolutions": agent.velocity_resolutions,
+        "velocity_range": agent.velocity_range,
+    }
+    made = []
+    for name in agent.modalities:
+        if name == "pc":
+            made.append(PlaceCells(**common))
+        elif name == "ovc":
+            made.append(ObjectVectorCells(num_creeps=world.num_creeps, **common))
+        else:  # validated in AgentConfig; kept for new names added there
+            raise ValueError(f"unknown modality {name!r}")
+    return made
+
+
+def build_agent(
+    agent: AgentConfig, world: WaterWorldConfig, run_ids: Sequence[int], seed: int
+) -> NeoRLAgent:
+    """R = len(run_ids) neoRL agents as the config describes."""
+    return NeoRLAgent(
+        build_modalities(agent, world),
+        num_runs=len(run_ids),
+        coupling=agent.coupling,
+        alpha=agent.alpha,
+        gamma=agent.gamma,
+        epsilon=agent.epsilon,
+        desire=agent.desire,
+        seed=seed,
+        run_ids=list(run_ids),
+        backend=agent.backend,
+    )
+
+

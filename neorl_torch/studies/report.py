@@ -1,0 +1,230 @@
+"""A study's tables and figure, from its saved run files alone.
+
+:func:`write_summary` writes ``summary.csv``, ``summary.md`` and ``proficiency.png`` (per arm:
+final proficiency with a 95 % interval over runs, time to 90 % of it, agent-steps per second, task
+metrics); :func:`window_table` gives mean R/s per game-minute window; ``neorl-torch plot`` redraws
+both (:func:`plot_command`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from neorl_torch.config import ConfigError
+from neorl_torch.studies.runs import arm_fingerprint, expected_bins, read_run, run_path
+from neorl_torch.studies.spec import ArmSpec, StudySpec
+from neorl_torch.train.metrics import (
+    BIN_SECONDS,
+    mean_interval,
+    reward_rate,
+    summarize,
+    window_rate,
+)
+
+
+# ---------------------------------------------------------------------- tables and figure
+def load_arm_runs(study: StudySpec, out: Path, arm: ArmSpec) -> list[dict[str, Any]]:
+    """The finished runs of an arm (valid files only), in run order."""
+    fingerprint, nbins = arm_fingerprint(study, arm), expected_bins(study, arm)
+    runs = []
+    for run in range(study.arm_runs(arm)):
+        data = read_run(run_path(out, arm, run), fingerprint, nbins)
+        if data is not None:
+            runs.append(data)
+    return runs
+
+
+def write_summary(
+    study: StudySpec, out: Path, runs_by_arm: dict[str, list[dict[str, Any]]] | None = None
+) -> list[dict[str, Any]]:
+    """Write summary.csv, summary.md and proficiency.png from the saved runs.
+
+    ``runs_by_arm`` (arm name -> :func:`load_arm_runs`) saves reading the files again.
+    """
+    from neorl_torch.studies.plots import plot_proficiency
+
+    rows, curves = [], {}
+    for arm in study.arms:
+        runs = (runs_by_arm[arm.name] if runs_by_arm is not None
+                else load_arm_runs(study, out, arm))
+        row = {"arm": arm.name, "kind": arm.kind, "runs": len(runs),
+               "runs_planned": study.arm_runs(arm), "minutes": study.arm_minutes(arm)}
+        if runs:
+            rewards = np.stack([r["rewards"] for r in runs])
+            curves[f"{arm.name}"] = rewards
+            summary = summarize(rewards, BIN_SECONDS)
+            chunks = {r["meta"]["chunk"]: r["meta"] for r in runs}
+            row.update(
+                final_proficiency=summary.final_mean,
+                interval95=summary.final_half_width,
+                minutes_to_90=summary.minutes_to_fraction,
+                agent_steps_per_s=float(
+                    np.mean([m["agent_steps_per_second"] for m in chunks.values()])
+                ),
+                wall_seconds=float(sum(m["chunk_wall_seconds"] for m in chunks.values())),
+            )
+            for name in sorted({k for r in runs for k in r["meta"].get("metrics", {})}):
+                values = np.array([r["meta"]["metrics"].get(name, np.nan) for r in runs], float)
+                values = values[np.isfinite(values)]
+                if values.size:
+                    interval = mean_interval(values)
+                    row[name] = interval.mean
+                    row[f"{name}_interval95"] = interval.half_width
+        rows.append(row)
+    write_text(out / "summary.csv", _csv(rows))
+    write_text(out / "summary.md", _markdown(study, rows))
+    if curves:
+        plot_proficiency(curves, BIN_SECONDS, out / "proficiency.png", title=study.name)
+    return rows
+
+
+_COLUMNS = ("arm", "kind", "runs", "minutes", "final_proficiency", "interval95", "minutes_to_90",
+            "agent_steps_per_s", "wall_seconds")
+
+
+def _csv(rows: list[dict[str, Any]]) -> str:
+    extra = sorted({k for row in rows for k in row if k not in _COLUMNS and k != "runs_planned"})
+    columns = [*_COLUMNS, *extra]
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=columns, extrasaction="ignore")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: row.get(k, "") for k in columns})
+    return buffer.getvalue()
+
+
+def _markdown(study: StudySpec, rows: list[dict[str, Any]]) -> str:
+    lines = [
+        f"# {study.name}",
+        "",
+        study.description.strip() if study.description else "",
+        "",
+        "| arm | runs | game min | final R/s (last 10 %) | 95 % interval | min to 90 % "
+        "| agent-steps/s | wall s |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    extra = sorted({k for row in rows for k in row if k.endswith("_interval95")})
+    extra = [k[: -len("_interval95")] for k in extra]
+    if extra:
+        lines[4] = lines[4] + "".join(f" {name} (mean ± 95 %) |" for name in extra)
+        lines[5] = lines[5] + "---:|" * len(extra)
+    for row in rows:
+        if "final_proficiency" not in row:
+            lines.append(f"| {row['arm']} | 0/{row['runs_planned']} | {row['minutes']:g} "
+                         "| | | | | |")
+            continue
+        runs = f"{row['runs']}" + ("" if row["runs"] == row["runs_planned"]
+                                   else f"/{row['runs_planned']}")
+        lines.append(
+            f"| {row['arm']} | {runs} | {row['minutes']:g} | {row['final_proficiency']:.3f} | "
+            f"± {row['interval95']:.3f} | {row['minutes_to_90']:.2f} | "
+            f"{row['agent_steps_per_s']:,.0f} | {row['wall_seconds']:,.0f} |"
+            + "".join(
+                f" {row[name]:.2f} ± {row[name + '_interval95']:.2f} |" if name in row else " |"
+                for name in extra
+            )
+        )
+    lines += ["", "Final proficiency: mean over runs of each run's reward rate over the last 10 % "
+              "of its game time; interval: 95 % Student-t over runs; min to 90 %: game minutes "
+              "until the smoothed mean curve first reaches 90 % of the final proficiency; "
+              "agent-steps/s: per worker process (env step + action + learning).", ""]
+    return "\n".join(lines)
+
+
+def write_text(path: Path, text: str) -> None:
+    """Write a text file atomically (a temporary file, then a rename)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def print_outputs(study: StudySpec, out: Path, rows: list[dict[str, Any]]) -> None:
+    """Print the summary table and where the outputs are."""
+    print((out / "summary.md").read_text())
+    print(f"table:  {out / 'summary.md'}  {out / 'summary.csv'}")
+    print(f"figure: {out / 'proficiency.png'}")
+    print(f"logs:   tensorboard --logdir {out / 'tb'}")
+
+
+def plot_command(args: argparse.Namespace) -> int:
+    """``neorl-torch plot <folder>``: redraw from saved runs."""
+    out = Path(args.folder)
+    path = out / "study.json"
+    if not path.exists():
+        raise ConfigError(f"{out} holds no study.json; is it a study output folder?")
+    data = json.loads(path.read_text())
+    arms = [ArmSpec(**arm) for arm in data.pop("arms")]
+    study = StudySpec(arms=arms, **data)
+    windows = [parse_window(text) for text in getattr(args, "window", None) or []]
+    runs_by_arm = {arm.name: load_arm_runs(study, out, arm) for arm in study.arms}
+    # Bad windows fail before anything is written.
+    table = window_table(study, runs_by_arm, windows) if windows else None
+    rows = write_summary(study, out, runs_by_arm)
+    print_outputs(study, out, rows)
+    if table is not None:
+        write_text(out / "windows.md", table)
+        print(table)
+        print(f"windows: {out / 'windows.md'}")
+    return 0
+
+
+def parse_window(text: str) -> tuple[float, float]:
+    """``"10-15"`` -> ``(10.0, 15.0)`` game minutes; a ConfigError names a malformed window."""
+    match = re.fullmatch(r"\s*(\d+(?:\.\d+)?)\s*-\s*(\d+(?:\.\d+)?)\s*", str(text))
+    if match is None or float(match[1]) >= float(match[2]):
+        raise ConfigError(
+            f"--window must be START-END in game minutes with START < END (e.g. 10-15), "
+            f"got {text!r}"
+        )
+    return float(match[1]), float(match[2])
+
+
+def window_table(study: StudySpec, runs_by_arm: dict[str, list[dict[str, Any]]],
+                 windows: list[tuple[float, float]]) -> str:
+    """Markdown table: per arm, mean R/s over each game-minute window with its 95 % interval.
+
+    ``runs_by_arm`` maps each arm's name to its finished runs (:func:`load_arm_runs`).
+
+    An arm shorter than a window gets "-" in that cell (its minutes are in the table); a window
+    past every arm's end is a ConfigError. An arm with no finished run is listed with 0 runs.
+    """
+    longest = max(study.arm_minutes(arm) for arm in study.arms)
+    for start, end in windows:
+        if end > longest:
+            raise ConfigError(
+                f"--window {start:g}-{end:g} ends after every arm of {study.name} (the longest "
+                f"runs {longest:g} game minutes)"
+            )
+    head = "| arm | runs | game min |" + "".join(f" minutes {a:g}-{b:g} |" for a, b in windows)
+    lines = [f"# {study.name}: mean R/s per game-minute window", "", head,
+             "|---|---:|---:|" + "---:|" * len(windows)]
+    for arm in study.arms:
+        runs = runs_by_arm[arm.name]
+        minutes = study.arm_minutes(arm)
+        if not runs:
+            lines.append(f"| {arm.name} | 0 | {minutes:g} |" + " |" * len(windows))
+            continue
+        rates = reward_rate(np.stack([r["rewards"] for r in runs]), BIN_SECONDS)
+        cells = []
+        for start, end in windows:
+            if end > minutes:
+                cells.append("-")
+                continue
+            interval = mean_interval(window_rate(rates, start, end, BIN_SECONDS))
+            half = "" if math.isnan(interval.half_width) else f" ± {interval.half_width:.3f}"
+            cells.append(f"{interval.mean:.3f}{half}")
+        lines.append(f"| {arm.name} | {len(runs)} | {minutes:g} |"
+                     + "".join(f" {c} |" for c in cells))
+    lines += ["", "Per run, the mean reward rate over the window's 0.2 s bins; then the mean "
+              "over runs with a 95 % Student-t interval.", ""]
+    return "\n".join(lines)

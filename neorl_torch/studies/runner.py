@@ -1,0 +1,252 @@
+"""Comparison studies: every arm of a config, many independent runs each, resumable.
+
+``neorl-torch study configs/<study>.yaml`` runs each arm for its runs and game minutes in worker
+processes (both cores busy), chunk by chunk (a chunk is a batch of runs of one arm, simulated
+together). Everything lands under one output folder:
+
+- ``study.json``: the resolved config. Running again with a changed config for the same folder is
+  refused, with a message saying what changed.
+- ``runs/<arm>/run_0007.npz``: one file per finished run (reward per 0.2 s bin, catches, meta),
+  written atomically as its chunk ends. A rerun skips the runs that are done; a corrupt or partial
+  file is detected and its run is done again. Ctrl-C leaves every finished run intact.
+- ``work/<arm>/<chunk>/``: checkpoints of chunks in progress (neoRL arms resume from them).
+- ``tb/<arm>/<chunk>/``: TensorBoard logs per arm.
+- ``summary.csv``, ``summary.md`` and ``proficiency.png``: per arm, final proficiency with a 95 %
+  interval over runs, time to 90 % of it, agent-steps per second; the figure in the paper's style.
+
+``neorl-torch plot <folder>`` redraws the figure and the tables from the saved runs alone.
+"""
+
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import queue as queue_module
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from neorl_torch.config import ConfigError
+from neorl_torch.studies.arms import relative_cost, run_chunk
+from neorl_torch.studies.report import print_outputs, write_summary
+from neorl_torch.studies.runs import (
+    RUN_FILE_VERSION,
+    arm_fingerprint,
+    expected_bins,
+    read_run,
+    run_path,
+    write_run,
+)
+from neorl_torch.studies.spec import ArmSpec, StudySpec, describe_changes, load_study
+from neorl_torch.studies.worker import init_worker, run_in_worker
+from neorl_torch.train.chunks import ArmResult, ChunkRequest
+
+MAX_CHUNK_RUNS = 25
+
+
+# ---------------------------------------------------------------------- running
+@dataclass
+class _Job:
+    arm: ArmSpec
+    run_ids: list[int]
+    request: ChunkRequest
+
+    @property
+    def key(self) -> str:
+        return f"{self.arm.slug}/{self.run_ids[0]:04d}-{self.run_ids[-1]:04d}"
+
+
+def auto_chunk_runs(runs: int, num_arms: int, workers: int) -> int:
+    """Runs per chunk when the config leaves ``chunk_runs`` at 0.
+
+    As few chunks per arm as keep every worker busy: ``ceil(workers / num_arms)`` chunks, of at
+    most ``MAX_CHUNK_RUNS`` runs. Fewer, larger chunks are faster because a step of a chunk costs
+    about 1.0 ms fixed (env wrapper, collector, TensorDict) plus 9.8 us per run (neoRL PC+OVC,
+    per-map; ``benchmarks/bench_agent.py --scaling``, in the README's Speed section): a study
+    of several arms runs each arm as one chunk of up to 25 runs rather than splitting it over
+    the workers. A single-arm study still splits its runs over the workers.
+    """
+    chunks_per_arm = max(1, math.ceil(max(workers, 1) / max(num_arms, 1)))
+    return min(MAX_CHUNK_RUNS, max(1, math.ceil(runs / chunks_per_arm)))
+
+
+def plan_jobs(study: StudySpec, out: Path, workers: int) -> tuple[list[_Job], int]:
+    """The chunks still to run, and how many runs are already done."""
+    jobs, done = [], 0
+    world = study.world()
+    for arm in study.arms:
+        runs, fingerprint = study.arm_runs(arm), arm_fingerprint(study, arm)
+        nbins = expected_bins(study, arm)
+        todo = [
+            r for r in range(runs) if read_run(run_path(out, arm, r), fingerprint, nbins) is None
+        ]
+        done += runs - len(todo)
+        chunk = study.chunk_runs or auto_chunk_runs(runs, len(study.arms), workers)
+        for start in range(0, len(todo), chunk):
+            ids = todo[start : start + chunk]
+            name = f"{ids[0]:04d}-{ids[-1]:04d}"
+            request = ChunkRequest(
+                arm=arm.name, kind=arm.kind, params=arm.params, run_ids=ids,
+                seed=study.arm_seed(arm), minutes=study.arm_minutes(arm), world=world,
+                work_dir=out / "work" / arm.slug / name, tb_dir=out / "tb" / arm.slug / name,
+                threads=1, task=study.task,
+            )
+            jobs.append(_Job(arm, ids, request))
+    # Longest first (estimated), so that the last chunks to start are short ones and the
+    # workers finish close together; ties keep the config's order.
+    jobs.sort(key=lambda job: -relative_cost(job.arm.kind, job.arm.params)
+              * len(job.run_ids) * job.request.minutes)
+    return jobs, done
+
+
+def run_study(
+    study: StudySpec, out: Path, workers: int | None = None, progress: bool = True
+) -> list[dict[str, Any]]:
+    """Run every unfinished run of every arm, then write the tables and the figure.
+
+    Returns:
+        The summary rows (one per arm).
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    _check_or_store_config(study, out)
+    workers = workers or os.cpu_count() or 1
+    jobs, done = plan_jobs(study, out, workers)
+    total_runs = sum(study.arm_runs(a) for a in study.arms)
+    total = sum(study.arm_runs(a) * study.arm_minutes(a) for a in study.arms)
+    finished = sum(
+        study.arm_minutes(a) * (study.arm_runs(a) - sum(len(j.run_ids) for j in jobs if j.arm is a))
+        for a in study.arms
+    )
+    print(f"study {study.name}: {len(study.arms)} arms, {total_runs} runs, {done} done, "
+          f"{len(jobs)} chunks to run on {workers} workers -> {out}")
+    failures = _execute(jobs, out, study, workers, progress, total, finished)
+    rows = write_summary(study, out)
+    print_outputs(study, out, rows)
+    if failures:
+        for key, error in failures:
+            print(f"chunk {key} failed: {error}", file=sys.stderr)
+        raise RuntimeError(f"{len(failures)} chunk(s) failed; rerun the command to retry them")
+    return rows
+
+
+def _execute(jobs: list[_Job], out: Path, study: StudySpec, workers: int, progress: bool,
+             total: float, finished: float) -> list[tuple[str, str]]:
+    from tqdm import tqdm
+
+    failures: list[tuple[str, str]] = []
+    if not jobs:
+        return failures
+    bar = tqdm(total=round(total, 2), initial=round(finished, 2), unit="run-min",
+               disable=not progress, desc=study.name,
+               bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} game run-min "
+               "[{elapsed}<{remaining}]")
+    minutes = {job.key: 0.0 for job in jobs}
+
+    def refresh() -> None:
+        bar.n = round(finished + sum(minutes[j.key] * len(j.run_ids) for j in jobs), 2)
+        bar.refresh()
+
+    if workers <= 1:
+        for job in jobs:
+            job.request.progress = lambda m, key=job.key: (minutes.__setitem__(key, m), refresh())
+            _store_chunk(job, run_chunk(job.request), out, study)
+        bar.close()
+        return failures
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")
+    # A plain queue handed to the workers at start (no manager process that could outlive a
+    # killed study).
+    queue = context.Queue()
+    pool = ProcessPoolExecutor(
+        max_workers=min(workers, len(jobs)), mp_context=context, initializer=init_worker,
+        initargs=(queue,),
+    )
+    try:
+        futures = {pool.submit(run_in_worker, job.request, job.key): job for job in jobs}
+        while futures:
+            ready, _ = wait(futures, timeout=0.5, return_when=FIRST_COMPLETED)
+            while True:
+                try:
+                    key, value = queue.get_nowait()
+                except queue_module.Empty:
+                    break
+                minutes[key] = value
+            for future in ready:
+                job = futures.pop(future)
+                try:
+                    result = future.result()
+                except Exception as error:
+                    failures.append((job.key, f"{type(error).__name__}: {error}"))
+                    continue
+                minutes[job.key] = job.request.minutes
+                _store_chunk(job, result, out, study)
+            refresh()
+    except KeyboardInterrupt:
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        queue.close()
+        bar.close()
+    return failures
+
+
+def _store_chunk(job: _Job, result: ArmResult, out: Path, study: StudySpec) -> None:
+    nbins = expected_bins(study, job.arm)
+    if result.rewards.shape != (len(job.run_ids), nbins):
+        raise RuntimeError(
+            f"arm {job.arm.name!r} returned rewards {result.rewards.shape}, expected "
+            f"{(len(job.run_ids), nbins)}"
+        )
+    meta = {
+        "version": RUN_FILE_VERSION,
+        "fingerprint": arm_fingerprint(study, job.arm),
+        "arm": job.arm.name,
+        "chunk": job.key,
+        "chunk_runs": len(job.run_ids),
+        "agent_steps_per_second": result.agent_steps_per_second,
+        "chunk_wall_seconds": result.wall_seconds,
+        "written": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    }
+    for i, run in enumerate(job.run_ids):
+        metrics = {name: float(values[i]) for name, values in result.metrics.items()}
+        write_run(
+            run_path(out, job.arm, run),
+            result.rewards[i],
+            {**meta, "run": run, "metrics": metrics},
+            None if result.green is None else result.green[i],
+            None if result.red is None else result.red[i],
+        )
+
+
+def _check_or_store_config(study: StudySpec, out: Path) -> None:
+    path = out / "study.json"
+    resolved = study.resolved()
+    if path.exists():
+        stored = json.loads(path.read_text())
+        changes = describe_changes(stored, resolved)
+        if changes:
+            raise ConfigError(
+                f"{out} holds a study with another config; changed:\n  " + "\n  ".join(changes)
+                + "\nuse another --out folder, or restore the config"
+            )
+        return
+    tmp = path.with_name(".study.json.tmp")
+    tmp.write_text(json.dumps(resolved, indent=2, sort_keys=True))
+    os.replace(tmp, path)
+
+
+# ---------------------------------------------------------------------- CLI glue
+def run_study_command(args: argparse.Namespace) -> int:
+    """``neorl-torch study``."""
+    study = load_study(args.config, {"runs": args.runs, "minutes": args.minutes})
+    out = Path(args.out) if args.out else Path("results") / study.name
+    run_study(study, out, workers=args.workers, progress=not args.no_progress)
+    return 0

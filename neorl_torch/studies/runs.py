@@ -1,0 +1,88 @@
+"""Run files: one ``.npz`` per finished run, written atomically, read back only when intact.
+
+``runs/<arm>/run_0007.npz`` holds the run's reward per 0.2 s bin, its catches and a meta record
+(version, the arm's config fingerprint, chunk, speed). :func:`read_run` returns None for a
+missing, corrupt, partial or foreign file, so that the run is done again.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import os
+import zlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from neorl_torch.studies.spec import ArmSpec, StudySpec
+from neorl_torch.train.metrics import (
+    BIN_SECONDS,
+)
+
+RUN_FILE_VERSION = 1
+
+
+# ---------------------------------------------------------------------- run files
+def run_path(out: Path, arm: ArmSpec, run: int) -> Path:
+    """Where run ``run`` of an arm lives in the study folder ``out``."""
+    return out / "runs" / arm.slug / f"run_{run:04d}.npz"
+
+
+def arm_fingerprint(study: StudySpec, arm: ArmSpec) -> str:
+    """A checksum of what determines an arm's runs (its config, env, seed, minutes)."""
+    resolved = {
+        "arm": {"name": arm.name, "kind": arm.kind, "params": arm.params},
+        "env": dataclasses.asdict(study.world()),
+        "seed": study.arm_seed(arm),
+        "minutes": study.arm_minutes(arm),
+    }
+    return f"{zlib.crc32(json.dumps(resolved, sort_keys=True).encode()):08x}"
+
+
+def expected_bins(study: StudySpec, arm: ArmSpec) -> int:
+    """0.2 s bins of a complete run of the arm."""
+    return round(study.arm_minutes(arm) * 60 / BIN_SECONDS + 1e-9)
+
+
+def write_run(path: Path, rewards: np.ndarray, meta: dict[str, Any],
+              green: np.ndarray | None = None, red: np.ndarray | None = None) -> None:
+    """Write one run's file atomically (temporary file in the same folder, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    buffer = io.BytesIO()
+    arrays = {"rewards": np.asarray(rewards, dtype=np.float32), "meta": np.array(json.dumps(meta))}
+    if green is not None:
+        arrays["green"] = np.asarray(green, dtype=np.int32)
+    if red is not None:
+        arrays["red"] = np.asarray(red, dtype=np.int32)
+    np.savez(buffer, **arrays)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with open(tmp, "wb") as handle:
+        handle.write(buffer.getvalue())
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+def read_run(path: Path, fingerprint: str, nbins: int) -> dict[str, Any] | None:
+    """A run file's contents, or None if it is missing, corrupt, partial or from another config."""
+    if not path.exists():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            rewards = np.asarray(data["rewards"], dtype=np.float64)
+            meta = json.loads(str(data["meta"]))
+            green = data["green"].copy() if "green" in data else None
+            red = data["red"].copy() if "red" in data else None
+    except Exception:
+        return None
+    if (
+        meta.get("version") != RUN_FILE_VERSION
+        or meta.get("fingerprint") != fingerprint
+        or rewards.shape != (nbins,)
+        or not np.isfinite(rewards).all()
+    ):
+        return None
+    return {"rewards": rewards, "meta": meta, "green": green, "red": red}

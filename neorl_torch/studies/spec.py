@@ -1,0 +1,206 @@
+"""A study's spec: its arms, runs, budget and task, read from YAML and checked before anything runs.
+
+:func:`load_study` reads a study config; :func:`validate_study` checks every value (and each
+arm's parameters, through the arm registry) and raises :class:`~neorl_torch.config.ConfigError`
+naming the bad one; :func:`describe_changes` says what differs between two resolved configs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from neorl_torch.config import ConfigError, read_yaml
+from neorl_torch.envs.config import WaterWorldConfig
+from neorl_torch.studies.arms import ARM_KINDS, validate_params
+from neorl_torch.train.chunks import TASKS
+from neorl_torch.train.metrics import (
+    BIN_SECONDS,
+    steps_per_bin_for,
+)
+
+
+@dataclass
+class ArmSpec:
+    """One arm of a study."""
+
+    name: str
+    """label in tables and figures"""
+    kind: str
+    """learner kind: one of neorl_torch.studies.arms.ARM_KINDS"""
+    params: dict[str, Any] = field(default_factory=dict)
+    """the kind's parameters"""
+    runs: int = 0
+    """independent runs (0: the study's default)"""
+    minutes: float = 0.0
+    """game minutes per run (0: the study's default)"""
+
+    @property
+    def slug(self) -> str:
+        """The arm's folder name."""
+        return re.sub(r"[^A-Za-z0-9_.-]+", "-", self.name).strip("-") or "arm"
+
+
+@dataclass
+class StudySpec:
+    """A comparison study: arms that run side by side on the same environment and budget."""
+
+    name: str
+    """study name (default output folder results/<name>)"""
+    arms: list[ArmSpec]
+    """the arms"""
+    runs: int = 20
+    """independent runs per arm"""
+    minutes: float = 15.0
+    """game minutes per run"""
+    seed: int = 0
+    """study seed; run r of arm A draws from (seed, A, r)"""
+    env: dict[str, Any] = field(default_factory=dict)
+    """parameters of the task for every arm (WaterWorldConfig or WaterMazeConfig fields)"""
+    task: str = "waterworld"
+    """the task every arm runs on: waterworld or watermaze"""
+    chunk_runs: int = 0
+    """runs simulated together in one chunk (0: as few chunks per arm as keep the workers busy,
+    at most 25 runs each; see ``auto_chunk_runs``)"""
+    description: str = ""
+    """what the study shows"""
+
+    def world(self) -> Any:
+        """The environment of every arm (a WaterWorldConfig or a WaterMazeConfig)."""
+        if self.task == "watermaze":
+            from neorl_torch.envs.watermaze import WaterMazeConfig
+
+            env = dict(self.env)
+            if isinstance(env.get("platform_position"), list):
+                env["platform_position"] = tuple(env["platform_position"])
+            return WaterMazeConfig(**env)
+        return WaterWorldConfig(**self.env)
+
+    def arm_seed(self, arm: ArmSpec) -> int:
+        """The arm's seed, derived from the study seed and the arm's name."""
+        entropy = np.random.SeedSequence(self.seed, spawn_key=(zlib.crc32(arm.name.encode()),))
+        return int(entropy.generate_state(1, np.uint32)[0])
+
+    def resolved(self) -> dict[str, Any]:
+        """The config with every default filled in: what ``study.json`` holds."""
+        data = dataclasses.asdict(self)
+        data["env"] = dataclasses.asdict(self.world())
+        for arm in data["arms"]:
+            arm["runs"] = arm["runs"] or self.runs
+            arm["minutes"] = arm["minutes"] or self.minutes
+        return data
+
+    def arm_runs(self, arm: ArmSpec) -> int:
+        """Runs of an arm."""
+        return arm.runs or self.runs
+
+    def arm_minutes(self, arm: ArmSpec) -> float:
+        """Game minutes per run of an arm."""
+        return arm.minutes or self.minutes
+
+
+# ---------------------------------------------------------------------- config
+def load_study(path: str | Path, overrides: dict[str, Any] | None = None) -> StudySpec:
+    """Read and check a study config; unknown keys and bad values raise :class:`ConfigError`."""
+    data = read_yaml(path)
+    if "arms" not in data:
+        raise ConfigError(f"study config {str(path)!r} needs an 'arms' list")
+    allowed = {f.name for f in dataclasses.fields(StudySpec)}
+    unknown = sorted(set(data) - allowed)
+    if unknown:
+        raise ConfigError(f"unknown key {unknown[0]}; allowed keys: {sorted(allowed)}")
+    data.setdefault("name", Path(path).stem)
+    for key, value in (overrides or {}).items():
+        if value is not None:
+            data[key] = value
+            for arm in data["arms"]:
+                if isinstance(arm, dict):
+                    arm.pop(key, None)
+    arms_data = data.pop("arms")
+    if not isinstance(arms_data, list) or not arms_data:
+        raise ConfigError("arms must be a non-empty list of arms")
+    arm_keys = {f.name for f in dataclasses.fields(ArmSpec)}
+    arms = []
+    for i, arm in enumerate(arms_data):
+        if not isinstance(arm, dict):
+            raise ConfigError(f"arms[{i}] must be a mapping, got {arm!r}")
+        bad = sorted(set(arm) - arm_keys)
+        if bad:
+            raise ConfigError(f"unknown key arms[{i}].{bad[0]}; allowed keys: {sorted(arm_keys)}")
+        if "name" not in arm or "kind" not in arm:
+            raise ConfigError(f"arms[{i}] needs a name and a kind")
+        arms.append(ArmSpec(**arm))
+    study = StudySpec(arms=arms, **data)
+    validate_study(study)
+    return study
+
+
+def validate_study(study: StudySpec) -> None:
+    """Check every value of a study; raise :class:`ConfigError` naming the bad one."""
+    if not isinstance(study.name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", study.name):
+        raise ConfigError(f"name must be letters, digits, '_', '.', '-', got {study.name!r}")
+    for key, value, low in (("runs", study.runs, 1), ("seed", study.seed, 0),
+                            ("chunk_runs", study.chunk_runs, 0)):
+        if not isinstance(value, int) or isinstance(value, bool) or value < low:
+            raise ConfigError(f"{key} must be an integer >= {low}, got {key}={value!r}")
+    if not (isinstance(study.minutes, (int, float)) and math.isfinite(study.minutes)
+            and study.minutes > 0):
+        raise ConfigError(f"minutes must be a number > 0, got minutes={study.minutes!r}")
+    if study.task not in TASKS:
+        raise ConfigError(f"task must be 'waterworld' or 'watermaze', got task={study.task!r}")
+    try:
+        world = study.world()
+    except (TypeError, ValueError) as error:
+        raise ConfigError(f"env: {error}") from None
+    steps_per_bin_for(BIN_SECONDS, world.dt)
+    names = [arm.name for arm in study.arms]
+    slugs = [arm.slug for arm in study.arms]
+    if len(set(names)) != len(names) or len(set(slugs)) != len(slugs):
+        raise ConfigError(f"arm names must be distinct (also as folder names), got {names}")
+    for arm in study.arms:
+        where = f"arm {arm.name!r}"
+        if not isinstance(arm.name, str) or not arm.name:
+            raise ConfigError(f"arm names must be non-empty strings, got {arm.name!r}")
+        if arm.kind not in ARM_KINDS:
+            raise ConfigError(f"{where}: kind must be one of {sorted(ARM_KINDS)}, got {arm.kind!r}")
+        if not isinstance(arm.params, dict):
+            raise ConfigError(f"{where}: params must be a mapping, got {arm.params!r}")
+        if not isinstance(arm.runs, int) or arm.runs < 0:
+            raise ConfigError(f"{where}: runs must be an integer >= 1, got {arm.runs!r}")
+        if not isinstance(arm.minutes, (int, float)) or arm.minutes < 0:
+            raise ConfigError(f"{where}: minutes must be a number > 0, got {arm.minutes!r}")
+        try:
+            validate_params(arm.kind, arm.params, f"{where} params", study.task)
+        except ConfigError:
+            raise
+        except ValueError as error:
+            raise ConfigError(f"{where}: {error}") from None
+
+
+def describe_changes(old: Any, new: Any, path: str = "") -> list[str]:
+    """Differences between two resolved configs, one line per changed leaf."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        lines = []
+        for key in sorted(set(old) | set(new), key=str):
+            where = f"{path}.{key}" if path else str(key)
+            if key not in old:
+                lines.append(f"{where}: added ({new[key]!r})")
+            elif key not in new:
+                lines.append(f"{where}: removed (was {old[key]!r})")
+            else:
+                lines += describe_changes(old[key], new[key], where)
+        return lines
+    if isinstance(old, list) and isinstance(new, list) and path.endswith("arms"):
+        old_by = {a.get("name"): a for a in old}
+        new_by = {a.get("name"): a for a in new}
+        return describe_changes(old_by, new_by, path)
+    if old != new:
+        return [f"{path}: {old!r} -> {new!r}"]
+    return []

@@ -1,0 +1,98 @@
+"""A chunk of an arm: what a study asks a learner to run, and what the learner hands back.
+
+An *arm* is a learner kind with its parameters. Running an arm means running a batch of its
+independent runs (a *chunk*: run ids, a seed, a game-time budget, one world config) and handing back
+each run's reward in 0.2 s bins of game time. Every kind has a runner function
+(:data:`neorl_torch.studies.arms.ARM_KINDS`); the study runner only ever calls
+:func:`neorl_torch.studies.arms.run_chunk`.
+
+A runner must: build one fresh world per run with ``world_ids=run_ids`` and ``seed=request.seed``
+(so run r of an arm is the same whatever chunk it is in), run all runs of the chunk batched,
+report progress through ``request.progress`` (game minutes done, per run), write TensorBoard logs
+under ``request.tb_dir`` when it is set, and return an :class:`ArmResult`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from neorl_torch.config import ConfigError
+from neorl_torch.envs.config import WaterWorldConfig
+
+
+@dataclass
+class ChunkRequest:
+    """What to run: R = len(run_ids) independent runs of one arm.
+
+    Attributes:
+        arm (str): the arm's name (for logs).
+        kind (str): the arm's kind (a key of :data:`neorl_torch.studies.arms.ARM_KINDS`).
+        params (dict): the arm's parameters, as its config gives them (the kind validates them).
+        run_ids (list[int]): which runs.
+        seed (int): the arm's seed; run r draws from (seed, r).
+        minutes (float): game minutes per run.
+        world (WaterWorldConfig): the environment.
+        work_dir (Path, optional): a folder the runner may use for checkpoints of this chunk.
+        tb_dir (Path, optional): TensorBoard folder for this chunk; None for no logs.
+        progress (callable, optional): ``progress(minutes_done)`` with game minutes per run.
+        threads (int): CPU threads the runner may use.
+        task (str): ``"waterworld"`` (``world`` is a WaterWorldConfig) or ``"watermaze"``
+            (``world`` is a WaterMazeConfig).
+    """
+
+    arm: str
+    kind: str
+    params: dict[str, Any]
+    run_ids: list[int]
+    seed: int
+    minutes: float
+    world: WaterWorldConfig = field(default_factory=WaterWorldConfig)
+    work_dir: Path | None = None
+    tb_dir: Path | None = None
+    progress: Callable[[float], None] | None = None
+    threads: int = 1
+    task: str = "waterworld"
+
+
+@dataclass
+class ArmResult:
+    """What a chunk produced.
+
+    Attributes:
+        rewards (ndarray, [R, nbins] float64): reward per run summed in 0.2 s bins.
+        green, red (ndarray, [R, nbins'] int): catches per run in coarser bins (optional).
+        agent_steps_per_second (float): R x steps / wall seconds of the chunk.
+        wall_seconds (float): wall time of the chunk.
+        metrics (dict[str, ndarray [R]]): further per-run figures of the task (e.g. the water
+            maze's escape latency), shown in the study's table.
+    """
+
+    rewards: np.ndarray
+    agent_steps_per_second: float
+    wall_seconds: float
+    green: np.ndarray | None = None
+    red: np.ndarray | None = None
+    metrics: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+#: The tasks a study can run: WaterWorld and the water maze built on its engine.
+TASKS = ("waterworld", "watermaze")
+
+
+def check_task(task: str, supported: tuple[str, ...], what: str, where: str) -> None:
+    """Raise ConfigError unless ``task`` is one ``what`` (e.g. "kind 'chase'") supports.
+
+    Called by the arms' ``validate_*`` hooks, so a study is refused before any run starts.
+    """
+    if task not in TASKS:
+        raise ConfigError(f"{where}: task must be one of {list(TASKS)}, got task={task!r}")
+    if task not in supported:
+        raise ConfigError(
+            f"{where}: {what} runs on task {' or '.join(map(repr, supported))} only, got "
+            f"task={task!r}"
+        )
