@@ -4,6 +4,7 @@ Examples:
     neorl-torch train --config configs/pc-ovc.yaml
     neorl-torch study configs/quickstart.yaml
     neorl-torch study quickstart          (a config shipped with the package, by name)
+    neorl-torch study configs/quickstart.yaml --backend ray --address HEAD:6379
     neorl-torch plot results/quickstart
     neorl-torch plot results/compositionality --window 10-15 --window 25-30
 """
@@ -84,6 +85,20 @@ def main(argv: list[str] | None = None) -> int:
     study.add_argument("--runs", type=int, help="override the runs of every arm")
     study.add_argument("--minutes", type=float, help="override the game minutes of every arm")
     study.add_argument("--no-progress", action="store_true", help="no progress bar")
+    study.add_argument(
+        "--backend", choices=("local", "ray"), default="local",
+        help="local: worker processes on this machine (default); ray: Ray tasks, on a local "
+             "Ray instance or the cluster at --address (pip install 'neorl-torch[ray]')",
+    )
+    study.add_argument("--address", help="with --backend ray: join this running Ray cluster "
+                       "(e.g. HEAD:6379, or auto) instead of starting a local instance")
+    study.add_argument(
+        "--chunk-cpus", action="append", metavar="KIND=N",
+        help="with --backend ray: CPUs (and threads) of one chunk of an arm kind (default 1), "
+             "e.g. --chunk-cpus dqn=2",
+    )
+    study.add_argument("--retries", type=int, default=3,
+                       help="with --backend ray: retries of a chunk that fails (default 3)")
     study.set_defaults(func=_study)
 
     plot = sub.add_parser("plot", help="redraw a study's figure and table from its saved runs")

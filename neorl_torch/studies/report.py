@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from neorl_torch.config import ConfigError
+from neorl_torch.studies.grid import grid_tables
 from neorl_torch.studies.runs import arm_fingerprint, expected_bins, read_run, run_path
 from neorl_torch.studies.spec import ArmSpec, StudySpec
 from neorl_torch.train.metrics import (
@@ -83,6 +84,9 @@ def write_summary(
         rows.append(row)
     write_text(out / "summary.csv", _csv(rows))
     write_text(out / "summary.md", _markdown(study, rows))
+    grids = grid_tables(rows, study.arms)
+    if grids:
+        write_text(out / "grid.md", grids)
     if curves:
         plot_proficiency(curves, BIN_SECONDS, out / "proficiency.png", title=study.name)
     return rows
@@ -151,7 +155,11 @@ def write_text(path: Path, text: str) -> None:
 def print_outputs(study: StudySpec, out: Path, rows: list[dict[str, Any]]) -> None:
     """Print the summary table and where the outputs are."""
     print((out / "summary.md").read_text())
-    print(f"table:  {out / 'summary.md'}  {out / 'summary.csv'}")
+    grids = any(arm.grid_of for arm in study.arms)
+    if grids:
+        print((out / "grid.md").read_text())
+    print(f"table:  {out / 'summary.md'}  {out / 'summary.csv'}"
+          + (f"  grids: {out / 'grid.md'}" if grids else ""))
     print(f"figure: {out / 'proficiency.png'}")
     print(f"logs:   tensorboard --logdir {out / 'tb'}")
 

@@ -21,6 +21,7 @@ together). Everything lands under one output folder:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -106,26 +107,45 @@ def plan_jobs(study: StudySpec, out: Path, workers: int) -> tuple[list[_Job], in
 
 
 def run_study(
-    study: StudySpec, out: Path, workers: int | None = None, progress: bool = True
+    study: StudySpec, out: Path, workers: int | None = None, progress: bool = True,
+    ray: Any = None,
 ) -> list[dict[str, Any]]:
     """Run every unfinished run of every arm, then write the tables and the figure.
+
+    Args:
+        study: the study.
+        out: its output folder.
+        workers: worker processes (default: CPU cores); with ``ray`` and no address, the CPUs
+            of the local Ray instance.
+        progress: show the progress bar.
+        ray (RayOptions, optional): run the chunks as Ray tasks
+            (:mod:`neorl_torch.studies.ray_backend`) instead of in local worker processes.
 
     Returns:
         The summary rows (one per arm).
     """
     out.mkdir(parents=True, exist_ok=True)
     _check_or_store_config(study, out)
-    workers = workers or os.cpu_count() or 1
-    jobs, done = plan_jobs(study, out, workers)
-    total_runs = sum(study.arm_runs(a) for a in study.arms)
-    total = sum(study.arm_runs(a) * study.arm_minutes(a) for a in study.arms)
-    finished = sum(
-        study.arm_minutes(a) * (study.arm_runs(a) - sum(len(j.run_ids) for j in jobs if j.arm is a))
-        for a in study.arms
-    )
-    print(f"study {study.name}: {len(study.arms)} arms, {total_runs} runs, {done} done, "
-          f"{len(jobs)} chunks to run on {workers} workers -> {out}")
-    failures = _execute(jobs, out, study, workers, progress, total, finished)
+    with contextlib.ExitStack() as stack:
+        cluster = None
+        if ray is not None:
+            from neorl_torch.studies import ray_backend
+
+            cluster = stack.enter_context(ray_backend.connect(ray, workers))
+            workers = cluster.cpus
+        workers = workers or os.cpu_count() or 1
+        jobs, done = plan_jobs(study, out, workers)
+        total_runs = sum(study.arm_runs(a) for a in study.arms)
+        total = sum(study.arm_runs(a) * study.arm_minutes(a) for a in study.arms)
+        finished = sum(
+            study.arm_minutes(a)
+            * (study.arm_runs(a) - sum(len(j.run_ids) for j in jobs if j.arm is a))
+            for a in study.arms
+        )
+        where = f"{workers} Ray CPUs" if cluster is not None else f"{workers} workers"
+        print(f"study {study.name}: {len(study.arms)} arms, {total_runs} runs, {done} done, "
+              f"{len(jobs)} chunks to run on {where} -> {out}")
+        failures = _execute(jobs, out, study, workers, progress, total, finished, cluster, ray)
     rows = write_summary(study, out)
     print_outputs(study, out, rows)
     if failures:
@@ -136,7 +156,8 @@ def run_study(
 
 
 def _execute(jobs: list[_Job], out: Path, study: StudySpec, workers: int, progress: bool,
-             total: float, finished: float) -> list[tuple[str, str]]:
+             total: float, finished: float, cluster: Any = None,
+             ray: Any = None) -> list[tuple[str, str]]:
     from tqdm import tqdm
 
     failures: list[tuple[str, str]] = []
@@ -152,6 +173,20 @@ def _execute(jobs: list[_Job], out: Path, study: StudySpec, workers: int, progre
         bar.n = round(finished + sum(minutes[j.key] * len(j.run_ids) for j in jobs), 2)
         bar.refresh()
 
+    if cluster is not None:
+        from neorl_torch.studies.arms import ARM_KINDS
+        from neorl_torch.studies.ray_backend import execute, write_tb_files
+
+        def store(job: _Job, result: ArmResult, tb_files: dict[str, bytes]) -> None:
+            if job.request.tb_dir is not None:
+                write_tb_files(job.request.tb_dir, tb_files)
+            _store_chunk(job, result, out, study)
+
+        runners = {kind: entry.run for kind, entry in ARM_KINDS.items()}
+        try:
+            return execute(jobs, cluster, ray, runners, minutes, refresh, store)
+        finally:
+            bar.close()
     if workers <= 1:
         for job in jobs:
             job.request.progress = lambda m, key=job.key: (minutes.__setitem__(key, m), refresh())
@@ -248,5 +283,17 @@ def run_study_command(args: argparse.Namespace) -> int:
     """``neorl-torch study``."""
     study = load_study(args.config, {"runs": args.runs, "minutes": args.minutes})
     out = Path(args.out) if args.out else Path("results") / study.name
-    run_study(study, out, workers=args.workers, progress=not args.no_progress)
+    ray = None
+    if getattr(args, "backend", "local") == "ray":
+        from neorl_torch.studies.arms import ARM_KINDS
+        from neorl_torch.studies.ray_backend import RayOptions, parse_chunk_cpus
+
+        if args.retries < 0:
+            raise ConfigError(f"--retries must be an integer >= 0, got {args.retries}")
+        ray = RayOptions(address=args.address,
+                         chunk_cpus=parse_chunk_cpus(args.chunk_cpus, ARM_KINDS),
+                         retries=args.retries)
+    elif getattr(args, "address", None) or getattr(args, "chunk_cpus", None):
+        raise ConfigError("--address and --chunk-cpus need --backend ray")
+    run_study(study, out, workers=args.workers, progress=not args.no_progress, ray=ray)
     return 0

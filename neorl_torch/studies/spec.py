@@ -20,6 +20,7 @@ import numpy as np
 from neorl_torch.config import ConfigError, read_yaml
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.studies.arms import ARM_KINDS, validate_params
+from neorl_torch.studies.grid import expand_arm
 from neorl_torch.train.chunks import TASKS
 from neorl_torch.train.metrics import (
     BIN_SECONDS,
@@ -41,6 +42,10 @@ class ArmSpec:
     """independent runs (0: the study's default)"""
     minutes: float = 0.0
     """game minutes per run (0: the study's default)"""
+    grid_of: str = ""
+    """the config arm whose ``grid`` this arm is one combination of ("" for a plain arm)"""
+    grid_point: dict[str, Any] = field(default_factory=dict)
+    """that combination: option (``agent.alpha``) -> value (see :mod:`neorl_torch.studies.grid`)"""
 
     @property
     def slug(self) -> str:
@@ -95,6 +100,8 @@ class StudySpec:
         for arm in data["arms"]:
             arm["runs"] = arm["runs"] or self.runs
             arm["minutes"] = arm["minutes"] or self.minutes
+            if not arm["grid_of"]:  # plain arms read as before grids existed
+                del arm["grid_of"], arm["grid_point"]
         return data
 
     def arm_runs(self, arm: ArmSpec) -> int:
@@ -126,7 +133,7 @@ def load_study(path: str | Path, overrides: dict[str, Any] | None = None) -> Stu
     arms_data = data.pop("arms")
     if not isinstance(arms_data, list) or not arms_data:
         raise ConfigError("arms must be a non-empty list of arms")
-    arm_keys = {f.name for f in dataclasses.fields(ArmSpec)}
+    arm_keys = {"name", "kind", "params", "runs", "minutes", "grid"}
     arms = []
     for i, arm in enumerate(arms_data):
         if not isinstance(arm, dict):
@@ -136,7 +143,8 @@ def load_study(path: str | Path, overrides: dict[str, Any] | None = None) -> Stu
             raise ConfigError(f"unknown key arms[{i}].{bad[0]}; allowed keys: {sorted(arm_keys)}")
         if "name" not in arm or "kind" not in arm:
             raise ConfigError(f"arms[{i}] needs a name and a kind")
-        arms.append(ArmSpec(**arm))
+        task = data.get("task", "waterworld")
+        arms += [ArmSpec(**a) for a in expand_arm(arm, f"arms[{i}]", task)]
     study = StudySpec(arms=arms, **data)
     validate_study(study)
     return study
