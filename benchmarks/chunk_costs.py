@@ -49,8 +49,9 @@ def main() -> None:
     parser.add_argument("--overhead", type=float, default=0.0, help="s per chunk (backend)")
     args = parser.parse_args()
 
-    from neorl_torch.arms import ChunkRequest, run_chunk
-    from neorl_torch.study import load_study
+    from neorl_torch.studies.arms import run_chunk
+    from neorl_torch.studies.spec import load_study
+    from neorl_torch.train.chunks import ChunkRequest
 
     cost: dict[str, float] = {}
     studies = []
