@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import os
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from neorl_torch.threads import single_thread_libraries
-from neorl_torch.train.chunks import ArmResult, ChunkRequest
+
+if TYPE_CHECKING:  # importing the chunk types loads the envs, and with them numba
+    from neorl_torch.train.chunks import ArmResult, ChunkRequest
 
 #: The progress queue of a worker process (set by :func:`init_worker`).
 _PROGRESS_QUEUE: Any = None

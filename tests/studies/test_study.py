@@ -285,3 +285,13 @@ def _alive(pid: int) -> bool:
     except OSError:
         return False
     return state != "Z"
+
+
+def test_the_worker_module_loads_neither_numba_nor_torch():
+    # A spawned worker imports it before init_worker sizes the thread pools; numba imported
+    # earlier starts its pool at every core and then refuses the smaller size when a kernel is
+    # compiled (neoRL chunks failed at their first value map, after one game minute).
+    code = ("import sys, neorl_torch.studies.worker\n"
+            "print(sorted(m for m in ('numba', 'torch') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
