@@ -8,7 +8,13 @@ from dataclasses import dataclass, field
 
 from neorl_torch.agent.ovf import BACKENDS, COUPLINGS
 from neorl_torch.agent.policy import NeoRLAgent
-from neorl_torch.config import ConfigError, is_number, require_choice, require_range
+from neorl_torch.config import (
+    ConfigError,
+    is_number,
+    require_choice,
+    require_integer,
+    require_range,
+)
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.nres.modalities import Modality, ObjectVectorCells, PlaceCells
 from neorl_torch.nres.tile_map import PAPER_RESOLUTIONS
@@ -40,6 +46,18 @@ class AgentConfig:
     """the velocity map covers [-velocity_range, velocity_range]^2 (px/s)"""
     backend: str = "auto"
     """OVF kernels: auto (numba if installed), numba or torch"""
+    resolution_weights: list[float] | None = None
+    """weight of each resolution's OVFs in the desire-weighted sum, in the order of resolutions
+    (None: 1 each, the paper's sum)"""
+    aversion_radius: float | None = None
+    """aversion acts near only: a creep with negative desire counts only while the agent is
+    within this distance of it (px; None: everywhere, the paper's rule)"""
+    aversion_balance: bool = False
+    """aversion never outweighs attraction: where the creeps' negative desires sum beyond the
+    positive ones, they are scaled down to match (False: summed as they are, the paper's rule)"""
+    replay_batches: int = 0
+    """after each batch, learn the last this many batches again, newest first and each backwards
+    in time (Dyna-style replay of real transitions; 0: none, the paper's agent)"""
 
     def validate(self, where: str = "agent") -> None:
         """Raise :class:`ConfigError` for a bad value."""
@@ -58,6 +76,19 @@ class AgentConfig:
         require_range(f"{where}.gamma", self.gamma, 0, 1, high_open=True)
         require_range(f"{where}.epsilon", self.epsilon, 0, 1)
         require_range(f"{where}.velocity_range", self.velocity_range, 0, math.inf, low_open=True)
+        if self.resolution_weights is not None and (
+            len(self.resolution_weights) != len(self.resolutions)
+            or not all(is_number(w) and w >= 0 for w in self.resolution_weights)
+        ):
+            raise ConfigError(
+                f"{where}.resolution_weights must be one number >= 0 per resolution "
+                f"({len(self.resolutions)} for resolutions={self.resolutions}), got "
+                f"{self.resolution_weights!r}"
+            )
+        require_integer(f"{where}.replay_batches", self.replay_batches, 0)
+        if self.aversion_radius is not None:
+            require_range(f"{where}.aversion_radius", self.aversion_radius, 0, math.inf,
+                          low_open=True, high_open=True)
         if len(self.desire) != 2 or not all(is_number(d) for d in self.desire):
             raise ConfigError(
                 f"{where}.desire must be two numbers (green, red), got {self.desire!r}"
@@ -104,6 +135,10 @@ def build_agent(
         seed=seed,
         run_ids=list(run_ids),
         backend=agent.backend,
+        resolution_weights=agent.resolution_weights,
+        aversion_radius=agent.aversion_radius,
+        replay_batches=agent.replay_batches,
+        aversion_balance=agent.aversion_balance,
     )
 
 

@@ -70,6 +70,21 @@ class NeoRLAgent(TensorDictModuleBase):
             mean reward on arriving in each tile) or ``"resolution-max"`` (divided by the
             largest of its resolution, so that every resolution's most rewarding tile weighs 1,
             like the tiles of an element).
+        resolution_weights (sequence of float, optional): weight of each resolution's OVFs in
+            the desire-weighted sum, in the order of the modalities' resolutions (every modality
+            must have that many); None weighs every resolution 1 (the paper's sum).
+        aversion_radius (float, optional): an element with negative desire counts only while
+            the agent is within this distance (px) of it, so aversion acts near the element
+            and not across the arena; None lets it act everywhere (the paper's rule). Read by
+            element modalities that know their elements' distances (PC, OVC).
+        aversion_balance (bool): where the negative desires of a state's creeps sum (in
+            magnitude) beyond its positive ones, scale them by positive / negative, so that
+            aversion never outweighs attraction (two reds at -1 and a green at +1 weigh -0.5
+            each); False (the paper's rule) sums desires as they are. Read by PC and OVC.
+        replay_batches (int): after learning a batch, learn the last ``replay_batches`` batches
+            (this one included) once more, newest first and each backwards in time, so that a
+            value reached at the end of a path flows back along it at once (a Dyna-style replay
+            of real transitions); 0 (the paper's agent) replays nothing.
 
     Reads the world-state keys its modalities need and writes ``"action"`` (LongTensor [R]),
     ``"action_value"`` ([R, A]) and ``("features", <modality>)`` ([R, S, n]).
@@ -89,6 +104,10 @@ class NeoRLAgent(TensorDictModuleBase):
         num_actions: int = 4,
         backend: str = "auto",
         anticipation: str = "raw",
+        resolution_weights: Sequence[float] | None = None,
+        aversion_radius: float | None = None,
+        replay_batches: int = 0,
+        aversion_balance: bool = False,
     ) -> None:
         super().__init__()
         if not modalities:
@@ -108,6 +127,27 @@ class NeoRLAgent(TensorDictModuleBase):
                 f"anticipation must be 'raw' or 'resolution-max', got anticipation={anticipation!r}"
             )
         self.anticipation = anticipation
+        self.resolution_weights = _check_resolution_weights(resolution_weights, modalities)
+        if aversion_radius is not None and not (
+            isinstance(aversion_radius, (int, float)) and not isinstance(aversion_radius, bool)
+            and 0 < aversion_radius < float("inf")
+        ):
+            raise ValueError(
+                f"aversion_radius must be a number > 0 (px) or None, got "
+                f"aversion_radius={aversion_radius!r}"
+            )
+        self.aversion_radius = None if aversion_radius is None else float(aversion_radius)
+        if not isinstance(aversion_balance, bool):
+            raise ValueError(f"aversion_balance must be True or False, got {aversion_balance!r}")
+        self.aversion_balance = aversion_balance
+        if not isinstance(replay_batches, int) or isinstance(replay_batches, bool) \
+                or replay_batches < 0:
+            raise ValueError(
+                f"replay_batches must be an integer >= 0, got replay_batches={replay_batches!r}"
+            )
+        self.replay_batches = replay_batches
+        #: The last batches' transitions per modality, for replay (saved with the state dict).
+        self._history: list[dict[str, tuple[torch.Tensor, ...]]] = []
         self.layers = nn.ModuleDict(
             {
                 m.name: OVFLayer(
@@ -180,7 +220,14 @@ class NeoRLAgent(TensorDictModuleBase):
         reward: 0 switches purposive behaviour off, as in a latent-learning phase).
         """
         if modality.desire_source == "elements":
-            return modality.desire(state, self.desire_by_kind)
+            if self.aversion_radius is None and not self.aversion_balance:
+                tiles, value = modality.desire(state, self.desire_by_kind)
+            else:
+                tiles, value = modality.desire(
+                    state, self.desire_by_kind, aversion_radius=self.aversion_radius,
+                    aversion_balance=self.aversion_balance,
+                )
+            return tiles, self._weigh_resolutions(modality, tiles, value)
         K, S = modality.navigation_map.num_features, modality.num_streams
         value = self.anticipated_reward(modality.name)  # [R, K]
         if self.anticipation == "resolution-max":
@@ -192,7 +239,17 @@ class NeoRLAgent(TensorDictModuleBase):
             value = value / torch.gather(top, 1, block).clamp_min(1e-12)
         value = value * self.desire_by_kind[:, :1]
         tiles = torch.arange(K).expand(self.num_runs, S, K)
-        return tiles, value.unsqueeze(1).expand(self.num_runs, S, K)
+        value = value.unsqueeze(1).expand(self.num_runs, S, K)
+        return tiles, self._weigh_resolutions(modality, tiles, value)
+
+    def _weigh_resolutions(
+        self, modality: Modality, tiles: torch.Tensor, value: torch.Tensor
+    ) -> torch.Tensor:
+        """Desire [R, S, D] times the weight of each tile's resolution (unchanged if None)."""
+        if self.resolution_weights is None:
+            return value
+        weight = self.resolution_weights[modality.navigation_map.resolution_of_feature()]
+        return value * weight[tiles].to(value.dtype)
 
     @torch.no_grad()
     def action_values(
@@ -252,6 +309,7 @@ class NeoRLAgent(TensorDictModuleBase):
             return LearnStats({m.name: torch.zeros(self.num_runs) for m in self.modalities}, 0)
         next_state = batch.get(keys.NEXT)
         actions = batch.get(keys.ACTION)
+        transitions: dict[str, tuple[torch.Tensor, ...]] = {}
         for m in self.modalities:
             key = (FEATURES, m.name)
             phi = batch.get(key) if key in batch.keys(include_nested=True) else m.features(batch)
@@ -259,9 +317,73 @@ class NeoRLAgent(TensorDictModuleBase):
             errors[m.name] = self.layers[m.name].td_update(
                 phi, actions, next_phi, valid, self.alpha, self.gamma
             )
+            transitions[m.name] = (phi, actions, next_phi, valid)
             if m.desire_source == "anticipated":
                 self._learn_anticipated(m, next_phi, valid, next_state.get(keys.REWARD))
+        if self.replay_batches:
+            self._replay(transitions)
         return LearnStats(errors, T)
+
+    def _replay(self, transitions: dict[str, tuple[torch.Tensor, ...]]) -> None:
+        """Learn the last ``replay_batches`` batches again, newest first, each backwards."""
+        self._history = [*self._history, transitions][-self.replay_batches :]
+        for past in reversed(self._history):
+            for name, (phi, actions, next_phi, valid) in past.items():
+                self.layers[name].td_update(
+                    phi.flip(1), actions.flip(1), next_phi.flip(1), valid.flip(1), self.alpha,
+                    self.gamma,
+                )
+
+    def get_extra_state(self) -> torch.Tensor:
+        """The replay history packed in one int64 tensor (empty without replay).
+
+        A resumed run then replays what the uninterrupted one would. Layout: the number of
+        batches, then per batch and modality (in the agent's order) the rank and shape of each
+        of its four tensors (phi, actions, next_phi, valid), then all their values.
+        """
+        header, data = [len(self._history)], []
+        for past in self._history:
+            for m in self.modalities:
+                for x in past[m.name]:
+                    header += [x.dim(), *x.shape]
+                    data.append(x.reshape(-1).to(torch.long))
+        if not self._history:
+            return torch.zeros(0, dtype=torch.long)
+        return torch.cat([torch.tensor(header, dtype=torch.long), *data])
+
+    def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
+        """As ``nn.Module.load_state_dict``, also for a state dict saved before replay existed.
+
+        One without ``_extra_state`` loads as one with no replay history.
+        """
+        if "_extra_state" not in state_dict:
+            state_dict = {**state_dict, "_extra_state": torch.zeros(0, dtype=torch.long)}
+        return super().load_state_dict(state_dict, strict=strict, assign=assign)
+
+    def set_extra_state(self, state: torch.Tensor) -> None:
+        """Restore :meth:`get_extra_state`."""
+        self._history = []
+        if state.numel() == 0:
+            return
+        values = state.tolist()
+        batches, i = values[0], 1
+        shapes = []
+        for _ in range(batches * len(self.modalities) * 4):
+            rank = values[i]
+            shapes.append(values[i + 1 : i + 1 + rank])
+            i += 1 + rank
+        flat, shapes = state[i:], iter(shapes)
+        for _ in range(batches):
+            past = {}
+            for m in self.modalities:
+                parts = []
+                for dtype in (torch.long, torch.long, torch.long, torch.bool):
+                    shape = next(shapes)
+                    size = int(torch.Size(shape).numel())
+                    parts.append(flat[:size].reshape(shape).to(dtype))
+                    flat = flat[size:]
+                past[m.name] = tuple(parts)
+            self._history.append(past)
 
     def _learn_anticipated(
         self, modality: Modality, next_phi: torch.Tensor, valid: torch.Tensor, reward: torch.Tensor
@@ -286,6 +408,29 @@ class NeoRLAgent(TensorDictModuleBase):
             self.layers[m.name].bytes_touched_per_transition() * m.num_streams
             for m in self.modalities
         )
+
+
+def _check_resolution_weights(
+    weights: Sequence[float] | None, modalities: Sequence[Modality]
+) -> torch.Tensor | None:
+    """The resolution weights as a float32 tensor [M], checked against every modality."""
+    if weights is None:
+        return None
+    values = list(weights)
+    if not values or not all(
+        isinstance(w, (int, float)) and not isinstance(w, bool) and 0 <= w < float("inf")
+        for w in values
+    ):
+        raise ValueError(
+            f"resolution_weights must be numbers >= 0, one per resolution, got {values!r}"
+        )
+    for m in modalities:
+        if m.navigation_map.num_resolutions != len(values):
+            raise ValueError(
+                f"resolution_weights has {len(values)} entries but modality {m.name!r} has "
+                f"resolutions {list(m.navigation_map.resolutions)}: give one weight per resolution"
+            )
+    return torch.tensor(values, dtype=torch.float32)
 
 
 def _check_unit(name: str, value: float, low_open: bool = False) -> None:

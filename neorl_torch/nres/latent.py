@@ -216,9 +216,15 @@ class LatentModality(Modality):
         return latent[..., list(self.dims)].unsqueeze(-2), valid.unsqueeze(-1)
 
     def desire(
-        self, state: TensorDictBase, desire_by_kind: torch.Tensor
+        self, state: TensorDictBase, desire_by_kind: torch.Tensor,
+        aversion_radius: float | None = None, aversion_balance: bool = False,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Element desire: each element's latent point carries its reward times desire[:, 0]."""
+        if aversion_radius is not None or aversion_balance:
+            raise ValueError(
+                f"{self.name}: the aversion options are not implemented for a latent modality; "
+                f"got aversion_radius={aversion_radius!r}, aversion_balance={aversion_balance!r}"
+            )
         self._require_map()
         elements = self.encode(state.get(self.element_key), 2)[..., list(self.dims)]  # [R, E, 2]
         reward = state.get(self.element_reward_key).to(torch.float32)  # [R, E]

@@ -65,13 +65,19 @@ class Modality(ABC):
 
     @abstractmethod
     def desire(
-        self, state: TensorDictBase, desire_by_kind: torch.Tensor
+        self, state: TensorDictBase, desire_by_kind: torch.Tensor,
+        aversion_radius: float | None = None, aversion_balance: bool = False,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Desire over the navigation map's tiles for each stream.
 
         Args:
             state: world states [R].
             desire_by_kind (Tensor, [R, kinds]): desire for each kind of element, per run.
+            aversion_radius (float, optional): elements with negative desire count only while
+                the agent is within this distance of them (a modality that cannot tell the
+                distance raises ValueError when it is given).
+            aversion_balance (bool): scale the negative desires of a state's elements down so
+                that together they weigh no more than its positive ones.
 
         Returns:
             tiles (LongTensor, [R, S, D]) and desire (Tensor, [R, S, D]); repeats add up.
@@ -195,11 +201,13 @@ class PlaceCells(_SelfMotion, Modality):
         return arrived.unsqueeze(-2), valid.unsqueeze(-1)
 
     def desire(
-        self, state: TensorDictBase, desire_by_kind: torch.Tensor
+        self, state: TensorDictBase, desire_by_kind: torch.Tensor,
+        aversion_radius: float | None = None, aversion_balance: bool = False,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Each creep's desire (by its kind) on the tiles it lies in, at every resolution."""
         creeps = state.get(keys.CREEP_POSITION)  # [R, C, 2]
         value = torch.gather(desire_by_kind, 1, state.get(keys.CREEP_KIND))  # [R, C]
+        value = _shape_aversion(value, state, aversion_radius, aversion_balance)
         tiles, shares = self.navigation_map.element_tiles(creeps)  # [R, C, D']
         R = creeps.shape[0]
         weights = shares * value.unsqueeze(-1).to(shares.dtype)
@@ -275,16 +283,45 @@ class ObjectVectorCells(_SelfMotion, Modality):
         return points, valid
 
     def desire(
-        self, state: TensorDictBase, desire_by_kind: torch.Tensor
+        self, state: TensorDictBase, desire_by_kind: torch.Tensor,
+        aversion_radius: float | None = None, aversion_balance: bool = False,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Each stream's creep's desire on the origin's tiles."""
         value = torch.gather(desire_by_kind, 1, state.get(keys.CREEP_KIND))  # [R, C]
+        value = _shape_aversion(value, state, aversion_radius, aversion_balance)
         R, C = value.shape
         tiles = self._origin_tiles.expand(R, C, -1)
         return tiles, value.unsqueeze(-1).to(torch.float32) * self._origin_shares
 
 
 DESIRE_SOURCES = ("elements", "anticipated")
+
+
+def _shape_aversion(
+    value: torch.Tensor, state: TensorDictBase, radius: float | None, balance: bool
+) -> torch.Tensor:
+    """Creep desires [R, C] with the agent's aversion options applied.
+
+    ``radius``: aversive creeps (desire < 0) farther than that from the agent count nothing.
+    ``balance``: where the aversive desires of a run's creeps sum (in magnitude) beyond its
+    positive desires, they are scaled by positive / aversive, so that together they weigh as
+    much as the desirable creeps; a run with no positive desire keeps its aversion.
+    """
+    if radius is not None:
+        # Squared distances in float32, the arithmetic of the trainer's lean kernels.
+        offset = state.get(keys.CREEP_POSITION) - state.get(keys.AGENT_POSITION).unsqueeze(-2)
+        far = (offset * offset).sum(dim=-1) > radius * radius
+        value = torch.where((value < 0) & far, torch.zeros_like(value), value)
+    if balance:
+        positive = torch.zeros(value.shape[:-1], dtype=value.dtype)
+        aversive = torch.zeros(value.shape[:-1], dtype=value.dtype)
+        for c in range(value.shape[-1]):  # in creep order, as the lean kernels add them
+            positive = positive + value[..., c].clamp_min(0)
+            aversive = aversive - value[..., c].clamp_max(0)
+        scale = torch.where((positive > 0) & (aversive > positive), positive / aversive,
+                            torch.ones_like(positive))
+        value = torch.where(value < 0, value * scale.unsqueeze(-1), value)
+    return value
 
 
 def _check_desire_source(value: str) -> str:

@@ -53,6 +53,12 @@ def validate_neorl(params: dict[str, Any], where: str, task: str = "waterworld")
                 f"navigation space), got it on task='waterworld'; WaterWorld arms choose "
                 f"modalities with {where}.agent.modalities"
             )
+    elif (params.get("agent") or {}).get("aversion_radius") is not None \
+            or (params.get("agent") or {}).get("aversion_balance"):
+        raise ConfigError(
+            f"{where}.agent.aversion_radius and aversion_balance are read on task 'waterworld' "
+            f"only (the water maze has no aversive elements), got one on task='watermaze'"
+        )
     elif "modalities" in (params.get("agent") or {}):
         raise ConfigError(
             f"{where}.agent.modalities is not read on task 'watermaze'; the maze's navigation "
@@ -217,6 +223,8 @@ def _maze_parts(request: ChunkRequest, agent_config: Any, seed: int) -> tuple[An
         alpha=agent_config.alpha, gamma=agent_config.gamma, epsilon=agent_config.epsilon,
         desire=(1.0, 0.0), seed=seed, run_ids=request.run_ids, backend=agent_config.backend,
         anticipation=params.get("anticipation", "raw"),
+        resolution_weights=agent_config.resolution_weights,
+        replay_batches=agent_config.replay_batches,
     )
     return env, agents
 

@@ -72,6 +72,36 @@ def _add_values(w, phi, k, v, f0, width, k0, offset, tile_blocks, A, out):
             out[a] += v * w[base + a * wj]
 
 
+@njit(inline="always")
+def _far(cx, cy, ax, ay, radius2):  # pragma: no cover - compiled
+    """Whether creep (cx, cy) is farther than sqrt(radius2) from the agent (float32 maths)."""
+    dx = np.float32(cx - ax)
+    dy = np.float32(cy - ay)
+    return np.float32(dx * dx + dy * dy) > radius2
+
+
+@njit(inline="always")
+def _aversion_scale(bodies, origin, creep_kind, desire_by_kind, r, ax, ay, radius2, balance):
+    """The factor of run r's negative creep desires under ``aversion_balance`` (1 when off)."""
+    one = np.float32(1.0)  # pragma: no cover - compiled
+    if not balance:
+        return one
+    positive = np.float32(0.0)
+    aversive = np.float32(0.0)
+    for c in range(bodies.shape[1] - 1):
+        value = desire_by_kind[r, creep_kind[r, c]]
+        if value < 0.0:
+            cx = np.float32(bodies[r, 1 + c, 0] - origin[r, 0])
+            cy = np.float32(bodies[r, 1 + c, 1] - origin[r, 1])
+            if _far(cx, cy, ax, ay, radius2):
+                value = np.float32(0.0)
+        positive = positive + max(value, np.float32(0.0))
+        aversive = aversive - min(value, np.float32(0.0))
+    if positive > 0.0 and aversive > positive:
+        return np.float32(positive / aversive)
+    return one
+
+
 @njit(cache=True)
 def pc_on_grid_line(bodies, origin, lo, span, n):  # pragma: no cover - compiled
     """Whether any creep of the batch lies exactly on an interior grid line of the PC map.
@@ -100,7 +130,8 @@ def act(
     pc_blocks,
     ovc_w, ovc_lo, ovc_span, ovc_n, ovc_stride, ovc_offsets, ovc_f0, ovc_width, ovc_k0,
     ovc_offset, ovc_blocks, ovc_tiles, ovc_shares,
-    t, actions, pc_phi, ovc_phi,
+    t, actions, pc_phi, ovc_phi, pc_res_weight, ovc_res_weight, ovc_tile_res, aversion_radius2,
+    aversion_balance,
 ):  # pragma: no cover - compiled
     """Every run's action for the worlds' current state, and the features of that state.
 
@@ -144,6 +175,14 @@ def act(
         pc_phi (int64 [R, T, 1, M], out): column t gets the PC features (may be empty without
             PC).
         ovc_phi (int64 [R, T, C, M], out): column t gets the OVC features (may be empty).
+        pc_res_weight (float32 [M]): weight of each PC resolution's OVFs (the agent's
+            ``resolution_weights``; ones for the paper's sum).
+        ovc_res_weight (float32 [M]): as pc_res_weight, for OVC.
+        ovc_tile_res (int64 [U]): the resolution of each of the origin's tiles.
+        aversion_radius2 (float32): the agent's ``aversion_radius`` squared: a creep with
+            negative desire farther than that from the agent counts nothing (inf: always counts).
+        aversion_balance (bool): scale negative desires so that together they weigh no more
+            than the positive ones (the agent's ``aversion_balance``).
     """
     R = bodies.shape[0]
     C = bodies.shape[1] - 1
@@ -156,6 +195,8 @@ def act(
         q = np.empty(A, dtype=np.float32)
         ax = np.float32(bodies[r, 0, 0] - origin[r, 0])
         ay = np.float32(bodies[r, 0, 1] - origin[r, 1])
+        scale = _aversion_scale(bodies, origin, creep_kind, desire_by_kind, r, ax, ay,
+                                aversion_radius2, aversion_balance)
         for slot in range(2):
             code = order[slot]
             if code < 0:
@@ -169,8 +210,15 @@ def act(
                                    pc_n[i] - 1.0, pc_stride[i], pc_offsets[i])
                 for c in range(C):
                     value = desire_by_kind[r, creep_kind[r, c]]
-                    cx = np.float64(np.float32(bodies[r, 1 + c, 0] - origin[r, 0]))
-                    cy = np.float64(np.float32(bodies[r, 1 + c, 1] - origin[r, 1]))
+                    cx32 = np.float32(bodies[r, 1 + c, 0] - origin[r, 0])
+                    cy32 = np.float32(bodies[r, 1 + c, 1] - origin[r, 1])
+                    if value < 0.0:
+                        if _far(cx32, cy32, ax, ay, aversion_radius2):
+                            value = np.float32(0.0)
+                        else:
+                            value = value * scale
+                    cx = np.float64(cx32)
+                    cy = np.float64(cy32)
                     for i in range(M_pc):
                         n = pc_n[i]
                         ux = (cx - pc_lo[0]) / pc_span[0] * n
@@ -182,7 +230,7 @@ def act(
                         stride = pc_stride[i]
                         base = pc_offsets[i]
                         if not corner:
-                            v = np.float32(1.0) * value
+                            v = np.float32(1.0) * value * pc_res_weight[i]
                             if v != 0.0:
                                 k = base + upper_y * stride + upper_x
                                 _add_values(pc_w[r], phi, k, v, pc_f0, pc_width, pc_k0,
@@ -190,7 +238,7 @@ def act(
                             continue
                         lower_x = upper_x - 1 if (ux == fx and ux > 0.0 and ux < n) else upper_x
                         lower_y = upper_y - 1 if (uy == fy and uy > 0.0 and uy < n) else upper_y
-                        v = np.float32(0.25) * value
+                        v = np.float32(0.25) * value * pc_res_weight[i]
                         if v == 0.0:
                             continue
                         for corner_index in range(4):
@@ -210,8 +258,13 @@ def act(
                         phi[i] = _tile(px, py, ovc_lo, ovc_span, ovc_n[i], ovc_n[i] - 1.0,
                                        ovc_stride[i], ovc_offsets[i])
                     value = desire_by_kind[r, creep_kind[r, c]]
+                    if value < 0.0:
+                        if _far(cx, cy, ax, ay, aversion_radius2):
+                            value = np.float32(0.0)
+                        else:
+                            value = value * scale
                     for d in range(ovc_tiles.shape[0]):
-                        v = value * ovc_shares[d]
+                        v = value * ovc_shares[d] * ovc_res_weight[ovc_tile_res[d]]
                         if v == 0.0:
                             continue
                         _add_values(ovc_w[r], phi, ovc_tiles[d], v, ovc_f0, ovc_width, ovc_k0,

@@ -134,6 +134,23 @@ class LeanLoop:
         self.red = np.zeros((R, T), dtype=np.int64)
         self._keys = agent._keys.numpy()
         self._last_events = None
+        # The agent's options of the desire-weighted sum (ones and inf when off: the same sums).
+        weights = agent.resolution_weights
+        self._res_weight = {}
+        for name, parts in (("pc", self.pc), ("ovc", self.ovc)):
+            M = parts["modality"].navigation_map.num_resolutions if parts else 0
+            self._res_weight[name] = (
+                np.ones(M, dtype=np.float32) if weights is None or not parts
+                else weights.numpy().astype(np.float32)
+            )
+        if self.ovc:
+            ovc = self.ovc["modality"]
+            self._ovc_tile_res = ovc.navigation_map.resolution_of_feature()[
+                ovc._origin_tiles].numpy().astype(np.int64)
+        else:
+            self._ovc_tile_res = empty_i
+        radius = agent.aversion_radius
+        self._aversion_radius2 = np.float32(np.inf if radius is None else radius * radius)
 
     def next_batch(self) -> tuple[LearnStats, np.ndarray, np.ndarray, np.ndarray]:
         """Collect T steps and learn from them.
@@ -158,7 +175,9 @@ class LeanLoop:
                 agent.num_actions, self.order, corner,
                 self._pc_layer[0], *pc_map, *self._pc_layer[1:],
                 self._ovc_layer[0], *ovc_map, *self._ovc_layer[1:], *self._ovc_origin,
-                t, actions, o["pc_phi"], o["ovc_phi"],
+                t, actions, o["pc_phi"], o["ovc_phi"], self._res_weight["pc"],
+                self._res_weight["ovc"], self._ovc_tile_res, self._aversion_radius2,
+                agent.aversion_balance,
             )
             counter += 1
             events = engine._step_compiled(actions[:, t])
@@ -177,6 +196,7 @@ class LeanLoop:
         if not agent.learning:
             return LearnStats({m.name: torch.zeros(agent.num_runs) for m in agent.modalities}, 0)
         errors = {}
+        transitions = {}
         for parts in (self.pc, self.ovc):
             if parts is None:
                 continue
@@ -184,6 +204,14 @@ class LeanLoop:
                 parts["phi"], self.actions, parts["next_phi"], parts["valid"], agent.alpha,
                 agent.gamma,
             )
+            if agent.replay_batches:
+                # The loop reuses its buffers: the replay history keeps copies.
+                transitions[parts["modality"].name] = tuple(
+                    x.clone() for x in (parts["phi"], self.actions, parts["next_phi"],
+                                        parts["valid"])
+                )
+        if agent.replay_batches:
+            agent._replay({m.name: transitions[m.name] for m in agent.modalities})
         return LearnStats({m.name: errors[m.name] for m in agent.modalities}, self.T)
 
     def last_state(self) -> TensorDictBase:

@@ -491,3 +491,155 @@ def test_learn_needs_a_run_by_time_batch():
     message = "learn needs a batch [R=2, T], got batch_size (2,)"
     with pytest.raises(ValueError, match=re.escape(message)):
         agent.learn(td)
+
+
+# ---------------------------------------------------------------------------------------------
+# Options of the desire-weighted sum: resolution weights, aversion near the element only
+# ---------------------------------------------------------------------------------------------
+
+
+def random_ovfs(agent: NeoRLAgent, seed: int = 0) -> None:
+    generator = torch.Generator().manual_seed(seed)
+    for layer in agent.layers.values():
+        layer.weights.copy_(torch.rand(layer.weights.shape, generator=generator))
+
+
+STATE_3 = ([[60.0, 200.0]], [[[190.0, 60.0], [70.0, 180.0], [127.0, 131.0]]],
+           [[KIND_GREEN, KIND_RED, KIND_RED]])
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_resolution_weights_weigh_each_resolutions_part_of_the_action_value(backend):
+    resolutions = (2, 3, 5, 7, 11, 13)
+    weights = [0.0, 0.5, 1.0, 2.0, 1.0, 3.0]
+
+    def values(w):
+        agent = NeoRLAgent(pc_ovc(), 1, backend=backend, resolution_weights=w)
+        random_ovfs(agent)
+        return agent.action_values(hand_state(*STATE_3))
+
+    default = values(None)
+    torch.testing.assert_close(values([1.0] * 6), default)
+    parts = [values([1.0 if j == i else 0.0 for j in range(6)]) for i in range(len(resolutions))]
+    torch.testing.assert_close(sum(parts), default, rtol=1e-5, atol=1e-5)
+    assert all(p.abs().sum() > 0 for p in parts)
+    weighted = sum(w * p for w, p in zip(weights, parts, strict=True))
+    torch.testing.assert_close(values(weights), weighted, rtol=1e-5, atol=1e-5)
+    assert not torch.allclose(values(weights), default)
+
+
+def test_resolution_weights_need_one_weight_per_resolution():
+    with pytest.raises(ValueError, match=re.escape("resolution_weights has 2 entries but")):
+        NeoRLAgent(pc_ovc(), 1, resolution_weights=[1.0, 1.0])
+    with pytest.raises(ValueError, match=re.escape("resolution_weights must be numbers >= 0")):
+        NeoRLAgent(pc_ovc(), 1, resolution_weights=[1.0] * 5 + [-1.0])
+    with pytest.raises(ValueError, match=re.escape("aversion_radius must be a number > 0")):
+        NeoRLAgent(pc_ovc(), 1, aversion_radius=0.0)
+
+
+@pytest.mark.parametrize("modality", ["pc", "ovc"])
+def test_aversion_radius_drops_far_aversive_creeps_and_keeps_the_rest(modality):
+    # Agent at (60, 200): the green (190, 60) is 191 px away, red 1 (70, 180) 22 px, red 2
+    # (127, 131) 96 px. With a radius of 50 px only red 2 stops counting.
+    m = pc_ovc()[0 if modality == "pc" else 1]
+    state = hand_state(*STATE_3)
+    plain = NeoRLAgent([m], 1)
+    near = NeoRLAgent([m], 1, aversion_radius=50.0)
+    tiles, desire = plain.desire(m, state)
+    near_tiles, near_desire = near.desire(m, state)
+    assert torch.equal(tiles, near_tiles)
+    if modality == "pc":
+        # PC's one stream holds the creeps' tiles one creep after the other (M tiles each).
+        M = m.navigation_map.num_resolutions
+        expected = desire.clone()
+        expected[..., 2 * M : 3 * M] = 0.0
+    else:
+        # OVC: one stream per creep; stream 2 (red 2) desires nothing.
+        expected = desire.clone()
+        expected[:, 2] = 0.0
+    torch.testing.assert_close(near_desire, expected)
+    assert (near_desire < 0).any() and (near_desire > 0).any()
+    # Flipped desire: the green (191 px away) is now the aversive one and drops out; the reds
+    # are desirable and count wherever they are.
+    plain.set_desire((-1.0, 1.0))
+    near.set_desire((-1.0, 1.0))
+    flipped = near.desire(m, state)[1]
+    assert (flipped < 0).sum() == 0
+    torch.testing.assert_close(flipped.clamp_min(0), plain.desire(m, state)[1].clamp_min(0))
+
+
+def test_aversion_radius_keeps_an_aversive_creep_at_exactly_the_radius():
+    m = PlaceCells(WORLD)
+    state = hand_state([[100.0, 100.0]], [[[130.0, 140.0]]], [[KIND_RED]])  # 50 px away
+    assert (NeoRLAgent([m], 1, aversion_radius=50.0).desire(m, state)[1] < 0).all()
+    assert (NeoRLAgent([m], 1, aversion_radius=49.9).desire(m, state)[1] == 0).all()
+
+
+def learn_backwards(agent: NeoRLAgent, batch: TensorDict) -> None:
+    """Learn a batch once more, backwards in time, by hand."""
+    for m in agent.modalities:
+        phi = m.features(batch)
+        next_phi, valid = m.next_features(batch, batch.get(keys.NEXT))
+        agent.layers[m.name].td_update(
+            phi.flip(1), batch.get(keys.ACTION).flip(1), next_phi.flip(1), valid.flip(1),
+            agent.alpha, agent.gamma,
+        )
+
+
+def test_replay_learns_the_last_batches_again_newest_first_each_backwards():
+    env = WaterWorldTorchEnv(2, seed=4)
+    rollout = env.rollout(40, random_policy(0), break_when_any_done=False)
+    first, second = rollout[:, :20], rollout[:, 20:]
+    replaying = NeoRLAgent(pc_ovc(), 2, replay_batches=2)
+    by_hand = NeoRLAgent(pc_ovc(), 2)
+    replaying.learn(first)
+    by_hand.learn(first)
+    learn_backwards(by_hand, first)
+    assert_same_weights(weights_of(replaying), weights_of(by_hand))
+    # A copy through the state dict keeps the history, so it replays exactly the same.
+    restored = NeoRLAgent(pc_ovc(), 2, replay_batches=2)
+    restored.load_state_dict(replaying.state_dict())
+    for agent in (replaying, restored):
+        agent.learn(second)
+    by_hand.learn(second)
+    learn_backwards(by_hand, second)
+    learn_backwards(by_hand, first)
+    assert_same_weights(weights_of(replaying), weights_of(by_hand))
+    assert_same_weights(weights_of(restored), weights_of(by_hand))
+    plain = NeoRLAgent(pc_ovc(), 2)
+    plain.learn(first)
+    plain.learn(second)
+    assert any(not torch.equal(plain.layers[n].weights, replaying.layers[n].weights)
+               for n in ("pc", "ovc"))
+    with pytest.raises(ValueError, match=re.escape("replay_batches must be an integer >= 0")):
+        NeoRLAgent(pc_ovc(), 2, replay_batches=-1)
+
+
+@pytest.mark.parametrize("modality", ["pc", "ovc"])
+def test_aversion_balance_scales_aversion_down_to_the_attraction(modality):
+    m = pc_ovc()[0 if modality == "pc" else 1]
+
+    def creep_values(kinds, desire, balance):
+        agent = NeoRLAgent([m], 1, desire=desire, aversion_balance=balance)
+        state = hand_state(STATE_3[0], STATE_3[1], [kinds])
+        desire = agent.desire(m, state)[1]
+        if modality == "pc":  # one stream, M tiles per creep, share 1 (no grid lines here)
+            return desire.view(3, -1)[:, 0].tolist()
+        return (desire.sum(-1) / m._origin_shares.sum()).view(-1).tolist()
+
+    G, R = KIND_GREEN, KIND_RED
+    # Two reds and a green: the reds weigh -0.5 each, together as much as the green.
+    assert creep_values([G, R, R], (1.0, -1.0), True) == pytest.approx([1.0, -0.5, -0.5])
+    assert creep_values([G, R, R], (1.0, -1.0), False) == pytest.approx([1.0, -1.0, -1.0])
+    # One red and two greens: aversion is below attraction already and stays.
+    assert creep_values([G, G, R], (1.0, -1.0), True) == pytest.approx([1.0, 1.0, -1.0])
+    # Flipped at once: two greens aversive, one red desired.
+    assert creep_values([G, R, G], (-1.0, 1.0), True) == pytest.approx([-0.5, 1.0, -0.5])
+    # Nothing desirable: aversion keeps its full weight (the agent still flees).
+    assert creep_values([R, R, R], (1.0, -1.0), True) == pytest.approx([-1.0, -1.0, -1.0])
+
+
+def test_a_state_dict_from_before_replay_still_loads():
+    agent = NeoRLAgent(pc_ovc(), 2)
+    old = {k: v for k, v in agent.state_dict().items() if k != "_extra_state"}
+    NeoRLAgent(pc_ovc(), 2).load_state_dict(old)  # no "Missing key(s)" error

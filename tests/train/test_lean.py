@@ -41,8 +41,15 @@ def _assert_same(a, b):
         AgentConfig(modalities=["ovc", "pc"], coupling="all-maps", resolutions=[2, 3, 4]),
         AgentConfig(modalities=["pc"], epsilon=0.3, desire=[1.0, 0.5]),
         AgentConfig(modalities=["ovc"], resolutions=[3, 6]),
+        AgentConfig(modalities=["pc", "ovc"], resolution_weights=[0, 0.5, 1, 1, 2, 1],
+                    aversion_radius=60.0, replay_batches=2),
+        AgentConfig(modalities=["ovc"], resolutions=[3, 6], aversion_radius=40.0,
+                    desire=[-1.0, 1.0], epsilon=0.2),
+        AgentConfig(modalities=["pc", "ovc"], aversion_balance=True, desire=[0.7, -0.9],
+                    aversion_radius=150.0),
     ],
-    ids=["pc+ovc", "ovc+pc-all-maps", "pc-explore", "ovc"],
+    ids=["pc+ovc", "ovc+pc-all-maps", "pc-explore", "ovc", "pc+ovc-options", "ovc-aversion",
+         "balance"],
 )
 def test_lean_loop_equals_collector_loop(agent):
     config = _config(agent, batch_seconds=0.1)
@@ -60,7 +67,8 @@ def test_lean_loop_follows_desire_changes_between_batches():
     _assert_same(_train(config, True, on_phase=on_phase), _train(config, False, on_phase=on_phase))
 
 
-def test_lean_loop_equals_collector_loop_with_creeps_on_grid_lines():
+@pytest.mark.parametrize("options", [False, True], ids=["paper", "options"])
+def test_lean_loop_equals_collector_loop_with_creeps_on_grid_lines(options):
     # A creep exactly on an interior grid line switches every run's PC desire to corner tiles
     # (DESIGN section 6): the lean kernel must make the same switch. Weights are random so that
     # the desire-weighted values, not ties, choose the actions.
@@ -73,6 +81,10 @@ def test_lean_loop_equals_collector_loop_with_creeps_on_grid_lines():
         env.engine.set_creep(2, 1, (62.5, 187.5), kind=KIND_RED)  # a corner at even N
         env.load_world_state(env.world_state())
         agent = build_agent(config.agent, config.world_config(), list(range(4)), config.seed)
+        if options:
+            agent.resolution_weights = torch.tensor([0.5, 0.0, 1.0, 2.0, 1.0, 1.0])
+            agent.aversion_radius = 80.0
+            agent.aversion_balance = True
         generator = torch.Generator().manual_seed(0)
         for layer in agent.layers.values():
             layer.weights.copy_(torch.rand(layer.weights.shape, generator=generator))
@@ -92,3 +104,14 @@ def test_lean_loop_is_used_only_where_it_applies():
     assert not lean_supported(trainer.env, trainer.agent)
     with pytest.raises(ValueError, match="LeanLoop needs"):
         LeanLoop(trainer.env, trainer.agent, 10)
+
+
+def test_lean_loop_options_change_what_the_agent_does():
+    # The option rows above would pass trivially if the lean kernel ignored the options.
+    plain = _train(_config(AgentConfig(modalities=["pc", "ovc"]), minutes=0.2), True)[0]
+    for options in ({"resolution_weights": [0, 0, 1, 1, 1, 1]}, {"aversion_radius": 30.0},
+                    {"replay_batches": 1}, {"aversion_balance": True}):
+        changed = _train(_config(AgentConfig(modalities=["pc", "ovc"], **options),
+                                 minutes=0.2), True)[0]
+        assert not torch.equal(changed.agent.layers["pc"].weights,
+                               plain.agent.layers["pc"].weights), options

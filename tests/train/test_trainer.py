@@ -99,6 +99,12 @@ def test_config_file_with_unknown_key_is_an_error_naming_it(tmp_path):
         ("env: {size: 3}", "unknown key(s) env.size"),
         ("batch_seconds: 0.21", "batch_seconds must be a whole number of game steps"),
         ("minutes: fast", "minutes must be float, got 'fast'"),
+        ("agent: {resolution_weights: [1, 1]}",
+         "agent.resolution_weights must be one number >= 0 per resolution (6 for resolutions="),
+        ("agent: {resolutions: [5, 7], resolution_weights: [1, -1]}",
+         "agent.resolution_weights must be one number >= 0 per resolution (2 for"),
+        ("agent: {aversion_radius: 0}",
+         "agent.aversion_radius must be a number in (0, inf), got agent.aversion_radius=0.0"),
     ],
 )
 def test_bad_config_values_are_errors_naming_the_key(tmp_path, text, message):
