@@ -7,12 +7,8 @@ Nothing here is part of any algorithm. Bins, progress and logs of a chunk are th
 from __future__ import annotations
 
 import argparse
-import ast
 import dataclasses
-import inspect
-import itertools
 import math
-import textwrap
 import typing
 from collections.abc import Callable
 from typing import Any
@@ -20,6 +16,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from neorl_torch.config import field_docs
+from neorl_torch.envs.tasks import world_config
 from neorl_torch.train.chunks import ArmResult, ChunkRequest
 from neorl_torch.train.metrics import (
     BIN_SECONDS,
@@ -140,23 +138,6 @@ def run_generators(seed: int, run_ids: list[int], purpose: str) -> list[torch.Ge
 
 
 # ---------------------------------------------------------------------------- CLI
-def _field_docs(args_cls: type) -> dict[str, str]:
-    """The one-line string under each ``Args`` field (as tyro reads them for ``--help``)."""
-    tree = ast.parse(textwrap.dedent(inspect.getsource(args_cls)))
-    body = tree.body[0].body  # type: ignore[attr-defined]
-    docs = {}
-    for node, after in itertools.pairwise(body):
-        if (
-            isinstance(node, ast.AnnAssign)
-            and isinstance(node.target, ast.Name)
-            and isinstance(after, ast.Expr)
-            and isinstance(after.value, ast.Constant)
-            and isinstance(after.value.value, str)
-        ):
-            docs[node.target.id] = " ".join(after.value.value.split())
-    return docs
-
-
 def _parser_for(hint: Any) -> Any:
     """An argparse ``type`` for a field's type hint (``X | None`` accepts ``none``)."""
     options = [h for h in typing.get_args(hint) if h is not type(None)] or [hint]
@@ -176,7 +157,7 @@ def parse_args(args_cls: type, argv: list[str] | None = None, description: str =
         description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter
     )
     hints = typing.get_type_hints(args_cls)
-    docs = _field_docs(args_cls)
+    docs = field_docs(args_cls)
     for f in dataclasses.fields(args_cls):
         flag = "--" + f.name.replace("_", "-")
         if hints[f.name] is bool:
@@ -207,14 +188,7 @@ def run_script(
         params = {name: getattr(args, name) for name in algorithm_fields(type(args))}
     task = getattr(args, "task", "waterworld")
     validate(params, f"arm {kind}.params", task)
-    if task == "watermaze":
-        from neorl_torch.envs.watermaze import WaterMazeConfig
-
-        world: Any = WaterMazeConfig()
-    else:
-        from neorl_torch.envs.config import WaterWorldConfig
-
-        world = WaterWorldConfig()
+    world = world_config(task)  # the task's default world
     request = ChunkRequest(
         arm=kind,
         kind=kind,

@@ -38,74 +38,18 @@ hundred px/s, so per-step action values hardly differ (the action-gap problem th
 answers in Atari DQN). The learner sees one transition per decision, with the reward discounted
 over its 5 steps and gamma^5 between decisions.
 
-Tuning search (4 runs x 10 game minutes, seed 1; R/s = mean over runs of the reward rate in game
-minutes 8-10; one setting changed at a time from the base: lr 5e-4, gamma 0.99, tau 0.005,
-2 x 128, batch 64, train_every 4, epsilon over 3 minutes, action_repeat 1, no double DQN;
-command ``python -m neorl_torch.baselines.dqn --runs 4 --minutes 10 --action-repeat 1
---no-double-dqn --observation vector [--key value ...]``). Uniform random actions give 0.08 R/s.
-
-| observation | change from the base                    | R/s, min 8-10 | agent-steps/s |
-|-------------|-----------------------------------------|---------------|---------------|
-| vector      | (base)                                  | 0.01          | 1606          |
-| vector      | lr 1e-3                                 | 0.02          | 1500          |
-| vector      | action_repeat 2                         | 0.04          | 1312          |
-| vector      | action_repeat 5                         | 0.03          | 2393          |
-| vector      | action_repeat 10                        | 0.02          | 1467          |
-| vector      | action_repeat 5, double DQN             | 0.04          | 437 (load)    |
-| vector      | action_repeat 5, gamma 0.98             | 0.02          | 478 (load)    |
-| vector      | action_repeat 5, gamma 0.95             | 0.03          | 892           |
-| vector      | action_repeat 5, gamma 0.98, double DQN | 0.03          | 769           |
-| vector      | action_repeat 5, lr 1e-4, double DQN    | 0.02          | 383 (load)    |
-| vector      | gamma 0.98, double DQN                  | -0.01         | 321 (load)    |
-| nres        | (base)                                  | 0.22          | 426 (load)    |
-| nres        | action_repeat 5                         | 0.35          | 401 (load)    |
-| nres        | action_repeat 10                        | 0.22          | 606           |
-| nres        | action_repeat 5, lr 1e-3                | 0.20 (0.33 at min 8, then falling) | 546 |
-| nres        | action_repeat 5, hidden 64              | 0.28          | 792           |
-| nres        | action_repeat 5, double DQN (defaults)  | **0.39**      | 699           |
-
-Per game minute 1..10, nres with the defaults: .12 .12 .22 .19 .26 .25 .11 .23 .48 .30; nres
-base: .07 .10 .12 .10 .11 .12 .08 .09 .22 .22; vector base: .06 .04 .07 .03 .01 .04 .02 .02
-.01 .01. Runs differ by about +-0.1 R/s at 4 runs: only "nres learns, vector does not" and
-"action_repeat 5 beats 1 on nres" stand out of the noise; the other choices follow the
-literature. The agent-steps/s of the search were measured while the machine ran other jobs
-("load": 4-6 processes on 2 cores).
-
-Why vector does not learn in 15 minutes: a diagnostic run (vector, action_repeat 5, 4 runs x 4
-minutes) showed the share of steps with the agent against a wall rising from 0.51 (random
-exploration) to 0.94 once epsilon is low, with Q-values of 1.0-1.4 against a true reward rate of
-0.05 R/s (overestimation): the greedy policy presses into a wall, which avoids red creeps and
-meets few green ones. A sanity check that the pipeline learns: in a world of green creeps only,
-with agent-relative creep positions as input, the same DQN went from 0.67 to 1.0 R/s in 5
-minutes. The NRES input is relative (OVC: agent - creep) and tile-coded, which is what makes it
-learnable here.
-
-With the defaults, 4 runs x 15 game minutes, seed 1 (``python -m neorl_torch.baselines.dqn --runs 4
---observation nres``): nres 0.33 +- 0.23 R/s over the last 10 % (0.35 over the last 3 minutes;
-per minute .12 .12 .22 .19 .26 .25 .11 .23 .48 .30 .27 .46 .40 .30 .37; green 0.48/s, red
-0.21/s); vector 0.08 +- 0.04 R/s (as random; green 0.19/s, red 0.13/s).
-
-Speed (agent-steps/s over a 2-minute chunk with learning from game step 1000, 1 thread, while
-the 2-core machine ran about 4 other jobs; defaults):
-
-| observation | R = 10 | R = 20 |
-|-------------|--------|--------|
-| vector      | 4 079  | 6 434  |
-| nres        | 1 843  | 2 393  |
-
-A 15-minute nres chunk of 10 runs thus takes about 4-6 minutes. One gradient step (R = 10,
-batch 64) costs about 6 ms (vector) and 12 ms (nres: the first layer reads only the 24 active
-inputs, an ``embedding_bag`` over the stacked weights, instead of a 1508-wide matmul at 36 ms).
+How the defaults were chosen (tuning runs, speed, results with the defaults, on WaterWorld and
+on the water maze): ``docs/dqn-tuning.md``.
 
 Water maze (``task: watermaze``, ``observation: pixels``). The env is
 :class:`~neorl_torch.envs.watermaze.WaterMazeTorchEnv`; the input is its ``pixels`` image
 [1, 32, 32] (cues on the walls and the agent; the platform is never drawn), one frame, so the
-velocity is not observed (as for the neoRL latent arm). The R networks (:class:`PixelQNetwork`)
-are, per run: conv 4x4 stride 2 with ``conv_channels`` (8) channels, conv 4x4 stride 2 with 2 x
-as many (16), ReLU after each (32 -> 16 -> 8), a ``conv_hidden`` (64) unit ReLU layer and the 4
-action values; both convolutions of all runs are one grouped convolution (groups = R, in
-channels_last layout, 1.5-3x faster on CPU than the default), the dense layers one
-``MultiAgentMLP``.
+velocity is not observed (as for the neoRL latent arm). The R networks
+(:class:`~neorl_torch.baselines.dqn_networks.PixelQNetwork`) are, per run: conv 4x4 stride 2 with
+``conv_channels`` (8) channels, conv 4x4 stride 2 with 2 x as many (16), ReLU after each (32 -> 16
+-> 8), a ``conv_hidden`` (64) unit ReLU layer and the 4 action values; both convolutions of all runs
+are one grouped convolution (groups = R, in channels_last layout, 1.5-3x faster on CPU than the
+default), the dense layers one ``MultiAgentMLP``.
 Reaching the platform ends a trial (the agent restarts on the edge), so it is a terminal
 transition for the learner (no bootstrap across the restart); a timeout is not (time is not in
 the image): it bootstraps from the image where the agent arrived, before the restart
@@ -114,32 +58,6 @@ most the chunk's decisions (20 minutes at action_repeat 5: 12 000 per run, 240 M
 The other settings are the WaterWorld defaults. Reported: "green" = platform reaches per 0.2 s
 batch, "red" = 0, and ``metrics["escape_latency_s"]``: per run, the mean escape latency of the
 trials that end in the last 10 % of game time (as the neoRL arm), NaN if none.
-
-Tuning (4 runs x 8 game minutes, seed 1, maze defaults; one setting changed at a time;
-``python -m neorl_torch.baselines.dqn --task watermaze --observation pixels --runs 4 --minutes 8
-[--key value ...]``; R/s = reaches per second in the last 10 %, latency = escape_latency_s
-(lat.) averaged over runs; steps/s = agent-steps/s, the machine loaded by other jobs):
-
-| change from defaults | R/s, last 10 % | lat. (s) | R/s per game minute 1..8           | steps/s |
-|----------------------|----------------|----------|------------------------------------|---------|
-| random actions       | 0.12 +- 0.09   | 9.3      | .17 .12 .11 .14 .16 .11 .16 .14    | 10 679  |
-| (defaults)           | **1.10 +- 0.24** | **0.92** | .23 .38 .68 .89 .92 .93 1.10 1.08 | 557     |
-| lr 1e-3              | 0.98 +- 0.18   | 1.02     | .22 .38 .65 .70 .85 .77 .90 .97    | 607     |
-| action_repeat 2      | 1.03 +- 0.18   | 0.99     | .16 .21 .32 .56 .74 .89 1.00 1.05  | 657     |
-| action_repeat 10     | 1.01 +- 0.08   | 1.00     | .18 .43 .70 .89 .97 1.02 .99 1.00  | 678     |
-| conv_channels 4      | 0.97 +- 0.39   | 1.07     | .20 .31 .69 .84 .96 .89 1.02 .99   | 885     |
-| conv_channels 16     | 0.98 +- 0.12   | 1.03     | .27 .43 .68 .73 .80 1.02 1.01 .99  | 377     |
-| epsilon_minutes 1.5  | 1.07 +- 0.33   | 0.95     | .25 .63 .86 .88 1.00 .91 1.01 1.07 | 670     |
-
-Every setting learns to swim to the platform in about 5 game minutes (an escape latency of
-about 1 s against 9 s for random actions, whose figure counts found trials only); the
-differences are within the noise of 4 runs, so the WaterWorld defaults stay, with a small
-network (8 / 16 channels, 64 units; 4 / 8 channels learn as well, 1.6x faster, but vary more
-between runs). Speed: 933 agent-steps/s at R = 10 (2-minute
-chunk with learning from game step 1000, 1 thread, the 2-core machine running 2-3 other jobs);
-one gradient step (R = 10, batch 64, double DQN: 3 forward passes and 1 backward) costs about
-40 ms under that load and takes most of the wall time; a 20-minute chunk of 10 runs takes about
-11 minutes.
 """
 
 from __future__ import annotations
@@ -148,7 +66,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torch import nn
 
@@ -163,16 +81,16 @@ from neorl_torch.baselines.common import (
     check_number,
     common,
     parse_args,
-    run_generators,
     run_script,
     torch_seed,
 )
+from neorl_torch.baselines.dqn_networks import PixelQNetwork, QNetwork
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
 from neorl_torch.envs.watermaze import PIXELS, REACHED, WaterMazeConfig, WaterMazeTorchEnv
-from neorl_torch.nres.modalities import ObjectVectorCells, PlaceCells
 from neorl_torch.train.chunks import TASKS, ArmResult, ChunkRequest, check_task
-from neorl_torch.train.recorder import BATCH_SECONDS, Recorder, total_steps
+from neorl_torch.train.clock import steps_per_batch, total_steps
+from neorl_torch.train.recorder import BATCH_SECONDS, Recorder
 
 OBSERVATIONS = ("vector", "nres", "pixels")
 #: Allowed action repeats: divisors of the 10 game steps of a 0.2 s batch.
@@ -307,223 +225,6 @@ def make_env(request: ChunkRequest) -> WaterWorldTorchEnv | WaterMazeTorchEnv:
 
 
 # ---------------------------------------------------------------------------- NETWORK
-class QInput(nn.Module):
-    """The flat observation [..., 4 + 5C] -> the network input (vector or nres).
-
-    Args:
-        observation (str): ``"vector"`` (D = 4 + 5C) or ``"nres"`` (D = (1 + C) x 377).
-        world (WaterWorldConfig): the world (size, speeds, creeps).
-
-    Attributes:
-        size (int): D, the input width.
-    """
-
-    def __init__(self, observation: str, world: WaterWorldConfig) -> None:
-        super().__init__()
-        self.observation = observation
-        self.num_creeps = C = world.num_creeps
-        W, v_agent, v_creep = world.world_size, world.max_agent_speed, world.creep_max_speed
-        scale = [1 / W, 1 / W, 1 / v_agent, 1 / v_agent]
-        scale += [1 / W, 1 / W, 1 / v_creep, 1 / v_creep, 1.0] * C
-        self.register_buffer("scale", torch.tensor(scale, dtype=torch.float32))
-        self.pc = PlaceCells(W)
-        self.ovc = ObjectVectorCells(W, C)
-        self.features_per_stream = F = self.pc.navigation_map.num_features  # 377
-        assert self.ovc.navigation_map.num_features == F
-        self.register_buffer("offsets", torch.arange(1 + C) * F)  # first feature of each stream
-        self.size = len(scale) if observation == "vector" else (1 + C) * F
-
-    def vector(self, obs: torch.Tensor) -> torch.Tensor:
-        """The normalised flat observation [..., 4 + 5C]."""
-        return obs * self.scale
-
-    def sparse(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The active NRES inputs: indices in [0, D) and values (+1 PC, +-1 OVC), [..., n] each.
-
-        n = (1 + C) x 6: per stream (PC, then one OVC stream per creep slot) one feature per
-        resolution of the multi-resolution map.
-        """
-        creeps = obs[..., 4:].unflatten(-1, (self.num_creeps, 5))  # [..., C, 5]: x, y, vx, vy, kind
-        state = TensorDict(
-            {keys.AGENT_POSITION: obs[..., 0:2], keys.CREEP_POSITION: creeps[..., 0:2]},
-            batch_size=obs.shape[:-1],
-        )
-        phi = torch.cat([self.pc.features(state), self.ovc.features(state)], dim=-2)  # [..,1+C,6]
-        phi = phi + self.offsets.unsqueeze(-1)
-        sign = torch.cat([torch.ones_like(creeps[..., :1, 4]), creeps[..., 4]], dim=-1)  # [..,1+C]
-        return phi.flatten(-2), sign.unsqueeze(-1).expand(phi.shape).flatten(-2)
-
-    def dense(self, obs: torch.Tensor) -> torch.Tensor:
-        """The network input as a dense tensor [..., D] (what the first layer sees)."""
-        if self.observation == "vector":
-            return self.vector(obs)
-        index, value = self.sparse(obs)
-        return obs.new_zeros(*obs.shape[:-1], self.size).scatter_(-1, index, value)
-
-
-class RunsLinear(nn.Module):
-    """R independent ``nn.Linear(D, H)`` layers fed sparse inputs (index, value) pairs.
-
-    Equal to the dense layer on the one-hot input, at the cost of its n active inputs only:
-    ``out[..., r, :] = bias[r] + sum_j value[..., r, j] * weight[r, index[..., r, j]]``.
-    Run r's output reads only ``weight[r]`` and ``bias[r]``.
-
-    Args:
-        num_runs (int): R.
-        in_features (int): D.
-        out_features (int): H.
-    """
-
-    def __init__(self, num_runs: int, in_features: int, out_features: int) -> None:
-        super().__init__()
-        self.weight = nn.Parameter(torch.zeros(num_runs, in_features, out_features))  # [R, D, H]
-        self.bias = nn.Parameter(torch.zeros(num_runs, out_features))  # [R, H]
-        self.register_buffer("runs", torch.arange(num_runs).unsqueeze(-1))  # [R, 1]
-
-    def forward(self, index: torch.Tensor, value: torch.Tensor) -> torch.Tensor:
-        """Map (index, value) [..., R, n] to [..., R, H]."""
-        R, D, H = self.weight.shape
-        flat = (index + self.runs * D).reshape(-1, index.shape[-1])  # rows of weight.view(R*D, H)
-        out = nn.functional.embedding_bag(
-            flat, self.weight.view(R * D, H), per_sample_weights=value.reshape(flat.shape),
-            mode="sum",
-        )
-        return out.view(*index.shape[:-1], H) + self.bias
-
-
-class QNetwork(nn.Module):
-    """R independent MLP Q-networks, ``[..., R, 4 + 5C] -> [..., R, A]``.
-
-    vector: a ``MultiAgentMLP`` (``share_params=False``) of ``depth`` hidden layers on the
-    normalised observation. nres: the first hidden layer is a :class:`RunsLinear` on the 1508
-    NRES inputs (24 of them active), the rest a ``MultiAgentMLP``; the same function as the dense
-    MLP on the one-hot input, 30 times cheaper.
-
-    Run r's initial weights are drawn from (seed, run_ids[r]) with nn.Linear's default scheme
-    U(-1/sqrt(fan_in), 1/sqrt(fan_in)), so they do not depend on the other runs of the chunk.
-    """
-
-    def __init__(self, args: Args, world: WaterWorldConfig, run_ids: list[int], seed: int) -> None:
-        from torchrl.modules import MultiAgentMLP
-
-        super().__init__()
-        R = len(run_ids)
-        self.input = QInput(args.observation, world)
-        self.first = None
-        width, depth = self.input.size, args.depth
-        if args.observation == "nres":
-            self.first = RunsLinear(R, self.input.size, args.hidden)
-            width, depth = args.hidden, args.depth - 1
-        self.mlp = MultiAgentMLP(
-            n_agent_inputs=width,
-            n_agent_outputs=4,
-            n_agents=R,
-            centralized=False,
-            share_params=False,
-            depth=depth,
-            num_cells=args.hidden,
-            activation_class=nn.ReLU,
-        )
-        layers = [(layer["weight"], layer["bias"]) for layer in self.mlp.params.values()]
-        if self.first is not None:  # weight [R, D, H]: fan_in is D
-            layers.insert(0, (self.first.weight.transpose(1, 2), self.first.bias))
-        init_runs(layers, run_generators(seed, run_ids, "dqn-init"))
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """Action values [..., R, A] of observations [..., R, 4 + 5C]."""
-        if self.first is None:
-            return self.mlp(self.input.vector(obs))
-        return self.mlp(torch.relu(self.first(*self.input.sparse(obs))))
-
-
-def init_runs(layers: list[tuple[torch.Tensor, torch.Tensor]], generators: list[torch.Generator]
-              ) -> None:
-    """nn.Linear's / nn.Conv2d's default init, U(-1/sqrt(fan_in), 1/sqrt(fan_in)), run by run.
-
-    Args:
-        layers: (weight [R, out, in, ...], bias [R, out]) per layer, in order.
-        generators: one per run; run r's draws come from its own generator only.
-    """
-    with torch.no_grad():
-        for weight, bias in layers:
-            bound = weight[0, 0].numel() ** -0.5  # fan_in = in x kernel size
-            for r, g in enumerate(generators):
-                weight[r].uniform_(-bound, bound, generator=g)
-                bias[r].uniform_(-bound, bound, generator=g)
-
-
-class RunsConv2d(nn.Module):
-    """R independent ``nn.Conv2d(C_in, C_out, k, stride, padding)`` as one grouped convolution.
-
-    The input is ``[N, R * C_in, H, W]`` (run r's channels at ``r * C_in ...``); with
-    ``groups=R`` run r's output channels read only run r's input channels and its own weights
-    ``weight[r]`` [C_out, C_in, k, k] and ``bias[r]`` [C_out]. The parameters are stored
-    ``[R, ...]`` (as every other layer here) and flattened to the grouped layout in the call.
-    """
-
-    def __init__(self, num_runs: int, in_channels: int, out_channels: int, kernel_size: int,
-                 stride: int, padding: int) -> None:
-        super().__init__()
-        k = kernel_size
-        self.weight = nn.Parameter(torch.zeros(num_runs, out_channels, in_channels, k, k))
-        self.bias = nn.Parameter(torch.zeros(num_runs, out_channels))
-        self.stride, self.padding = stride, padding
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Map [N, R * C_in, H, W] to [N, R * C_out, H', W']."""
-        return nn.functional.conv2d(
-            x, self.weight.flatten(0, 1), self.bias.flatten(), stride=self.stride,
-            padding=self.padding, groups=self.weight.shape[0],
-        )
-
-
-class PixelQNetwork(nn.Module):
-    """R independent convolutional Q-networks on the maze image, [..., R, 1, H, H] -> [..., R, A].
-
-    Per run: ink = 1 - pixels (background 0, agent 1, cues in between), conv 4x4 stride 2
-    (``conv_channels``) + ReLU, conv 4x4 stride 2 (2 x ``conv_channels``) + ReLU (32 -> 16 -> 8),
-    flatten, a ``conv_hidden``-unit ReLU layer and the linear head. The R networks run as one
-    call: both convolutions are grouped (:class:`RunsConv2d`, groups = R over ``[N, R * C, H, W]``)
-    and the two dense layers are a ``MultiAgentMLP`` (``share_params=False``) over ``[N, R, D]``.
-    Run r's initial weights are drawn from (seed, run_ids[r]) with the layers' default scheme.
-    Pixels may come as float in [0, 1] (acting) or uint8 in 0..255 (the replay storage).
-    """
-
-    def __init__(self, args: Args, maze: WaterMazeConfig, run_ids: list[int], seed: int) -> None:
-        from torchrl.modules import MultiAgentMLP
-
-        super().__init__()
-        R, c = len(run_ids), args.conv_channels
-        self.num_runs, self.image_size = R, maze.image_size
-        self.conv1 = RunsConv2d(R, 1, c, 4, stride=2, padding=1)  # H -> H // 2
-        self.conv2 = RunsConv2d(R, c, 2 * c, 4, stride=2, padding=1)  # -> H // 4
-        side = maze.image_size // 2 // 2
-        self.mlp = MultiAgentMLP(
-            n_agent_inputs=2 * c * side * side,
-            n_agent_outputs=4,
-            n_agents=R,
-            centralized=False,
-            share_params=False,
-            depth=1,
-            num_cells=args.conv_hidden,
-            activation_class=nn.ReLU,
-        )
-        layers = [(self.conv1.weight, self.conv1.bias), (self.conv2.weight, self.conv2.bias)]
-        layers += [(layer["weight"], layer["bias"]) for layer in self.mlp.params.values()]
-        init_runs(layers, run_generators(seed, run_ids, "dqn-init"))
-
-    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
-        """Action values [..., R, A] of images [..., R, 1, H, H]."""
-        R, H = self.num_runs, self.image_size
-        lead = pixels.shape[:-4]
-        x = pixels.reshape(-1, R, H, H)  # [N, R * 1, H, H]: the runs are the channel groups
-        x = x.contiguous(memory_format=torch.channels_last)  # 1.5-3x faster grouped conv on CPU
-        x = 1.0 - (x.float() / 255 if x.dtype == torch.uint8 else x)
-        x = torch.relu_(self.conv1(x))
-        x = torch.relu_(self.conv2(x))  # [N, R * 2c, H / 4, H / 4]
-        return self.mlp(x.reshape(x.shape[0], R, -1)).view(*lead, R, -1)
-
-
 def make_q_network(args: Args, world: WaterWorldConfig | WaterMazeConfig, run_ids: list[int],
                    seed: int) -> Any:
     """R Q-networks as one torchrl ``QValueActor``.
@@ -534,10 +235,15 @@ def make_q_network(args: Args, world: WaterWorldConfig | WaterMazeConfig, run_id
     from torchrl.modules import QValueActor
 
     if args.observation == "pixels":
-        net: nn.Module = PixelQNetwork(args, world, run_ids, seed)  # type: ignore[arg-type]
+        net: nn.Module = PixelQNetwork(
+            args.conv_channels, args.conv_hidden, world, run_ids, seed  # type: ignore[arg-type]
+        )
         in_key = PIXELS
     else:
-        net, in_key = QNetwork(args, world, run_ids, seed), keys.OBSERVATION  # type: ignore[arg-type]
+        net = QNetwork(
+            args.observation, args.hidden, args.depth, world, run_ids, seed  # type: ignore[arg-type]
+        )
+        in_key = keys.OBSERVATION
     return QValueActor(net, in_keys=[in_key], action_space="categorical")
 
 
@@ -652,7 +358,7 @@ def run(request: ChunkRequest) -> ArmResult:
     obs_key = PIXELS if maze else keys.OBSERVATION
     torch.set_num_threads(request.threads)
     world, R = request.world, len(request.run_ids)
-    T = round(BATCH_SECONDS * world.steps_per_second)  # game steps per collector batch
+    T = steps_per_batch(BATCH_SECONDS, world.steps_per_second)  # game steps per batch
     if T % args.action_repeat:
         from neorl_torch.config import ConfigError
 
@@ -660,7 +366,7 @@ def run(request: ChunkRequest) -> ArmResult:
             f"{request.arm}.action_repeat must divide the {T} game steps of a 0.2 s batch at "
             f"{world.steps_per_second} steps/s, got {args.action_repeat}"
         )
-    steps_total = total_steps(request, T)
+    steps_total = total_steps(request.minutes, world.steps_per_second, T)
     steps_per_minute = 60 * world.steps_per_second
 
     # SETUP: env, R Q-networks, exploration, loss, target updates, replay
@@ -701,7 +407,7 @@ def run(request: ChunkRequest) -> ArmResult:
         track_traj_ids=False,
     )
     policy.restart()  # the collector's probe call was not a decision
-    recorder = Recorder(request, {name: getattr(args, name) for name in PARAMS})
+    recorder = Recorder.for_chunk(request, {name: getattr(args, name) for name in PARAMS})
 
     step, updates_due, updates = 0, 0.0, 0
     recorder.start()

@@ -70,12 +70,11 @@ from neorl_torch.baselines.common import (
     parse_args,
     run_script,
 )
-from neorl_torch.envs.config import WaterWorldConfig
-from neorl_torch.envs.engine import KIND_GREEN
+from neorl_torch.baselines.nres_features import NRESFeatures
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
-from neorl_torch.nres.modalities import ObjectVectorCells, PlaceCells
 from neorl_torch.train.chunks import ArmResult, ChunkRequest, check_task
-from neorl_torch.train.recorder import BATCH_SECONDS, Recorder, total_steps
+from neorl_torch.train.clock import steps_per_batch, total_steps
+from neorl_torch.train.recorder import BATCH_SECONDS, Recorder
 
 
 @dataclass
@@ -130,37 +129,6 @@ def make_env(request: ChunkRequest) -> WaterWorldTorchEnv:
     return WaterWorldTorchEnv(
         len(request.run_ids), request.world, seed=request.seed, world_ids=request.run_ids
     )
-
-
-# ---------------------------------------------------------------------------- FEATURES
-class NRESFeatures:
-    """World states -> active NRES features and their values, ``[..., n]`` each.
-
-    Args:
-        world (WaterWorldConfig): the world (size, creeps).
-        share_ovc (bool): one OVC block for all creeps (F = 2 x 377) or one per creep slot.
-
-    Attributes:
-        num_features (int): F.
-    """
-
-    def __init__(self, world: WaterWorldConfig, share_ovc: bool) -> None:
-        self.pc = PlaceCells(world.world_size)
-        self.ovc = ObjectVectorCells(world.world_size, world.num_creeps)
-        F = self.pc.navigation_map.num_features  # 377
-        C = world.num_creeps
-        # First feature of each stream's block: PC, then the OVC block of each creep slot.
-        blocks = [0] + ([F] * C if share_ovc else [F * (1 + c) for c in range(C)])
-        self.offsets = torch.tensor(blocks).unsqueeze(-1)  # [1 + C, 1]
-        self.num_features = F * (2 if share_ovc else 1 + C)
-
-    def __call__(self, state: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
-        """Active features (LongTensor) and values (+1 PC, +-1 OVC by kind), [..., (1+C) x 6]."""
-        phi = torch.cat([self.pc.features(state), self.ovc.features(state)], dim=-2)  # [.., 1+C, 6]
-        phi = phi + self.offsets
-        kind_sign = torch.where(state.get(keys.CREEP_KIND) == KIND_GREEN, 1.0, -1.0)  # [.., C]
-        sign = torch.cat([torch.ones_like(kind_sign[..., :1]), kind_sign], dim=-1)  # [.., 1+C]
-        return phi.flatten(-2), sign.unsqueeze(-1).expand(phi.shape).flatten(-2)
 
 
 # ---------------------------------------------------------------------------- AGENT
@@ -260,8 +228,8 @@ def run(request: ChunkRequest) -> ArmResult:
     args = args_from_request(Args, request)
     torch.set_num_threads(request.threads)
     world, R = request.world, len(request.run_ids)
-    T = round(BATCH_SECONDS * world.steps_per_second)  # game steps per collector batch
-    steps_total = total_steps(request, T)
+    T = steps_per_batch(BATCH_SECONDS, world.steps_per_second)  # game steps per batch
+    steps_total = total_steps(request.minutes, world.steps_per_second, T)
     steps_per_minute = 60 * world.steps_per_second
 
     # SETUP: env, agents, collector
@@ -278,7 +246,7 @@ def run(request: ChunkRequest) -> ArmResult:
         auto_register_policy_transforms=False,
         track_traj_ids=False,
     )
-    recorder = Recorder(request, {name: getattr(args, name) for name in PARAMS})
+    recorder = Recorder.for_chunk(request, {name: getattr(args, name) for name in PARAMS})
 
     step = 0
     recorder.start()

@@ -70,7 +70,8 @@ from neorl_torch.envs.engine import ACTION_DIRECTIONS, KIND_GREEN, KIND_RED
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
 from neorl_torch.envs.watermaze import REACHED, TRIAL_STEPS, WaterMazeTorchEnv
 from neorl_torch.train.chunks import TASKS, ArmResult, ChunkRequest, check_task
-from neorl_torch.train.recorder import BATCH_SECONDS, Recorder, total_steps
+from neorl_torch.train.clock import steps_per_batch, total_steps
+from neorl_torch.train.recorder import BATCH_SECONDS, Recorder
 
 
 @dataclass
@@ -192,18 +193,18 @@ class ChasePolicy:
 def _run(request: ChunkRequest, policy: Any, hyperparameters: dict[str, Any]) -> ArmResult:
     torch.set_num_threads(request.threads)
     env = make_env(request)
-    steps_per_batch = round(BATCH_SECONDS * request.world.steps_per_second)
-    steps = total_steps(request, steps_per_batch)
-    recorder = Recorder(request, hyperparameters)
+    batch_steps = steps_per_batch(BATCH_SECONDS, request.world.steps_per_second)
+    steps = total_steps(request.minutes, request.world.steps_per_second, batch_steps)
+    recorder = Recorder.for_chunk(request, hyperparameters)
     outcome = [keys.REWARD, REACHED, TRIAL_STEPS] if request.task == "watermaze" \
         else [keys.REWARD, keys.CAUGHT, keys.CONTACT_KIND]
     # TRY NOT TO MODIFY: step all worlds, one batch of 0.2 s game time at a time
     with torch.no_grad():
         td = env.reset()
         recorder.start()
-        for _ in range(steps // steps_per_batch):
+        for _ in range(steps // batch_steps):
             nexts = []
-            for _ in range(steps_per_batch):
+            for _ in range(batch_steps):
                 td.set(keys.ACTION, policy(td))
                 nxt = env.step(td).get(keys.NEXT)
                 nexts.append(nxt.select(*outcome))

@@ -13,7 +13,8 @@ layers below it (``tests/test_layers.py`` checks every import):
    folder of the repository);
 5. :mod:`neorl_torch.studies`: comparison studies (spec, runner, run files, report, arm
    registry, the neoRL arm);
-6. :mod:`neorl_torch.cli`: the ``neorl-torch`` command.
+6. :mod:`neorl_torch.cli`: the ``neorl-torch`` command (and :mod:`neorl_torch.docs_configs`,
+   which writes ``docs/configs.md`` from the typed configs).
 
 Importing the package registers the Gymnasium environment ``neorl_torch/WaterWorld-v0`` (it
 loads no env code and no torch until ``gymnasium.make`` asks for it).

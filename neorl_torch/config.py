@@ -12,8 +12,12 @@ names; :func:`config_path` finds a shipped config by its bare name.
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import inspect
+import itertools
 import math
+import textwrap
 import types
 import typing
 from pathlib import Path
@@ -96,6 +100,26 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ConfigError(f"config file {str(path)!r} must hold a mapping of keys")
     return data
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """The string under each field of a dataclass, joined to one line (as tyro reads them).
+
+    Scripts' ``--help`` and ``docs/configs.md`` show them.
+    """
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs = {}
+    for node, after in itertools.pairwise(body):
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(node.target, ast.Name)
+            and isinstance(after, ast.Expr)
+            and isinstance(after.value, ast.Constant)
+            and isinstance(after.value.value, str)
+        ):
+            docs[node.target.id] = " ".join(after.value.value.split())
+    return docs
 
 
 def to_dict(config: Any) -> dict[str, Any]:

@@ -22,7 +22,7 @@ LAYERS = [
     ("train", ("neorl_torch.train",)),
     ("baselines", ("neorl_torch.baselines",)),
     ("studies", ("neorl_torch.studies",)),
-    ("cli", ("neorl_torch.cli",)),
+    ("cli", ("neorl_torch.cli", "neorl_torch.docs_configs")),
 ]
 RANK = {"base": 0, "envs": 1, "nres": 1, "agent": 2, "train": 3, "baselines": 4, "studies": 5,
         "cli": 6}

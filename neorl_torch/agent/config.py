@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from neorl_torch.agent.ovf import BACKENDS, COUPLINGS
-from neorl_torch.agent.policy import NeoRLAgent
+from neorl_torch.agent.policy import ANTICIPATIONS, NeoRLAgent
 from neorl_torch.config import (
     ConfigError,
     is_number,
@@ -39,7 +39,12 @@ class AgentConfig:
     epsilon: float = 0.02
     """exploration rate: probability of a uniformly random action per step"""
     desire: list[float] = field(default_factory=lambda: [1.0, -1.0])
-    """anticipated reward (desire) of a green and of a red creep"""
+    """anticipated reward (desire) of a green and of a red creep; where desire is a learned
+    anticipated reward (the water maze), the first weights it"""
+    anticipation: str = "raw"
+    """how a learned anticipated reward becomes desire (modalities that learn it, e.g. on the
+    water maze): "raw" (the mean reward on arriving in each tile) or "resolution-max" (divided by
+    the largest of its resolution)"""
     velocity_resolutions: list[int] | None = None
     """add a velocity map (speed cells) of the agent's velocity with these resolutions"""
     velocity_range: float = 1000.0
@@ -89,6 +94,7 @@ class AgentConfig:
         if self.aversion_radius is not None:
             require_range(f"{where}.aversion_radius", self.aversion_radius, 0, math.inf,
                           low_open=True, high_open=True)
+        require_choice(f"{where}.anticipation", self.anticipation, ANTICIPATIONS)
         if len(self.desire) != 2 or not all(is_number(d) for d in self.desire):
             raise ConfigError(
                 f"{where}.desire must be two numbers (green, red), got {self.desire!r}"
@@ -121,11 +127,28 @@ def build_modalities(agent: AgentConfig, world: WaterWorldConfig) -> list[Modali
 
 
 def build_agent(
-    agent: AgentConfig, world: WaterWorldConfig, run_ids: Sequence[int], seed: int
+    agent: AgentConfig,
+    run_ids: Sequence[int],
+    seed: int,
+    world: WaterWorldConfig | None = None,
+    modalities: Sequence[Modality] | None = None,
 ) -> NeoRLAgent:
-    """R = len(run_ids) neoRL agents as the config describes."""
+    """R = len(run_ids) neoRL agents as the config describes: the one place agents are built.
+
+    Args:
+        agent: the config.
+        run_ids: the runs; run r draws from (seed, run_ids[r]).
+        seed: the agents' seed.
+        world: the WaterWorld the config's ``modalities`` are sized for.
+        modalities: modalities to navigate by instead of the config's (e.g. the water maze's
+            place cells or latent maps); then ``world`` is not read.
+    """
+    if modalities is None:
+        if world is None:
+            raise ValueError("build_agent needs a world to size the config's modalities, got none")
+        modalities = build_modalities(agent, world)
     return NeoRLAgent(
-        build_modalities(agent, world),
+        modalities,
         num_runs=len(run_ids),
         coupling=agent.coupling,
         alpha=agent.alpha,
@@ -139,6 +162,7 @@ def build_agent(
         aversion_radius=agent.aversion_radius,
         replay_batches=agent.replay_batches,
         aversion_balance=agent.aversion_balance,
+        anticipation=agent.anticipation,
     )
 
 

@@ -10,7 +10,8 @@ faces share. It holds B independent worlds in one numpy *core* (a
   so a collector resumes exactly);
 - resets (all worlds, or those of a ``_reset`` mask), seeding and rendering.
 
-``config.steps_per_second`` is the task's clock. A subclass sets ``config`` and its core
+``config.steps_per_second`` is the task's clock and ``task`` its name. A subclass sets ``config``
+and its core
 (:meth:`_core`), declares its specs, and writes ``_step`` and ``_reset_state``.
 """
 
@@ -56,6 +57,8 @@ class BatchedTaskEnv(EnvBase):
     """
 
     config: TaskConfig
+    #: The task's name, as studies call it (``"waterworld"``, ``"watermaze"``).
+    task: str = ""
     #: Set by :meth:`load_world_state`: the next full reset keeps the restored worlds.
     _resume_pending: bool = False
 

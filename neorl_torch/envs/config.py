@@ -1,4 +1,8 @@
-"""The parameters of WaterWorld, in one validated dataclass shared by every face of the env."""
+"""The parameters of the tasks, validated: WaterWorld's and the water maze's (on its engine).
+
+One dataclass per task, shared by every face of its env; importing this module loads neither
+torch nor the physics.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +10,9 @@ import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -110,6 +117,125 @@ def _require(
         _fail(name, value, allowed)
     if not ok(value):
         _fail(name, value, allowed)
+
+
+@dataclass(frozen=True)
+class WaterMazeConfig:
+    """Parameters of the water maze (WaterWorld's units and physics).
+
+    Every value is checked on construction; a bad one raises ``ValueError`` naming the field, its
+    value and the allowed range. Fields left at ``None`` are derived from ``world_size`` as
+    WaterWorld derives them.
+    """
+
+    world_size: float = 250.0
+    """side of the square arena (px)"""
+    steps_per_second: int = 50
+    """game steps per second of game time; dt = 1 / steps_per_second (s)"""
+    platform_position: tuple[float, float] = (170.0, 80.0)
+    """centre of the hidden platform (px); within [platform_radius, world_size - platform_radius]"""
+    platform_radius: float | None = None
+    """radius of the platform (px); default round(0.047 * world_size), WaterWorld's. The engine
+    gives every body one radius, so the agent's disc has the same one: the agent reaches the
+    platform when their centres are closer than 2 * platform_radius."""
+    image_size: int = 32
+    """side of the pixel observation (image pixels)"""
+    trial_timeout_seconds: float | None = 60.0
+    """game seconds after which an agent that has not found the platform restarts; None = never"""
+    agent_acceleration: float | None = None
+    """velocity added per step by an action (px/s, as WaterWorld); default 0.25 * world_size"""
+    agent_damping: float = 0.975
+    """factor applied to the agent's velocity on every step it does not hit a wall"""
+    reward: float = 1.0
+    """reward for reaching the platform"""
+
+    def __post_init__(self) -> None:
+        _maze_number(self, "world_size", lambda v: v > 0, "a finite number > 0")
+        _maze_int(self, "steps_per_second", 1)
+        if self.platform_radius is None:
+            object.__setattr__(self, "platform_radius", float(round(0.047 * self.world_size)))
+        if self.agent_acceleration is None:
+            object.__setattr__(self, "agent_acceleration", 0.25 * self.world_size)
+        # An edge start must be able to lie off the platform: with r < W / 5 the corner farthest
+        # from any platform position is more than 2 r away from it.
+        _maze_number(
+            self, "platform_radius", lambda v: 0 < v < self.world_size / 5,
+            f"a number in (0, world_size / 5) = (0, {self.world_size / 5:g})",
+        )
+        r, W = self.platform_radius, self.world_size
+        p = self.platform_position
+        try:
+            point = tuple(float(v) for v in p)  # type: ignore[union-attr]
+        except (TypeError, ValueError):
+            point = ()
+        if len(point) != 2 or not all(math.isfinite(v) for v in point) \
+                or not all(r <= v <= W - r for v in point):
+            _maze_fail("platform_position", p,
+                  f"two finite numbers in [platform_radius, world_size - platform_radius] = "
+                  f"[{r:g}, {W - r:g}] (px)")
+        object.__setattr__(self, "platform_position", point)
+        _maze_int(self, "image_size", 8)
+        if self.trial_timeout_seconds is not None:
+            _maze_number(
+                self, "trial_timeout_seconds", lambda v: v * self.steps_per_second >= 1,
+                f"None or a number of game seconds >= one step (1 / steps_per_second = "
+                f"{1 / self.steps_per_second:g})",
+            )
+        _maze_number(self, "agent_acceleration", lambda v: v > 0, "a finite number > 0")
+        _maze_number(self, "agent_damping", lambda v: 0 < v <= 1, "a number in (0, 1]")
+        _maze_number(self, "reward", lambda v: True, "a finite number")
+
+    @property
+    def dt(self) -> float:
+        """Game seconds per step."""
+        return 1.0 / self.steps_per_second
+
+    @property
+    def timeout_steps(self) -> int | None:
+        """The trial timeout in steps (rounded), or None."""
+        if self.trial_timeout_seconds is None:
+            return None
+        return max(1, round(self.trial_timeout_seconds * self.steps_per_second))
+
+    def engine_config(self) -> WaterWorldConfig:
+        """The WaterWorld parameters of the maze: one green creep that never moves."""
+        return WaterWorldConfig(
+            world_size=self.world_size,
+            steps_per_second=self.steps_per_second,
+            num_creeps=1,
+            radius=self.platform_radius,
+            agent_acceleration=self.agent_acceleration,
+            agent_damping=self.agent_damping,
+            creep_max_speed=0.0,  # a respawned creep stands still until the maze moves it back
+            green_probability=1.0,  # never red, so the engine never resets a board
+            green_reward=self.reward,
+        )
+
+    def replace(self, **changes: object) -> WaterMazeConfig:
+        """A copy with some fields changed (derived fields are derived again unless given)."""
+        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        for derived in ("platform_radius", "agent_acceleration"):
+            if "world_size" in changes and derived not in changes:
+                fields[derived] = None
+        fields.update(changes)
+        return WaterMazeConfig(**fields)
+
+
+def _maze_fail(name: str, value: object, allowed: str) -> None:
+    raise ValueError(f"WaterMazeConfig.{name} must be {allowed}, got {name}={value!r}")
+
+
+def _maze_number(config: WaterMazeConfig, name: str, ok: Any, allowed: str) -> None:
+    value = getattr(config, name)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+            or not ok(value):
+        _maze_fail(name, value, allowed)
+
+
+def _maze_int(config: WaterMazeConfig, name: str, low: int) -> None:
+    value = getattr(config, name)
+    if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < low:
+        _maze_fail(name, value, f"an integer >= {low}")
 
 
 class UnknownParameterError(TypeError, ValueError):

@@ -48,6 +48,8 @@ class WaterWorldTorchEnv(BatchedTaskEnv):
         device: torch device of the output tensors (the physics runs on the CPU).
     """
 
+    task = "waterworld"
+
     def __init__(
         self,
         num_worlds: int = 1,

@@ -13,14 +13,13 @@ Three faces of the same rules live here:
 - :class:`WaterMaze`: B mazes in numpy (state, step, pixels, RGB frames, state dicts);
 - :class:`WaterMazeTorchEnv`: the torchrl face, a batched ``EnvBase``;
 
-and one metric, :func:`escape_latencies`.
+and one metric, :func:`escape_latencies` (kept over a run by :class:`EscapeLog`).
 
 Coordinates are pixels, origin top-left, x right, y down (as in WaterWorld).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -34,7 +33,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from neorl_torch import keys
 from neorl_torch.envs import render
 from neorl_torch.envs.base import BatchedTaskEnv
-from neorl_torch.envs.config import WaterWorldConfig, config_from
+from neorl_torch.envs.config import WaterMazeConfig, config_from
 from neorl_torch.envs.engine import KIND_GREEN, NUM_ACTIONS, WaterWorldEngine
 
 # The water maze's keys live with the others in neorl_torch.keys; re-exported here.
@@ -59,125 +58,6 @@ PLATFORM_COLOUR = (170, 200, 170)
 #: Longest rejection sampling of a start point far enough from the platform, before falling
 #: back to the arena corner farthest from it.
 _MAX_START_DRAWS = 1000
-
-
-@dataclass(frozen=True)
-class WaterMazeConfig:
-    """Parameters of the water maze (WaterWorld's units and physics).
-
-    Every value is checked on construction; a bad one raises ``ValueError`` naming the field, its
-    value and the allowed range. Fields left at ``None`` are derived from ``world_size`` as
-    WaterWorld derives them.
-    """
-
-    world_size: float = 250.0
-    """side of the square arena (px)"""
-    steps_per_second: int = 50
-    """game steps per second of game time; dt = 1 / steps_per_second (s)"""
-    platform_position: tuple[float, float] = (170.0, 80.0)
-    """centre of the hidden platform (px); within [platform_radius, world_size - platform_radius]"""
-    platform_radius: float | None = None
-    """radius of the platform (px); default round(0.047 * world_size), WaterWorld's. The engine
-    gives every body one radius, so the agent's disc has the same one: the agent reaches the
-    platform when their centres are closer than 2 * platform_radius."""
-    image_size: int = 32
-    """side of the pixel observation (image pixels)"""
-    trial_timeout_seconds: float | None = 60.0
-    """game seconds after which an agent that has not found the platform restarts; None = never"""
-    agent_acceleration: float | None = None
-    """velocity added per step by an action (px/s, as WaterWorld); default 0.25 * world_size"""
-    agent_damping: float = 0.975
-    """factor applied to the agent's velocity on every step it does not hit a wall"""
-    reward: float = 1.0
-    """reward for reaching the platform"""
-
-    def __post_init__(self) -> None:
-        _require_number(self, "world_size", lambda v: v > 0, "a finite number > 0")
-        _require_int(self, "steps_per_second", 1)
-        if self.platform_radius is None:
-            object.__setattr__(self, "platform_radius", float(round(0.047 * self.world_size)))
-        if self.agent_acceleration is None:
-            object.__setattr__(self, "agent_acceleration", 0.25 * self.world_size)
-        # An edge start must be able to lie off the platform: with r < W / 5 the corner farthest
-        # from any platform position is more than 2 r away from it.
-        _require_number(
-            self, "platform_radius", lambda v: 0 < v < self.world_size / 5,
-            f"a number in (0, world_size / 5) = (0, {self.world_size / 5:g})",
-        )
-        r, W = self.platform_radius, self.world_size
-        p = self.platform_position
-        try:
-            point = tuple(float(v) for v in p)  # type: ignore[union-attr]
-        except (TypeError, ValueError):
-            point = ()
-        if len(point) != 2 or not all(math.isfinite(v) for v in point) \
-                or not all(r <= v <= W - r for v in point):
-            _fail("platform_position", p,
-                  f"two finite numbers in [platform_radius, world_size - platform_radius] = "
-                  f"[{r:g}, {W - r:g}] (px)")
-        object.__setattr__(self, "platform_position", point)
-        _require_int(self, "image_size", 8)
-        if self.trial_timeout_seconds is not None:
-            _require_number(
-                self, "trial_timeout_seconds", lambda v: v * self.steps_per_second >= 1,
-                f"None or a number of game seconds >= one step (1 / steps_per_second = "
-                f"{1 / self.steps_per_second:g})",
-            )
-        _require_number(self, "agent_acceleration", lambda v: v > 0, "a finite number > 0")
-        _require_number(self, "agent_damping", lambda v: 0 < v <= 1, "a number in (0, 1]")
-        _require_number(self, "reward", lambda v: True, "a finite number")
-
-    @property
-    def dt(self) -> float:
-        """Game seconds per step."""
-        return 1.0 / self.steps_per_second
-
-    @property
-    def timeout_steps(self) -> int | None:
-        """The trial timeout in steps (rounded), or None."""
-        if self.trial_timeout_seconds is None:
-            return None
-        return max(1, round(self.trial_timeout_seconds * self.steps_per_second))
-
-    def engine_config(self) -> WaterWorldConfig:
-        """The WaterWorld parameters of the maze: one green creep that never moves."""
-        return WaterWorldConfig(
-            world_size=self.world_size,
-            steps_per_second=self.steps_per_second,
-            num_creeps=1,
-            radius=self.platform_radius,
-            agent_acceleration=self.agent_acceleration,
-            agent_damping=self.agent_damping,
-            creep_max_speed=0.0,  # a respawned creep stands still until the maze moves it back
-            green_probability=1.0,  # never red, so the engine never resets a board
-            green_reward=self.reward,
-        )
-
-    def replace(self, **changes: object) -> WaterMazeConfig:
-        """A copy with some fields changed (derived fields are derived again unless given)."""
-        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        for derived in ("platform_radius", "agent_acceleration"):
-            if "world_size" in changes and derived not in changes:
-                fields[derived] = None
-        fields.update(changes)
-        return WaterMazeConfig(**fields)
-
-
-def _fail(name: str, value: object, allowed: str) -> None:
-    raise ValueError(f"WaterMazeConfig.{name} must be {allowed}, got {name}={value!r}")
-
-
-def _require_number(config: WaterMazeConfig, name: str, ok: Any, allowed: str) -> None:
-    value = getattr(config, name)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
-            or not ok(value):
-        _fail(name, value, allowed)
-
-
-def _require_int(config: WaterMazeConfig, name: str, low: int) -> None:
-    value = getattr(config, name)
-    if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < low:
-        _fail(name, value, f"an integer >= {low}")
 
 
 @dataclass
@@ -510,6 +390,8 @@ class WaterMazeTorchEnv(BatchedTaskEnv):
     - v0: first version.
     """
 
+    task = "watermaze"
+
     def __init__(
         self,
         num_worlds: int = 1,
@@ -666,32 +548,44 @@ def escape_latencies(
     return [trial_steps[r, ended[r]].astype(np.float64) * dt for r in range(reached.shape[0])]
 
 
-def record_escapes(
-    records: list[list[tuple[float, float]]], reached: np.ndarray, trial_steps: np.ndarray,
-    start_step: int, dt: float,
-) -> None:
-    """Append (game second, escape latency in s) of every platform reach of a batch [R, T].
+class EscapeLog:
+    """The escape latency of every platform reach of R runs, with the game second it ended.
+
+    Fed batch by batch (:meth:`record`) from the env's ``reached`` and ``trial_steps``, through
+    :func:`escape_latencies`; :meth:`late_mean` is what studies report as
+    ``escape_latency_s``. ``records`` (one list of (game second, latency s) per run) is plain
+    data, for checkpoints.
 
     Args:
-        records: one list per run, appended to.
-        reached (array, [R, T]): the platform was reached, per run and step of the batch.
-        trial_steps (int array, [R, T]): the env's ``trial_steps`` (the trial's length on a reach).
-        start_step (int): game steps done before the batch.
+        num_runs (int): R.
         dt (float): game seconds per step.
+        records (list, optional): records to continue from (a checkpoint's).
     """
-    for r, t in zip(*np.nonzero(reached), strict=True):
-        records[int(r)].append(((start_step + int(t) + 1) * dt, float(trial_steps[r, t]) * dt))
 
+    def __init__(self, num_runs: int, dt: float,
+                 records: list[list[tuple[float, float]]] | None = None) -> None:
+        self.dt = dt
+        self.records = records if records is not None else [[] for _ in range(num_runs)]
 
-def late_escape_latency(extra: dict, runs: int, total_seconds: float) -> np.ndarray:
-    """Per run: mean escape latency (s) of the trials ending in the last 10 % of game time."""
-    escapes = extra.get("escapes", [[] for _ in range(runs)])
-    out = np.full(runs, np.nan)
-    for r, trials in enumerate(escapes):
-        late = [latency for when, latency in trials if when >= 0.9 * total_seconds]
-        if late:
-            out[r] = float(np.mean(late))
-    return out
+    def record(self, reached: np.ndarray, trial_steps: np.ndarray, start_step: int) -> None:
+        """Append every platform reach of a batch [R, T] that began after ``start_step`` steps."""
+        latencies = escape_latencies(reached, trial_steps, self.dt)
+        for r, (steps, found) in enumerate(zip(np.asarray(reached), latencies, strict=True)):
+            ends = (start_step + np.flatnonzero(steps) + 1) * self.dt
+            self.records[r] += [(float(t), float(latency)) for t, latency in
+                                zip(ends, found, strict=True)]
+
+    def late_mean(self, total_seconds: float, fraction: float = 0.1) -> np.ndarray:
+        """Per run: mean escape latency (s) of the trials ending late (NaN if none).
+
+        Late: in the last ``fraction`` of ``total_seconds`` of game time.
+        """
+        out = np.full(len(self.records), np.nan)
+        for r, trials in enumerate(self.records):
+            late = [latency for when, latency in trials if when >= (1 - fraction) * total_seconds]
+            if late:
+                out[r] = float(np.mean(late))
+        return out
 
 
 def _as_numpy(x: np.ndarray | torch.Tensor) -> np.ndarray:

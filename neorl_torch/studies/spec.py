@@ -18,10 +18,9 @@ from typing import Any
 import numpy as np
 
 from neorl_torch.config import ConfigError, read_yaml
-from neorl_torch.envs.config import WaterWorldConfig
+from neorl_torch.envs.tasks import TASKS, WorldConfig, world_config
 from neorl_torch.studies.arms import ARM_KINDS, validate_params
 from neorl_torch.studies.grid import expand_arm
-from neorl_torch.train.chunks import TASKS
 from neorl_torch.train.metrics import (
     BIN_SECONDS,
     steps_per_bin_for,
@@ -58,7 +57,8 @@ class StudySpec:
     """A comparison study: arms that run side by side on the same environment and budget."""
 
     name: str
-    """study name (default output folder results/<name>)"""
+    """study name, the config file's name when left out (default output folder
+    results/<name>)"""
     arms: list[ArmSpec]
     """the arms"""
     runs: int = 20
@@ -67,26 +67,20 @@ class StudySpec:
     """game minutes per run"""
     seed: int = 0
     """study seed; run r of arm A draws from (seed, A, r)"""
-    env: dict[str, Any] = field(default_factory=dict)
-    """parameters of the task for every arm (WaterWorldConfig or WaterMazeConfig fields)"""
     task: str = "waterworld"
-    """the task every arm runs on: waterworld or watermaze"""
+    """the task every arm runs on: waterworld or watermaze (neorl_torch.envs.tasks)"""
+    env: dict[str, Any] = field(default_factory=dict)
+    """the task's world: fields of its config (WaterWorldConfig or WaterMazeConfig); empty for
+    the defaults"""
     chunk_runs: int = 0
     """runs simulated together in one chunk (0: as few chunks per arm as keep the workers busy,
     at most 25 runs each; see ``auto_chunk_runs``)"""
     description: str = ""
     """what the study shows"""
 
-    def world(self) -> Any:
-        """The environment of every arm (a WaterWorldConfig or a WaterMazeConfig)."""
-        if self.task == "watermaze":
-            from neorl_torch.envs.watermaze import WaterMazeConfig
-
-            env = dict(self.env)
-            if isinstance(env.get("platform_position"), list):
-                env["platform_position"] = tuple(env["platform_position"])
-            return WaterMazeConfig(**env)
-        return WaterWorldConfig(**self.env)
+    def world(self) -> WorldConfig:
+        """The world of every arm: the task's config with the fields of ``env``."""
+        return world_config(self.task, self.env)
 
     def arm_seed(self, arm: ArmSpec) -> int:
         """The arm's seed, derived from the study seed and the arm's name."""
@@ -165,6 +159,8 @@ def validate_study(study: StudySpec) -> None:
         raise ConfigError(f"task must be 'waterworld' or 'watermaze', got task={study.task!r}")
     try:
         world = study.world()
+    except ConfigError:
+        raise
     except (TypeError, ValueError) as error:
         raise ConfigError(f"env: {error}") from None
     steps_per_bin_for(BIN_SECONDS, world.dt)

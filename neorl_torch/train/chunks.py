@@ -23,6 +23,7 @@ import numpy as np
 
 from neorl_torch.config import ConfigError
 from neorl_torch.envs.config import WaterWorldConfig
+from neorl_torch.envs.tasks import TASKS, WorldConfig
 
 
 @dataclass
@@ -36,13 +37,13 @@ class ChunkRequest:
         run_ids (list[int]): which runs.
         seed (int): the arm's seed; run r draws from (seed, r).
         minutes (float): game minutes per run.
-        world (WaterWorldConfig): the environment.
+        world (WaterWorldConfig or WaterMazeConfig): the world of ``task``.
         work_dir (Path, optional): a folder the runner may use for checkpoints of this chunk.
         tb_dir (Path, optional): TensorBoard folder for this chunk; None for no logs.
         progress (callable, optional): ``progress(minutes_done)`` with game minutes per run.
         threads (int): CPU threads the runner may use.
         task (str): ``"waterworld"`` (``world`` is a WaterWorldConfig) or ``"watermaze"``
-            (``world`` is a WaterMazeConfig).
+            (``world`` is a WaterMazeConfig); see :mod:`neorl_torch.envs.tasks`.
     """
 
     arm: str
@@ -51,7 +52,7 @@ class ChunkRequest:
     run_ids: list[int]
     seed: int
     minutes: float
-    world: WaterWorldConfig = field(default_factory=WaterWorldConfig)
+    world: WorldConfig = field(default_factory=WaterWorldConfig)
     work_dir: Path | None = None
     tb_dir: Path | None = None
     progress: Callable[[float], None] | None = None
@@ -65,7 +66,9 @@ class ArmResult:
 
     Attributes:
         rewards (ndarray, [R, nbins] float64): reward per run summed in 0.2 s bins.
-        green, red (ndarray, [R, nbins'] int): catches per run in coarser bins (optional).
+        green, red (ndarray, [R, nbatches] int): per run and collector batch, the green and red
+            creeps caught; on the water maze green are the platform reaches and red are 0
+            (:func:`~neorl_torch.train.recorder.batch_outcome`, the same for every arm).
         agent_steps_per_second (float): R x steps / wall seconds of the chunk.
         wall_seconds (float): wall time of the chunk.
         metrics (dict[str, ndarray [R]]): further per-run figures of the task (e.g. the water
@@ -78,10 +81,6 @@ class ArmResult:
     green: np.ndarray | None = None
     red: np.ndarray | None = None
     metrics: dict[str, np.ndarray] = field(default_factory=dict)
-
-
-#: The tasks a study can run: WaterWorld and the water maze built on its engine.
-TASKS = ("waterworld", "watermaze")
 
 
 def check_task(task: str, supported: tuple[str, ...], what: str, where: str) -> None:

@@ -7,7 +7,6 @@ and what is allowed. ``configs/*.yaml`` use the same field names.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +21,8 @@ from neorl_torch.config import (
     require_range,
 )
 from neorl_torch.envs.config import WaterWorldConfig
+from neorl_torch.envs.tasks import world_config
+from neorl_torch.train.clock import steps_per_batch, total_steps
 
 
 @dataclass
@@ -77,22 +78,18 @@ class TrainConfig:
 
     def world_config(self) -> WaterWorldConfig:
         """The WaterWorldConfig of ``env`` (raises ValueError for bad fields)."""
-        known = {f.name for f in dataclasses.fields(WaterWorldConfig)}
-        unknown = sorted(set(self.env) - known)
-        if unknown:
-            raise ConfigError(f"unknown key(s) env.{unknown[0]}; allowed: {sorted(known)}")
-        return WaterWorldConfig(**self.env)
+        return world_config("waterworld", self.env)
 
     @property
     def steps_per_batch(self) -> int:
         """Game steps per collector batch."""
-        return round(self.batch_seconds * self.world_config().steps_per_second)
+        return steps_per_batch(self.batch_seconds, self.world_config().steps_per_second)
 
     @property
     def total_steps(self) -> int:
         """Game steps per run, rounded up to whole batches."""
-        steps = self.minutes * 60 * self.world_config().steps_per_second
-        return math.ceil(steps / self.steps_per_batch - 1e-9) * self.steps_per_batch
+        return total_steps(self.minutes, self.world_config().steps_per_second,
+                           self.steps_per_batch)
 
 
 def load_train_config(path: str | Path, overrides: dict[str, Any] | None = None) -> TrainConfig:

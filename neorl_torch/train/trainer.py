@@ -2,15 +2,15 @@
 
 Data flow per collector batch (``batch_seconds`` of game time, 0.2 s by default): the collector
 steps the batched env with the agent as its policy and yields a TensorDict ``[R, T]``; the OVFs
-learn from it at once, in time order; rewards are binned per run; TensorBoard gets the batch's
-proficiency, catch rates, TD error and speed. Checkpoints hold the agents, the worlds (bodies and
+learn from it at once, in time order; the :class:`~neorl_torch.train.recorder.Recorder` (the
+baselines' too) bins the rewards per run, counts catches and gives TensorBoard the proficiency,
+catch rates, TD error and speed. Checkpoints hold the agents, the worlds (bodies and
 random streams) and the bins so far, written atomically; a resumed run continues exactly where the
 interrupted one was and gives the same results.
 """
 
 from __future__ import annotations
 
-import math
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -27,11 +27,12 @@ from neorl_torch.agent.config import build_agent
 from neorl_torch.agent.policy import NeoRLAgent
 from neorl_torch.config import to_dict
 from neorl_torch.envs.base import BatchedTaskEnv
-from neorl_torch.envs.engine import KIND_GREEN, KIND_RED
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
+from neorl_torch.envs.watermaze import TRIAL_STEPS
+from neorl_torch.train.clock import steps_per_batch, total_steps
 from neorl_torch.train.config import TrainConfig
 from neorl_torch.train.lean import LeanLoop, lean_supported
-from neorl_torch.train.metrics import BIN_SECONDS, RewardBinner, steps_per_bin_for
+from neorl_torch.train.recorder import Recorder, batch_outcome
 
 CHECKPOINT = "checkpoint.pt"
 CHECKPOINT_VERSION = 1
@@ -81,6 +82,11 @@ class NeoRLTrainer:
             ``on_batch``), drive the env's engine directly instead of through a Collector: the
             same data to the bit, several times faster (:mod:`neorl_torch.train.lean`). False always
             uses the Collector.
+        on_progress (callable, optional): ``on_progress(minutes_done)`` about every 0.05 game
+            minutes (a study's progress report).
+
+    Bins, catches, task metrics (the water maze's escape latencies) and TensorBoard scalars are
+    the :class:`~neorl_torch.train.recorder.Recorder`'s, as for every baseline.
     """
 
     def __init__(
@@ -96,6 +102,7 @@ class NeoRLTrainer:
         agent: NeoRLAgent | None = None,
         on_batch: Callable[[NeoRLTrainer, TensorDictBase], None] | None = None,
         lean: bool = True,
+        on_progress: Callable[[float], None] | None = None,
     ) -> None:
         config.validate()
         self.lean = lean
@@ -118,18 +125,18 @@ class NeoRLTrainer:
         if env.batch_size != torch.Size([R]):
             raise ValueError(f"env must hold R={R} worlds, got batch_size {tuple(env.batch_size)}")
         self.env = env
-        self.agent = agent or build_agent(config.agent, self.world, self.run_ids, config.seed)
+        self.agent = agent or build_agent(config.agent, self.run_ids, config.seed, self.world)
         if self.agent.num_runs != R:
             raise ValueError(f"agent must hold R={R} runs, got {self.agent.num_runs}")
         self.steps_per_second = env.config.steps_per_second
-        self.steps_per_batch = round(config.batch_seconds * self.steps_per_second)
-        total = config.minutes * 60 * self.steps_per_second
-        self.total_steps = math.ceil(total / self.steps_per_batch - 1e-9) * self.steps_per_batch
+        self.steps_per_batch = steps_per_batch(config.batch_seconds, self.steps_per_second)
+        self.total_steps = total_steps(config.minutes, self.steps_per_second, self.steps_per_batch)
         self.step = 0
-        bin_steps = steps_per_bin_for(BIN_SECONDS, 1.0 / self.steps_per_second)
-        self.binner = RewardBinner(R, bin_steps)
-        self._green: list[np.ndarray] = []
-        self._red: list[np.ndarray] = []
+        self.recorder = Recorder(
+            R, self.steps_per_second, config.minutes, env.task, progress=on_progress,
+            log_every=max(1, round(config.log_every_seconds * self.steps_per_second
+                                   / self.steps_per_batch)),
+        )
 
     # ------------------------------------------------------------------ checkpoints
     @property
@@ -138,6 +145,10 @@ class NeoRLTrainer:
         return None if self.out_dir is None else self.out_dir / CHECKPOINT
 
     def _checkpoint_state(self) -> dict[str, Any]:
+        recorded = self.recorder.state_dict()
+        extra = dict(self.extra_state)
+        if recorded["escapes"] is not None:
+            extra["escapes"] = recorded["escapes"]
         return {
             "version": CHECKPOINT_VERSION,
             "config": to_dict(self.config),
@@ -145,10 +156,10 @@ class NeoRLTrainer:
             "step": self.step,
             "agent": self.agent.state_dict(),
             "world": self.env.world_state(),
-            "binner": self.binner.state_dict(),
-            "extra": self.extra_state,
-            "green": np.concatenate(self._green, axis=1) if self._green else None,
-            "red": np.concatenate(self._red, axis=1) if self._red else None,
+            "binner": recorded["binner"],
+            "extra": extra,
+            "green": recorded["green"],
+            "red": recorded["red"],
         }
 
     def save_checkpoint(self) -> None:
@@ -193,86 +204,59 @@ class NeoRLTrainer:
         if state is not None:
             self.agent.load_state_dict(state["agent"])
             start_step = self.step = state["step"]
-            self.binner.load_state_dict(state["binner"])
-            self.extra_state = state.get("extra", {})
-            self._green = [state["green"]] if state["green"] is not None else []
-            self._red = [state["red"]] if state["red"] is not None else []
-        logger = None
+            self.extra_state = dict(state.get("extra", {}))
+            escapes = self.extra_state.pop("escapes", None)
+            self.recorder.load_state_dict({
+                "step": start_step, "batches": start_step // T, "binner": state["binner"],
+                "green": state["green"], "red": state["red"], "escapes": escapes,
+            })
+        recorder = self.recorder
         if self.tb_dir is not None:
-            from neorl_torch.train.tb import TBLogger
-
-            logger = TBLogger(self.tb_dir, purge_step=start_step or None)
-            if start_step == 0:
-                logger.hyperparameters(to_dict(self.config))
+            recorder.open_log(self.tb_dir, to_dict(self.config), purge_step=start_step)
         bar = _progress(self.config.minutes, start_step / 60 / self.steps_per_second,
                         self.progress, self.config.name)
         t_start = time.perf_counter()
         t_checkpoint = t_start
-        t_log, steps_at_log = t_start, self.step
-        log_every = max(1, round(self.config.log_every_seconds * self.steps_per_second / T))
+        recorder.start()
         map_every = self.config.value_map_every_minutes * 60 * self.steps_per_second
         next_map = (self.step // map_every + 1) * map_every if map_every > 0 else None
-        window: dict[str, list[np.ndarray]] = {"reward": [], "green": [], "red": [], "td": []}
+        names = [m.name for m in self.agent.modalities]
         try:
             while self.step < self.total_steps:
                 if self.on_phase is not None:
                     self.on_phase(self, self.step)
                 learned, reward, green, red = source.next_batch()
-                self.binner.update(reward)
-                self._green.append(green.sum(axis=1, keepdims=True))
-                self._red.append(red.sum(axis=1, keepdims=True))
+                losses = None
+                if recorder.logger is not None:
+                    losses = {f"losses/abs_td_error/{name}": error.nanmean().item()
+                              for name, error in zip(names, learned.abs_td_error.values(),
+                                                     strict=True)}
+                trial_steps = source.trial_steps() if recorder.escapes is not None else None
+                recorder.record_outcome(reward, green, red, trial_steps, losses)
                 self.step += T
                 bar.update(T / 60 / self.steps_per_second)
-                if logger is not None:
-                    window["reward"].append(reward.sum(axis=1))
-                    window["green"].append(green.sum(axis=1))
-                    window["red"].append(red.sum(axis=1))
-                    window["td"].append(
-                        np.array([e.nanmean().item() for e in learned.abs_td_error.values()])
-                    )
-                    if (self.step // T) % log_every == 0:
-                        now = time.perf_counter()
-                        self._log_scalars(logger, window, now - t_log, self.step - steps_at_log)
-                        t_log, steps_at_log = now, self.step
-                        window = {key: [] for key in window}
-                    if next_map is not None and self.step >= next_map:
-                        self._log_value_map(logger, source.last_state())
-                        next_map += map_every
+                if recorder.logger is not None and next_map is not None \
+                        and self.step >= next_map:
+                    self._log_value_map(recorder.logger, source.last_state())
+                    next_map += map_every
                 if time.perf_counter() - t_checkpoint >= self.config.checkpoint_every_seconds:
                     self.save_checkpoint()
                     t_checkpoint = time.perf_counter()
         finally:
             source.close()
             bar.close()
-            if logger is not None:
-                logger.close()
+            recorder.close()
         wall = time.perf_counter() - t_start
         self.save_checkpoint()
         done = self.step - start_step
         return TrainResult(
-            rewards=self.binner.bins,
-            green=np.concatenate(self._green, axis=1),
-            red=np.concatenate(self._red, axis=1),
+            rewards=recorder.binner.bins,
+            green=recorder.green,
+            red=recorder.red,
             agent_steps_per_second=R * done / wall if wall > 0 else float("nan"),
             wall_seconds=wall,
             resumed_from_step=start_step,
         )
-
-    def _log_scalars(
-        self, logger: Any, window: dict[str, list[np.ndarray]], wall: float, steps: int
-    ) -> None:
-        seconds = steps / self.steps_per_second
-        R = len(self.run_ids)
-        metrics = {
-            "charts/proficiency": np.sum(window["reward"], axis=0).mean() / seconds,
-            "charts/green_per_s": np.sum(window["green"], axis=0).mean() / seconds,
-            "charts/red_per_s": np.sum(window["red"], axis=0).mean() / seconds,
-            "time/agent_steps_per_s": R * steps / wall if wall > 0 else float("nan"),
-        }
-        td = np.nanmean(np.stack(window["td"]), axis=0)
-        for m, value in zip(self.agent.modalities, td, strict=True):
-            metrics[f"losses/abs_td_error/{m.name}"] = value
-        logger.scalars(metrics, self.step)
 
     def _log_value_map(self, logger: Any, state: TensorDictBase) -> None:
         from neorl_torch.train.tb import value_map_image
@@ -314,29 +298,17 @@ class _CollectorLoop:
         learned = self.agent.learn(batch)
         if self.on_batch is not None:
             self.on_batch(self.trainer, batch)
-        return (learned, *_batch_outcome(batch))
+        return (learned, *batch_outcome(batch.get(keys.NEXT)))
+
+    def trial_steps(self) -> np.ndarray:
+        """The water maze's ``trial_steps`` of the last batch, [R, T]."""
+        return self._batch.get((keys.NEXT, TRIAL_STEPS)).numpy()
 
     def last_state(self) -> TensorDictBase:
         return self._batch[:, -1].get(keys.NEXT)
 
     def close(self) -> None:
         self.collector.shutdown()
-
-
-def _batch_outcome(batch: TensorDictBase) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-step reward, green and red catches of a batch, each [R, T].
-
-    Tasks without creeps count positive and negative rewards as "green" and "red".
-    """
-    nxt = batch.get(keys.NEXT)
-    reward = nxt.get(keys.REWARD).squeeze(-1).numpy().astype(np.float64)
-    if keys.CAUGHT not in nxt.keys():
-        return reward, (reward > 0).astype(np.int64), (reward < 0).astype(np.int64)
-    caught = nxt.get(keys.CAUGHT)
-    kind = nxt.get(keys.CONTACT_KIND)
-    green = (caught & (kind == KIND_GREEN)).sum(-1).numpy()
-    red = (caught & (kind == KIND_RED)).sum(-1).numpy()
-    return reward, green, red
 
 
 def _progress(total_minutes: float, done_minutes: float, enabled: bool, name: str) -> Any:

@@ -84,7 +84,7 @@ def _observations(runs: int, n: int = 5) -> torch.Tensor:
 
 
 def test_dqn_observation_modes_have_the_documented_input_widths():
-    from neorl_torch.baselines.dqn import QInput
+    from neorl_torch.baselines.dqn_networks import QInput
 
     world = WaterWorldConfig()
     obs = _observations(2)

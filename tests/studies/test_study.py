@@ -209,8 +209,11 @@ def test_plot_refuses_a_window_past_every_arm_before_writing(tmp_path):
          "arm 'A' params.modality is read on task 'watermaze' only"),
         ("name: s\ntask: watermaze\narms: [{name: A, kind: neorl, params: {agent: "
          "{modalities: [ovc]}}}]\n", "arm 'A' params.agent.modalities is not read on task"),
+        ("name: s\ntask: watermaze\narms: [{name: A, kind: neorl, params: {agent: "
+         "{anticipation: max}}}]\n",
+         "arm 'A' params.agent.anticipation must be one of ['raw', 'resolution-max']"),
         ("name: s\ntask: watermaze\narms: [{name: A, kind: neorl, params: {anticipation: "
-         "max}}]\n", "arm 'A' params.anticipation must be one of ['raw', 'resolution-max']"),
+         "raw}}]\n", "arm 'A' params.anticipation is read from arm 'A' params.agent.anticipation"),
     ],
 )
 def test_study_config_errors_name_the_bad_key(tmp_path, yaml_text, message):

@@ -80,7 +80,7 @@ def test_lean_loop_equals_collector_loop_with_creeps_on_grid_lines(options):
         env.engine.set_creep(1, 0, (125.0, 100.0), kind=KIND_GREEN)  # x on the middle line
         env.engine.set_creep(2, 1, (62.5, 187.5), kind=KIND_RED)  # a corner at even N
         env.load_world_state(env.world_state())
-        agent = build_agent(config.agent, config.world_config(), list(range(4)), config.seed)
+        agent = build_agent(config.agent, list(range(4)), config.seed, config.world_config())
         if options:
             agent.resolution_weights = torch.tensor([0.5, 0.0, 1.0, 2.0, 1.0, 1.0])
             agent.aversion_radius = 80.0
