@@ -17,7 +17,7 @@ DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 
 #: Generated from the code by the configs tooling, which has its own up-to-date test; links to
 #: them are not checked here. Remove an entry once its file is committed.
-GENERATED = {ROOT / "docs" / "configs.md", ROOT / "docs" / "dqn-tuning.md"}
+GENERATED: set[Path] = set()  # docs/configs.md and docs/dqn-tuning.md are committed
 
 _FENCE = re.compile(r"^\s*(```|~~~)")
 _LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)")
