@@ -160,6 +160,11 @@ class OVFLayer(nn.Module):
             "tile_blocks": tile_blocks.numpy(),
         }
         self.register_buffer("_tile_blocks", tile_blocks, persistent=False)
+        # Active feature j of a point must lie in block j: [f0_j, f0_j + F_j). Checked before
+        # any kernel reads or writes weights at it (an index outside would touch another
+        # block's weights, or memory the layer does not own).
+        self._feature_low = torch.tensor([b.f0 for b in blocks], dtype=torch.long)
+        self._feature_high = torch.tensor([b.f0 + b.size for b in blocks], dtype=torch.long)
         self.register_buffer("weights", torch.zeros(num_runs, offset, dtype=torch.float32))
 
     # ------------------------------------------------------------------ storage
@@ -209,6 +214,33 @@ class OVFLayer(nn.Module):
                 f"{tuple(getattr(phi, 'shape', ()))}"
             )
 
+    def _check_features(self, phi: torch.Tensor, name: str) -> None:
+        """Raise ``ValueError`` unless every active feature lies in its slot's block."""
+        bad = (phi < self._feature_low) | (phi >= self._feature_high)
+        if bool(bad.any()):
+            where = tuple(bad.nonzero()[0].tolist())
+            j = where[-1]
+            raise ValueError(
+                f"{name} holds feature {int(phi[where])} at index {list(where)}; slot {j} "
+                f"allows features {int(self._feature_low[j])}..{int(self._feature_high[j]) - 1} "
+                f"(block {j} of the layer's maps)"
+            )
+
+    def _check_index(self, values: torch.Tensor, name: str, size: int, what: str) -> None:
+        """Raise ``ValueError`` unless ``values`` is a LongTensor of indices in 0..size-1."""
+        if not torch.is_tensor(values) or values.dtype != torch.long:
+            raise ValueError(
+                f"{name} must be a LongTensor of {what} in 0..{size - 1}, got "
+                f"{getattr(values, 'dtype', type(values).__name__)}"
+            )
+        bad = (values < 0) | (values >= size)
+        if bool(bad.any()):
+            where = tuple(bad.nonzero()[0].tolist())
+            raise ValueError(
+                f"{name} must be {what} in 0..{size - 1}, got {int(values[where])} at index "
+                f"{list(where)}"
+            )
+
     # ------------------------------------------------------------------ lookup
     def values(self, phi: torch.Tensor) -> torch.Tensor:
         """All OVFs' action values at the given points (for value maps and tests).
@@ -220,6 +252,7 @@ class OVFLayer(nn.Module):
             Tensor, [R, Q, A, K]: ``Q_k(x, a)``.
         """
         self._check(phi, "phi", 3)
+        self._check_features(phi, "phi")
         R, Q = phi.shape[:2]
         runs = torch.arange(R, device=phi.device).view(R, 1).expand(R, Q)
         q = torch.zeros(R, Q, self.num_actions, self.num_ovfs, dtype=self.weights.dtype)
@@ -242,6 +275,9 @@ class OVFLayer(nn.Module):
                 f"phi must be a LongTensor [Q, n={self.num_slots}], got {phi.dtype} "
                 f"shape {tuple(phi.shape)}"
             )
+        if not 0 <= run < self.num_runs:
+            raise ValueError(f"run must be in 0..{self.num_runs - 1}, got run={run!r}")
+        self._check_features(phi, "phi")
         q = torch.zeros(phi.shape[0], self.num_actions, self.num_ovfs, dtype=self.weights.dtype)
         for j, b in enumerate(self.blocks):
             q[..., b.k0 : b.k0 + b.width] += self.block_weights(j)[run][phi[:, j] - b.f0]
@@ -269,6 +305,8 @@ class OVFLayer(nn.Module):
                 f"{tuple(phi.shape[:2])}, got tiles {tuple(tiles.shape)} and desire "
                 f"{tuple(desire.shape)}"
             )
+        self._check_features(phi, "phi")
+        self._check_index(tiles, "tiles", self.num_ovfs, "OVF indices (tiles)")
         if self.backend == "numba":
             from neorl_torch.agent import _ovf_kernels
 
@@ -339,6 +377,11 @@ class OVFLayer(nn.Module):
             )
         if T == 0:
             raise ValueError("td_update needs at least one step (T >= 1), got an empty batch")
+        self._check_index(actions, "actions", self.num_actions, "actions")
+        self._check_features(phi, "phi")
+        self._check_features(next_phi, "next_phi")
+        if valid.dtype != torch.bool:
+            raise ValueError(f"valid must be a BoolTensor [R, T, S], got {valid.dtype}")
         error = torch.zeros(R, dtype=torch.float64)
         if self.backend == "numba":
             from neorl_torch.agent import _ovf_kernels

@@ -1,0 +1,95 @@
+"""Issue 11, defect 1 and the agent's weak answers: no public call of the agent or the OVF layer
+reaches memory it does not own, and bad inputs are refused naming them."""
+
+from __future__ import annotations
+
+import copy
+import re
+
+import pytest
+import torch
+
+from neorl_torch import keys
+from neorl_torch.agent import NeoRLAgent
+from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
+from neorl_torch.nres.modalities import ObjectVectorCells, PlaceCells
+from neorl_torch.ovf import numba_available
+
+BACKENDS = [
+    "torch",
+    pytest.param(
+        "numba", marks=pytest.mark.skipif(not numba_available(), reason="numba is not installed")
+    ),
+]
+
+
+_MADE: dict[str, tuple[NeoRLAgent, object]] = {}
+
+
+def _agent_and_batch(backend: str):
+    """A copy of one agent per backend that has learned once, and the batch it learned from."""
+    if backend not in _MADE:
+        env = WaterWorldTorchEnv(2, seed=0)
+        agent = NeoRLAgent([PlaceCells(250.0), ObjectVectorCells(250.0, 3)], num_runs=2, seed=0,
+                           backend=backend)
+        batch = env.rollout(6, agent, break_when_any_done=False)
+        agent.learn(batch)  # some weights are non-zero, so a stray update would show
+        _MADE[backend] = agent, batch
+    agent, batch = _MADE[backend]
+    return copy.deepcopy(agent), batch.clone()
+
+
+def _weights(agent: NeoRLAgent) -> dict[str, torch.Tensor]:
+    return {name: layer.weights.clone() for name, layer in agent.layers.items()}
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("bad", [4, 7, -1, 10**6, 10**8])
+def test_learn_refuses_an_action_outside_0_to_3_and_changes_no_weight(backend, bad):
+    agent, batch = _agent_and_batch(backend)
+    before = _weights(agent)
+    batch[keys.ACTION][1, 3] = bad
+    with pytest.raises(ValueError, match=re.escape(
+            f"actions must be actions in 0..3, got {bad} at index [1, 3]")):
+        agent.learn(batch)
+    for name, w in _weights(agent).items():
+        assert torch.equal(w, before[name]), name
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_learn_refuses_features_outside_their_block(backend):
+    agent, batch = _agent_and_batch(backend)
+    before = _weights(agent)
+    phi = batch[("features", "pc")]
+    phi[0, 2, 0, 1] = -5
+    with pytest.raises(ValueError, match=re.escape("phi holds feature -5 at index [0, 2, 0, 1]")):
+        agent.learn(batch)
+    phi[0, 2, 0, 1] = 10**9
+    with pytest.raises(ValueError, match=re.escape("phi holds feature 1000000000")):
+        agent.learn(batch)
+    for name, w in _weights(agent).items():
+        assert torch.equal(w, before[name]), name
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_the_layer_refuses_bad_indices_in_every_public_call(backend):
+    agent, _ = _agent_and_batch(backend)
+    layer = agent.layers["pc"]
+    n = layer.num_slots
+    good = layer._feature_low.expand(2, 1, n).clone()
+    bad = good.clone()
+    bad[1, 0, n - 1] = layer._feature_high[n - 1]
+    with pytest.raises(ValueError, match="phi holds feature"):
+        layer.values(bad)
+    with pytest.raises(ValueError, match="phi holds feature"):
+        layer.values_of_run(0, bad[1])
+    with pytest.raises(ValueError, match=re.escape("run must be in 0..1, got run=2")):
+        layer.values_of_run(2, good[0])
+    tiles = torch.zeros(2, 1, 1, dtype=torch.long)
+    desire = torch.ones(2, 1, 1)
+    layer.action_values(good, tiles, desire)
+    with pytest.raises(ValueError, match="phi holds feature"):
+        layer.action_values(bad, tiles, desire)
+    with pytest.raises(ValueError, match=re.escape(
+            f"tiles must be OVF indices (tiles) in 0..{layer.num_ovfs - 1}, got -1")):
+        layer.action_values(good, tiles - 1, desire)
