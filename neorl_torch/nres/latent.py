@@ -133,7 +133,14 @@ class LatentModality(Modality):
             return hit[1]
         batch = observations.shape[:batch_dims]
         flat = observations.reshape(-1, *observations.shape[batch_dims:]).to(self.device)
-        latent = self.encoder(flat)
+        if flat.shape[0] == 1:
+            # torch's CPU convolutions take another path for a batch of one, whose results differ
+            # in the last bits (~1e-7) from the same frame in any larger batch; encoded as a pair,
+            # a frame gets the same latent alone as in a batch, so run r of a chunk equals run r
+            # alone (and a rerun in other chunks equals the first run).
+            latent = self.encoder(torch.cat([flat, flat]))[:1]
+        else:
+            latent = self.encoder(flat)
         if latent.dim() != 2 or latent.shape[0] != flat.shape[0]:
             raise ValueError(
                 f"encoder must map [N, ...] to a latent [N, d], got shape {tuple(latent.shape)} "

@@ -190,12 +190,18 @@ def ensure_encoder(path: str | Path, maze: Any) -> Path:
     return path
 
 
+#: The latent tiles are calibrated on random exploration of these many mazes (ids 0..7), seeded
+#: with CALIBRATION_SEED for the mazes and the actions alike, whatever the arm's seed.
+CALIBRATION_MAZES = 8
+CALIBRATION_SEED = 12345
+
+
 def _maze_parts(request: ChunkRequest, arm: NeoRLArmParams, seed: int) -> tuple[Any, Any]:
     """The water mazes and the neoRL agents (PC or latent, anticipated-reward desire)."""
     import torch
 
     from neorl_torch.agent.config import build_agent
-    from neorl_torch.envs.maze_encoder import load_encoder
+    from neorl_torch.envs.maze_encoder import collect_frames, load_encoder
     from neorl_torch.envs.watermaze import PIXELS, WaterMazeTorchEnv
     from neorl_torch.nres.latent import latent_modalities
     from neorl_torch.nres.modalities import PlaceCells
@@ -212,12 +218,17 @@ def _maze_parts(request: ChunkRequest, arm: NeoRLArmParams, seed: int) -> tuple[
             encoder, arm.pairs, observation_key=PIXELS,
             resolutions=agent_config.resolutions, desire_source="anticipated",
         )
-        # Calibrate the tiles on frames of random exploration in mazes of their own seed.
-        calibration = WaterMazeTorchEnv(8, maze, seed=12345)
-        frames = calibration.rollout(arm.calibration_steps, break_when_any_done=False).get(PIXELS)
-        frames = frames.reshape(-1, *frames.shape[2:])
+        # Calibrate the tiles on frames of random exploration in mazes of their own seed, with
+        # actions of their own seed too: torchrl's random actions (a rollout without a policy)
+        # draw from torch's global generator, whose state in a study worker depends on the
+        # chunks that ran there before, and the tile bounds (so every run after desire switches
+        # on) came out different from one study to the next.
+        torch.set_num_threads(request.threads)
+        frames, _ = collect_frames(
+            maze, CALIBRATION_MAZES, arm.calibration_steps, 1, seed=CALIBRATION_SEED
+        )
+        frames = torch.from_numpy(frames)
         for m in modalities:
             m.calibrate(frames)
-        torch.set_num_threads(request.threads)
     agents = build_agent(agent_config, request.run_ids, seed, modalities=modalities)
     return env, agents
