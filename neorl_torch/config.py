@@ -90,15 +90,47 @@ def config_path(name_or_path: str | Path) -> Path:
 
 
 def read_yaml(path: str | Path) -> dict[str, Any]:
-    """Read a YAML mapping; a missing file or a non-mapping raises :class:`ConfigError`.
+    """Read a YAML mapping strictly; every problem raises :class:`ConfigError` naming the file.
 
-    ``path`` may also be a shipped config's bare name (:func:`config_path`).
+    A missing, unreadable, binary or empty file, invalid YAML (with its line and column), a key
+    given twice in one mapping (YAML would let the last one win silently) and a document that is
+    not a mapping are all refused. ``path`` may also be a shipped config's bare name
+    (:func:`config_path`).
     """
+    if Path(path).is_dir():
+        raise ConfigError(f"config file {str(path)!r} is a directory, not a YAML file")
     path = config_path(path)
-    with path.open() as handle:
-        data = yaml.safe_load(handle) or {}
+    where = str(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as error:
+        raise ConfigError(f"config file {where!r} cannot be read: {error.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise ConfigError(
+            f"config file {where!r} is not UTF-8 text (byte {error.start} is "
+            f"{raw[error.start]:#04x}); a config is a YAML text file"
+        ) from None
+    if "\0" in text:
+        raise ConfigError(f"config file {where!r} holds NUL bytes; a config is a YAML text file")
+    try:
+        data = yaml.load(text, Loader=_StrictLoader)  # a SafeLoader subclass
+    except yaml.MarkedYAMLError as error:
+        mark = error.problem_mark or error.context_mark
+        problem = error.problem or error.context or "invalid YAML"
+        if error.context and error.problem:
+            problem = f"{problem} ({error.context})"
+        at = f", line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        raise ConfigError(f"{where}{at}: invalid YAML: {problem}") from None
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{where}: invalid YAML: {error}") from None
+    if data is None:
+        raise ConfigError(f"config file {where!r} is empty; it must hold a mapping of keys")
     if not isinstance(data, dict):
-        raise ConfigError(f"config file {str(path)!r} must hold a mapping of keys")
+        raise ConfigError(
+            f"config file {where!r} must hold a mapping of keys, got a {type(data).__name__}"
+        )
     return data
 
 
@@ -120,6 +152,37 @@ def field_docs(cls: type) -> dict[str, str]:
         ):
             docs[node.target.id] = " ".join(after.value.value.split())
     return docs
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, refusing a key given twice in one mapping."""
+
+
+def _strict_mapping(loader: _StrictLoader, node: yaml.MappingNode) -> dict[Any, Any]:
+    first: dict[Any, Any] = {}
+    for key_node, _ in node.value:
+        if key_node.tag == "tag:yaml.org,2002:merge":
+            continue  # "<<: *base" may be overridden by the mapping's own keys
+        key = loader.construct_object(key_node, deep=True)
+        try:
+            seen = first.get(key)
+        except TypeError:  # an unhashable key (a list or a mapping)
+            raise yaml.constructor.ConstructorError(
+                "while reading a mapping", node.start_mark,
+                f"a key must be a plain value, got {key!r}", key_node.start_mark,
+            ) from None
+        if seen is not None:
+            raise yaml.constructor.ConstructorError(
+                None, None,
+                f"duplicate key {key!r} (first given on line {seen.line + 1}); give each key once",
+                key_node.start_mark,
+            )
+        first[key] = key_node.start_mark
+    loader.flatten_mapping(node)  # merge keys, as SafeLoader does
+    return loader.construct_mapping(node, deep=True)
+
+
+_StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _strict_mapping)
 
 
 def to_dict(config: Any) -> dict[str, Any]:
