@@ -93,3 +93,36 @@ def test_the_layer_refuses_bad_indices_in_every_public_call(backend):
     with pytest.raises(ValueError, match=re.escape(
             f"tiles must be OVF indices (tiles) in 0..{layer.num_ovfs - 1}, got -1")):
         layer.action_values(good, tiles - 1, desire)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"seed": -1}, "seed must be a non-negative integer, got seed=-1"),
+        ({"seed": 1.5}, "seed must be a non-negative integer, got seed=1.5"),
+        ({"seed": True}, "seed must be a non-negative integer, got seed=True"),
+        ({"run_ids": [0, 0]}, "run_ids must be 2 distinct non-negative integers, got [0, 0]"),
+        ({"run_ids": [-1, 2]}, "run_ids must be 2 distinct non-negative integers"),
+    ],
+)
+def test_agent_arguments_are_refused_by_name(kwargs, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        NeoRLAgent([PlaceCells(250.0)], num_runs=2, **kwargs)
+
+
+@pytest.mark.parametrize("desire", ["ab", None, [[1, 2], [3]], {"green": 1}])
+def test_set_desire_refuses_what_is_not_numbers(desire):
+    agent = NeoRLAgent([PlaceCells(250.0)], num_runs=2)
+    with pytest.raises(ValueError, match=re.escape("desire must be")):
+        agent.set_desire(desire)
+
+
+def test_learn_needs_transitions_and_act_needs_the_agents_batch():
+    agent, batch = _agent_and_batch("torch")
+    with pytest.raises(ValueError, match=re.escape("learn needs a batch of transitions with "
+                                                   "['next']")):
+        agent.learn(batch.exclude("next"))
+    env = WaterWorldTorchEnv(3, seed=0)  # an agent for R=2 on an env of B=3
+    with pytest.raises(ValueError, match=re.escape(
+            "the agent holds R=2 runs and acts on world states [R], got batch_size (3,)")):
+        env.rollout(2, agent)

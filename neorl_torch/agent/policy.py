@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
@@ -171,9 +172,16 @@ class NeoRLAgent(TensorDictModuleBase):
                 )
         self.register_buffer("desire_by_kind", torch.zeros(num_runs, 2))
         self.set_desire(desire)
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got seed={seed!r}")
         run_ids = list(range(num_runs)) if run_ids is None else list(run_ids)
         if len(run_ids) != num_runs:
             raise ValueError(f"run_ids must have {num_runs} entries, got {len(run_ids)}")
+        if any(isinstance(i, bool) or not isinstance(i, (int, np.integer)) or i < 0
+               for i in run_ids) or len(set(run_ids)) != len(run_ids):
+            raise ValueError(
+                f"run_ids must be {num_runs} distinct non-negative integers, got {run_ids}"
+            )
         self.register_buffer("_keys", counter_random.run_keys(seed, run_ids, "agent"))
         self.register_buffer("_steps_taken", torch.zeros((), dtype=torch.long))
         self.learning = True
@@ -192,7 +200,13 @@ class NeoRLAgent(TensorDictModuleBase):
                 example ``(0.0, 1.0)`` makes red desirable and green indifferent; ``(0, 0)``
                 desires nothing (the agent then acts at random).
         """
-        value = torch.as_tensor(desire, dtype=torch.float32)
+        try:
+            value = torch.as_tensor(desire, dtype=torch.float32)
+        except (TypeError, ValueError, RuntimeError):
+            raise ValueError(
+                f"desire must be numbers, [2] (green, red) or [R={self.num_runs}, 2], got "
+                f"desire={desire!r}"
+            ) from None
         if value.shape not in ((2,), (self.num_runs, 2)) or not torch.isfinite(value).all():
             raise ValueError(
                 f"desire must be finite, [2] (green, red) or [R={self.num_runs}, 2], got "
@@ -273,6 +287,11 @@ class NeoRLAgent(TensorDictModuleBase):
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Choose an action per run: greedy on the desire-weighted OVFs, ties at random."""
+        if tensordict.batch_size[:1] != torch.Size([self.num_runs]) or tensordict.batch_dims != 1:
+            raise ValueError(
+                f"the agent holds R={self.num_runs} runs and acts on world states [R], got "
+                f"batch_size {tuple(tensordict.batch_size)} (an env of that many worlds?)"
+            )
         features: dict[str, torch.Tensor] = {}
         q = self.action_values(tensordict, features)
         u = counter_random.uniform(self._keys, int(self._steps_taken), self.num_actions + 2)
@@ -307,6 +326,12 @@ class NeoRLAgent(TensorDictModuleBase):
         errors = {}
         if not self.learning:
             return LearnStats({m.name: torch.zeros(self.num_runs) for m in self.modalities}, 0)
+        missing = [k for k in (keys.NEXT, keys.ACTION) if k not in batch.keys()]
+        if missing:
+            raise ValueError(
+                f"learn needs a batch of transitions with {missing} (a collector batch or an env "
+                f"rollout), got keys {sorted(map(str, batch.keys()))}"
+            )
         next_state = batch.get(keys.NEXT)
         actions = batch.get(keys.ACTION)
         transitions: dict[str, tuple[torch.Tensor, ...]] = {}
