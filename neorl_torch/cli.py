@@ -111,12 +111,22 @@ def main(argv: list[str] | None = None) -> int:
     plot.set_defaults(func=_plot)
 
     args = parser.parse_args(argv)
-    from neorl_torch.config import ConfigError
+    from neorl_torch.config import CheckpointError, ConfigError
 
     try:
         return args.func(args)
     except ConfigError as error:
         print(f"neorl-torch: config error: {error}", file=sys.stderr)
+        return 2
+    except CheckpointError as error:
+        hint = "; --fresh starts over" if args.command == "train" else ""
+        print(f"neorl-torch: {error}{hint}", file=sys.stderr)
+        return 2
+    except OSError as error:
+        # A read-only or full output folder, an --out that is a file, ...: the path and the
+        # cause, not a traceback.
+        where = f"{error.filename}: " if error.filename is not None else ""
+        print(f"neorl-torch: {where}{error.strerror or error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("neorl-torch: interrupted; finished work is saved, run the same command to resume",

@@ -30,6 +30,10 @@ class ConfigError(ValueError):
     """A configuration key or value is not allowed."""
 
 
+class CheckpointError(ValueError):
+    """A checkpoint file is damaged, unreadable, or belongs to another setup."""
+
+
 def from_dict(cls: type, data: dict[str, Any], where: str = "") -> Any:
     """Build dataclass ``cls`` from a dict, recursively, rejecting unknown keys."""
     if not isinstance(data, dict):

@@ -157,6 +157,9 @@ def run_neorl(request: ChunkRequest) -> ArmResult:
         env=env,
         agent=agents,
         on_progress=request.progress,
+        # A damaged chunk checkpoint is set aside and its runs redone, or every rerun of the
+        # study would fail on it the same way.
+        discard_damaged_checkpoint=True,
     )
     result = trainer.train()
     if request.progress is not None:

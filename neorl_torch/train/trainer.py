@@ -11,7 +11,10 @@ interrupted one was and gives the same results.
 
 from __future__ import annotations
 
+import hashlib
+import io
 import os
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -25,7 +28,7 @@ from tensordict import TensorDictBase
 from neorl_torch import keys
 from neorl_torch.agent.config import build_agent
 from neorl_torch.agent.policy import NeoRLAgent
-from neorl_torch.config import to_dict
+from neorl_torch.config import CheckpointError, to_dict
 from neorl_torch.envs.base import BatchedTaskEnv
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
 from neorl_torch.envs.watermaze import TRIAL_STEPS
@@ -36,6 +39,55 @@ from neorl_torch.train.recorder import Recorder, batch_outcome
 
 CHECKPOINT = "checkpoint.pt"
 CHECKPOINT_VERSION = 1
+#: A checkpoint file is this magic, the SHA-256 of the payload, then the payload (torch.save's
+#: bytes), so that a file cut short or overwritten anywhere is told from a good one. Files
+#: without the magic (written before) are read as plain torch.save files.
+CHECKPOINT_MAGIC = b"neorl-torch checkpoint sha256\n"
+
+
+def write_checkpoint_file(path: Path, state: dict[str, Any]) -> None:
+    """Write ``state`` to ``path`` atomically, checksummed (see :data:`CHECKPOINT_MAGIC`)."""
+    buffer = io.BytesIO()
+    torch.save(state, buffer)
+    payload = buffer.getvalue()
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    try:
+        with open(tmp, "wb") as handle:
+            handle.write(CHECKPOINT_MAGIC + hashlib.sha256(payload).digest() + payload)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def read_checkpoint_file(path: Path) -> dict[str, Any]:
+    """The state in a checkpoint file; :class:`CheckpointError` names a damaged one."""
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as error:
+        raise CheckpointError(f"checkpoint {path} cannot be read: {error.strerror}") from None
+    payload = raw
+    if raw.startswith(CHECKPOINT_MAGIC):
+        start = len(CHECKPOINT_MAGIC) + 32
+        payload = raw[start:]
+        if hashlib.sha256(payload).digest() != raw[len(CHECKPOINT_MAGIC) : start]:
+            raise CheckpointError(
+                f"checkpoint {path} is damaged: its checksum does not match ({len(raw)} bytes; "
+                f"cut short or overwritten)"
+            )
+    try:
+        state = torch.load(io.BytesIO(payload), weights_only=False)
+    except Exception as error:
+        cause = str(error).strip().splitlines()[0][:120] if str(error).strip() else ""
+        raise CheckpointError(
+            f"checkpoint {path} is damaged: it does not load ({type(error).__name__}"
+            f"{': ' + cause if cause else ''})"
+        ) from None
+    if not isinstance(state, dict) or "version" not in state:
+        raise CheckpointError(f"checkpoint {path} is damaged: it holds no neorl-torch state")
+    return state
 
 
 @dataclass
@@ -84,6 +136,10 @@ class NeoRLTrainer:
             uses the Collector.
         on_progress (callable, optional): ``on_progress(minutes_done)`` about every 0.05 game
             minutes (a study's progress report).
+        discard_damaged_checkpoint (bool): a checkpoint that cannot be read back (cut short,
+            overwritten, not a checkpoint) is set aside as ``checkpoint.pt.damaged`` and the
+            runs start over, with a warning naming it (what a study's chunks do); False raises
+            :class:`CheckpointError` naming it.
 
     Bins, catches, task metrics (the water maze's escape latencies) and TensorBoard scalars are
     the :class:`~neorl_torch.train.recorder.Recorder`'s, as for every baseline.
@@ -103,8 +159,15 @@ class NeoRLTrainer:
         on_batch: Callable[[NeoRLTrainer, TensorDictBase], None] | None = None,
         lean: bool = True,
         on_progress: Callable[[float], None] | None = None,
+        discard_damaged_checkpoint: bool = False,
     ) -> None:
+        if not isinstance(config, TrainConfig):
+            raise ValueError(
+                f"config must be a TrainConfig (load_train_config(path) reads one from YAML), "
+                f"got config={config!r} of type {type(config).__name__}"
+            )
         config.validate()
+        self.discard_damaged_checkpoint = discard_damaged_checkpoint
         self.lean = lean
         self.config = config
         self.world = config.world_config()
@@ -163,24 +226,34 @@ class NeoRLTrainer:
         }
 
     def save_checkpoint(self) -> None:
-        """Write the checkpoint atomically (a temp file, then a rename)."""
+        """Write the checkpoint atomically (a temp file, then a rename), with a checksum."""
         path = self.checkpoint_path
         if path is None:
             return
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-        torch.save(self._checkpoint_state(), tmp)
-        os.replace(tmp, path)
+        write_checkpoint_file(path, self._checkpoint_state())
 
     def _load_checkpoint(self) -> dict[str, Any] | None:
         path = self.checkpoint_path
         if path is None or not path.exists():
             return None
-        state = torch.load(path, weights_only=False)
+        try:
+            state = read_checkpoint_file(path)
+        except CheckpointError as error:
+            if not self.discard_damaged_checkpoint:
+                raise
+            aside = path.with_name(path.name + ".damaged")
+            os.replace(path, aside)
+            print(f"neorl-torch: {error}; set aside as {aside}, its runs start over",
+                  file=sys.stderr)
+            return None
         if state.get("version") != CHECKPOINT_VERSION:
-            raise ValueError(f"checkpoint {path} has version {state.get('version')}, expected 1")
-        if state["config"] != to_dict(self.config) or state["run_ids"] != self.run_ids:
-            raise ValueError(
+            raise CheckpointError(
+                f"checkpoint {path} has version {state.get('version')!r}, expected "
+                f"{CHECKPOINT_VERSION}"
+            )
+        if state.get("config") != to_dict(self.config) or state.get("run_ids") != self.run_ids:
+            raise CheckpointError(
                 f"checkpoint {path} was written for another config or other runs; remove it or "
                 f"use another output folder"
             )
