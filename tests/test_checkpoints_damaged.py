@@ -4,14 +4,16 @@ failed on it the same way)."""
 
 from __future__ import annotations
 
+import hashlib
 import os
+import shutil
 
 import numpy as np
 import pytest
 
 from neorl_torch.cli import main
 from neorl_torch.config import CheckpointError
-from neorl_torch.train.trainer import CHECKPOINT_MAGIC, read_checkpoint_file
+from neorl_torch.train.trainer import read_checkpoint_file
 
 TRAIN = "name: t\nruns: 1\nminutes: 0.05\nagent: {modalities: [pc], resolutions: [4, 8]}\n"
 STUDY = ("name: s\nruns: 2\nminutes: 0.05\nseed: 3\narms:\n"
@@ -51,7 +53,8 @@ def test_train_names_a_damaged_checkpoint_and_fresh_starts_over(trained, tmp_pat
     config, first = trained
     out = tmp_path / "out"
     out.mkdir()
-    (out / "checkpoint.pt").write_bytes((first / "checkpoint.pt").read_bytes())
+    for name in ("checkpoint.pt", "checkpoint.pt.sha256"):
+        shutil.copy(first / name, out / name)
     _damage(out / "checkpoint.pt", how)
     capsys.readouterr()
     assert main(["train", "--config", str(config), "--out", str(out), "--no-progress"]) == 2
@@ -67,10 +70,10 @@ def test_train_names_a_damaged_checkpoint_and_fresh_starts_over(trained, tmp_pat
 def test_checkpoints_carry_a_checksum_and_old_files_still_load(trained, tmp_path):
     _, out = trained
     raw = (out / "checkpoint.pt").read_bytes()
-    assert raw.startswith(CHECKPOINT_MAGIC)
+    assert (out / "checkpoint.pt.sha256").read_text() == hashlib.sha256(raw).hexdigest()
     state = read_checkpoint_file(out / "checkpoint.pt")
     old = tmp_path / "old.pt"
-    old.write_bytes(raw[len(CHECKPOINT_MAGIC) + 32 :])  # a file from before the checksum
+    old.write_bytes(raw)  # a file from before the checksum files: read unchecked
     assert read_checkpoint_file(old)["step"] == state["step"]
     with pytest.raises(CheckpointError, match="cannot be read"):
         read_checkpoint_file(tmp_path)
@@ -88,8 +91,8 @@ def test_a_study_sets_a_damaged_chunk_checkpoint_aside_and_redoes_its_runs(tmp_p
     # on it at every rerun.
     chunk = damaged / "work" / "A" / "0000-0001"
     chunk.mkdir(parents=True)
-    (chunk / "checkpoint.pt").write_bytes((clean / "work" / "A" / "0000-0001" /
-                                           "checkpoint.pt").read_bytes())
+    for name in ("checkpoint.pt", "checkpoint.pt.sha256"):
+        shutil.copy(clean / "work" / "A" / "0000-0001" / name, chunk / name)
     _damage(chunk / "checkpoint.pt", how)
     capsys.readouterr()
     assert main(["study", str(config), "--out", str(damaged), "--workers", "1",

@@ -39,46 +39,57 @@ from neorl_torch.train.recorder import Recorder, batch_outcome
 
 CHECKPOINT = "checkpoint.pt"
 CHECKPOINT_VERSION = 1
-#: A checkpoint file is this magic, the SHA-256 of the payload, then the payload (torch.save's
-#: bytes), so that a file cut short or overwritten anywhere is told from a good one. Files
-#: without the magic (written before) are read as plain torch.save files.
-CHECKPOINT_MAGIC = b"neorl-torch checkpoint sha256\n"
+#: Beside each checkpoint, ``checkpoint.pt.sha256`` holds the SHA-256 of its bytes, so that a
+#: file cut short or overwritten anywhere is told from a good one (torch.load checks no
+#: checksum: an overwritten tensor loads with other values). The checkpoint itself stays a
+#: plain ``torch.save`` file; one without a checksum file (written before) is read unchecked.
+CHECKSUM_SUFFIX = ".sha256"
+
+
+def _checksum_path(path: Path) -> Path:
+    return path.with_name(path.name + CHECKSUM_SUFFIX)
 
 
 def write_checkpoint_file(path: Path, state: dict[str, Any]) -> None:
-    """Write ``state`` to ``path`` atomically, checksummed (see :data:`CHECKPOINT_MAGIC`)."""
+    """Write ``state`` to ``path`` atomically, with its checksum file."""
     buffer = io.BytesIO()
     torch.save(state, buffer)
     payload = buffer.getvalue()
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    tmp_sum = _checksum_path(tmp)
     try:
-        with open(tmp, "wb") as handle:
-            handle.write(CHECKPOINT_MAGIC + hashlib.sha256(payload).digest() + payload)
-            handle.flush()
-            os.fsync(handle.fileno())
+        for target, data in ((tmp, payload), (tmp_sum, hashlib.sha256(payload).hexdigest())):
+            with open(target, "wb") as handle:
+                handle.write(data if isinstance(data, bytes) else data.encode())
+                handle.flush()
+                os.fsync(handle.fileno())
+        # Checksum first: a crash between the two renames leaves a pair that does not match,
+        # which reads as damaged (and a study redoes the chunk) rather than as a good file.
+        os.replace(tmp_sum, _checksum_path(path))
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
+        tmp_sum.unlink(missing_ok=True)
         raise
 
 
 def read_checkpoint_file(path: Path) -> dict[str, Any]:
     """The state in a checkpoint file; :class:`CheckpointError` names a damaged one."""
+    path = Path(path)
     try:
-        raw = Path(path).read_bytes()
-    except OSError as error:
-        raise CheckpointError(f"checkpoint {path} cannot be read: {error.strerror}") from None
-    payload = raw
-    if raw.startswith(CHECKPOINT_MAGIC):
-        start = len(CHECKPOINT_MAGIC) + 32
-        payload = raw[start:]
-        if hashlib.sha256(payload).digest() != raw[len(CHECKPOINT_MAGIC) : start]:
-            raise CheckpointError(
-                f"checkpoint {path} is damaged: its checksum does not match ({len(raw)} bytes; "
-                f"cut short or overwritten)"
-            )
+        raw = path.read_bytes()
+        checksum = _checksum_path(path)
+        expected = checksum.read_text().strip() if checksum.is_file() else None
+    except (OSError, UnicodeDecodeError) as error:
+        cause = getattr(error, "strerror", None) or str(error)
+        raise CheckpointError(f"checkpoint {path} cannot be read: {cause}") from None
+    if expected is not None and hashlib.sha256(raw).hexdigest() != expected:
+        raise CheckpointError(
+            f"checkpoint {path} is damaged: its bytes do not match {checksum.name} "
+            f"({len(raw)} bytes; cut short or overwritten)"
+        )
     try:
-        state = torch.load(io.BytesIO(payload), weights_only=False)
+        state = torch.load(io.BytesIO(raw), weights_only=False)
     except Exception as error:
         cause = str(error).strip().splitlines()[0][:120] if str(error).strip() else ""
         raise CheckpointError(
@@ -244,6 +255,7 @@ class NeoRLTrainer:
                 raise
             aside = path.with_name(path.name + ".damaged")
             os.replace(path, aside)
+            _checksum_path(path).unlink(missing_ok=True)
             print(f"neorl-torch: {error}; set aside as {aside}, its runs start over",
                   file=sys.stderr)
             return None
