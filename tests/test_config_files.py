@@ -71,3 +71,22 @@ def test_read_yaml_errors_are_config_errors(tmp_path):
     path.write_text("a: 1\na: 2\n")
     with pytest.raises(ConfigError, match=re.escape(f"{path}, line 2, column 1")):
         read_yaml(path)
+
+
+@pytest.mark.parametrize(
+    ("text", "argv", "message"),
+    [
+        (TRAIN + "env: {steps_per_second: 7}\n", [],
+         "batch_seconds must be a whole number of game steps (1 / 7 s each)"),
+        ("name: t\nruns: true\n", [], "runs must be int, got True"),
+        ("name: t\nminutes: .nan\n", [], "minutes must be float, got nan"),
+        (TRAIN, ["--runs", "0"], "runs must be an integer >= 1, got runs=0"),
+        (TRAIN, ["--minutes", "inf"], "minutes must be float, got inf"),
+        ("name: t\nagent: {seed: 1}\n", [], "unknown key agent.seed"),
+    ],
+)
+def test_train_config_errors_name_the_file(tmp_path, capsys, text, argv, message):
+    path = tmp_path / "t.yaml"
+    path.write_text(text)
+    _one_line_exit_2(capsys, ["train", "--config", str(path), "--out", str(tmp_path / "o"),
+                              *argv], f"{path}: ", message)

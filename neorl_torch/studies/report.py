@@ -11,10 +11,10 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import json
 import math
 import os
 import re
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +22,14 @@ import numpy as np
 
 from neorl_torch.config import ConfigError
 from neorl_torch.studies.grid import grid_tables
-from neorl_torch.studies.runs import arm_fingerprint, expected_bins, read_run, run_path
+from neorl_torch.studies.runs import (
+    arm_fingerprint,
+    expected_bins,
+    read_run,
+    run_path,
+    stored_study,
+    unmatched_reason,
+)
 from neorl_torch.studies.spec import ArmSpec, StudySpec
 from neorl_torch.train.metrics import (
     BIN_SECONDS,
@@ -167,14 +174,20 @@ def print_outputs(study: StudySpec, out: Path, rows: list[dict[str, Any]]) -> No
 def plot_command(args: argparse.Namespace) -> int:
     """``neorl-torch plot <folder>``: redraw from saved runs."""
     out = Path(args.folder)
-    path = out / "study.json"
-    if not path.exists():
-        raise ConfigError(f"{out} holds no study.json; is it a study output folder?")
-    data = json.loads(path.read_text())
-    arms = [ArmSpec(**arm) for arm in data.pop("arms")]
-    study = StudySpec(arms=arms, **data)
+    study = stored_study(out)
     windows = [parse_window(text) for text in getattr(args, "window", None) or []]
     runs_by_arm = {arm.name: load_arm_runs(study, out, arm) for arm in study.arms}
+    if not any(runs_by_arm.values()):
+        reasons = "; ".join(f"arm {a.name!r}: {unmatched_reason(study, out, a)}"
+                            for a in study.arms)
+        raise ConfigError(
+            f"no finished run in {out} matches its study.json ({reasons}); summary.md and the "
+            f"figure are left as they were"
+        )
+    for arm in study.arms:
+        if not runs_by_arm[arm.name]:
+            print(f"neorl-torch: arm {arm.name!r}: {unmatched_reason(study, out, arm)}",
+                  file=sys.stderr)
     # Bad windows fail before anything is written.
     table = window_table(study, runs_by_arm, windows) if windows else None
     rows = write_summary(study, out, runs_by_arm)

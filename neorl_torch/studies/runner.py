@@ -41,6 +41,7 @@ from neorl_torch.studies.runs import (
     arm_fingerprint,
     expected_bins,
     read_run,
+    read_study_json,
     run_path,
     write_run,
 )
@@ -84,6 +85,12 @@ def plan_jobs(study: StudySpec, out: Path, workers: int) -> tuple[list[_Job], in
     for arm in study.arms:
         runs, fingerprint = study.arm_runs(arm), arm_fingerprint(study, arm)
         nbins = expected_bins(study, arm)
+        for r in range(runs):
+            path = run_path(out, arm, r)
+            if path.exists() and not path.is_file():
+                raise ConfigError(
+                    f"{path} is not a file, where arm {arm.name!r} keeps run {r}; move it away"
+                )
         todo = [
             r for r in range(runs) if read_run(run_path(out, arm, r), fingerprint, nbins) is None
         ]
@@ -124,6 +131,12 @@ def run_study(
     Returns:
         The summary rows (one per arm).
     """
+    if workers is not None and (
+        isinstance(workers, bool) or not isinstance(workers, int) or workers < 1
+    ):
+        raise ConfigError(f"--workers must be an integer >= 1, got --workers {workers!r}")
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} is a file; the study needs a folder")
     out.mkdir(parents=True, exist_ok=True)
     _check_or_store_config(study, out)
     with contextlib.ExitStack() as stack:
@@ -265,7 +278,7 @@ def _check_or_store_config(study: StudySpec, out: Path) -> None:
     path = out / "study.json"
     resolved = study.resolved()
     if path.exists():
-        stored = json.loads(path.read_text())
+        stored = read_study_json(path)
         changes = describe_changes(stored, resolved)
         if changes:
             raise ConfigError(

@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from neorl_torch.studies.spec import ArmSpec, StudySpec
+from neorl_torch.config import ConfigError
+from neorl_torch.studies.spec import ArmSpec, StudySpec, describe_changes, study_from_dict
 from neorl_torch.train.metrics import (
     BIN_SECONDS,
 )
@@ -59,11 +60,15 @@ def write_run(path: Path, rewards: np.ndarray, meta: dict[str, Any],
         arrays["red"] = np.asarray(red, dtype=np.int32)
     np.savez(buffer, **arrays)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as handle:
-        handle.write(buffer.getvalue())
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as handle:
+            handle.write(buffer.getvalue())
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except OSError as error:
+        tmp.unlink(missing_ok=True)  # no stray .tmp left behind
+        raise OSError(error.errno, error.strerror, str(path)) from None
 
 
 def read_run(path: Path, fingerprint: str, nbins: int) -> dict[str, Any] | None:
@@ -86,3 +91,59 @@ def read_run(path: Path, fingerprint: str, nbins: int) -> dict[str, Any] | None:
     ):
         return None
     return {"rewards": rewards, "meta": meta, "green": green, "red": red}
+
+
+# ---------------------------------------------------------------------- the study folder
+def read_study_json(path: Path) -> dict[str, Any]:
+    """A study folder's ``study.json`` as a mapping; ConfigError names a damaged one."""
+    try:
+        data = json.loads(path.read_text())
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path} is not a study.json (not UTF-8 text)") from None
+    except json.JSONDecodeError as error:
+        raise ConfigError(
+            f"{path}, line {error.lineno}, column {error.colno}: not valid JSON ({error.msg}); "
+            f"a study folder's study.json is written by 'neorl-torch study'"
+        ) from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path} must hold a study (a JSON object), got a {type(data).__name__}")
+    return data
+
+
+def stored_study(out: Path) -> StudySpec:
+    """The study of an output folder, from its ``study.json``, checked like a config."""
+    path = out / "study.json"
+    if not path.is_file():
+        raise ConfigError(f"{out} holds no study.json; is it a study output folder?")
+    data = read_study_json(path)
+    try:
+        study = study_from_dict(data, resolved=True)
+    except (ConfigError, TypeError) as error:
+        raise ConfigError(f"{path}: {error}") from None
+    if study.resolved() != data:
+        changes = describe_changes(data, study.resolved())
+        raise ConfigError(f"{path} was edited: {'; '.join(changes)}")
+    return study
+
+
+def unmatched_reason(study: StudySpec, out: Path, arm: ArmSpec) -> str:
+    """Why an arm's run files on disk are not used (empty if none is there)."""
+    folder = out / "runs" / arm.slug
+    present = sorted(folder.glob("run_*.npz")) if folder.is_dir() else []
+    if not present:
+        return "no run files"
+    fingerprint, nbins = arm_fingerprint(study, arm), expected_bins(study, arm)
+    reasons = set()
+    for path in present:
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"]))
+                shape = data["rewards"].shape
+        except Exception:
+            reasons.add("unreadable")
+            continue
+        if meta.get("fingerprint") != fingerprint:
+            reasons.add("written for another config of the arm")
+        elif shape != (nbins,):
+            reasons.add(f"{shape[0] if shape else 0} bins instead of {nbins}")
+    return f"{len(present)} run files, none usable ({', '.join(sorted(reasons)) or 'invalid'})"

@@ -109,77 +109,133 @@ class StudySpec:
 
 # ---------------------------------------------------------------------- config
 def load_study(path: str | Path, overrides: dict[str, Any] | None = None) -> StudySpec:
-    """Read and check a study config; unknown keys and bad values raise :class:`ConfigError`."""
+    """Read and check a study config; unknown keys and bad values raise :class:`ConfigError`.
+
+    Every error names the file.
+    """
     data = read_yaml(path)
+    data.setdefault("name", Path(path).stem)
+    try:
+        for key, value in (overrides or {}).items():
+            if value is not None:
+                data[key] = value
+                arms = data.get("arms")
+                for arm in arms if isinstance(arms, list) else []:
+                    if isinstance(arm, dict):
+                        arm.pop(key, None)
+        return study_from_dict(data)
+    except ConfigError as error:
+        raise ConfigError(f"{path}: {error}") from None
+
+
+def study_from_dict(data: Any, resolved: bool = False) -> StudySpec:
+    """A checked :class:`StudySpec` from a config mapping, or a ``study.json`` (``resolved``).
+
+    A ``study.json`` holds :meth:`StudySpec.resolved`: grids already expanded into arms.
+    """
+    if not isinstance(data, dict):
+        raise ConfigError(f"a study must be a mapping of keys, got a {type(data).__name__}")
     if "arms" not in data:
-        raise ConfigError(f"study config {str(path)!r} needs an 'arms' list")
+        raise ConfigError("a study needs an 'arms' list")
     allowed = {f.name for f in dataclasses.fields(StudySpec)}
-    unknown = sorted(set(data) - allowed)
+    unknown = sorted(set(data) - allowed, key=str)
     if unknown:
         raise ConfigError(f"unknown key {unknown[0]}; allowed keys: {sorted(allowed)}")
-    data.setdefault("name", Path(path).stem)
-    for key, value in (overrides or {}).items():
-        if value is not None:
-            data[key] = value
-            for arm in data["arms"]:
-                if isinstance(arm, dict):
-                    arm.pop(key, None)
+    data = dict(data)
     arms_data = data.pop("arms")
     if not isinstance(arms_data, list) or not arms_data:
-        raise ConfigError("arms must be a non-empty list of arms")
-    arm_keys = {"name", "kind", "params", "runs", "minutes", "grid"}
+        raise ConfigError(f"arms must be a non-empty list of arms, got {arms_data!r}")
+    # A study.json holds the arms resolved (grids expanded, with grid_of and grid_point).
+    arm_keys = ({f.name for f in dataclasses.fields(ArmSpec)} if resolved
+                else {"name", "kind", "params", "runs", "minutes", "grid"})
     arms = []
     for i, arm in enumerate(arms_data):
         if not isinstance(arm, dict):
             raise ConfigError(f"arms[{i}] must be a mapping, got {arm!r}")
-        bad = sorted(set(arm) - arm_keys)
+        bad = sorted(set(arm) - arm_keys, key=str)
         if bad:
             raise ConfigError(f"unknown key arms[{i}].{bad[0]}; allowed keys: {sorted(arm_keys)}")
         if "name" not in arm or "kind" not in arm:
             raise ConfigError(f"arms[{i}] needs a name and a kind")
-        task = data.get("task", "waterworld")
-        arms += [ArmSpec(**a) for a in expand_arm(arm, f"arms[{i}]", task)]
+        if resolved:
+            arms.append(ArmSpec(**arm))
+        else:
+            task = data.get("task", "waterworld")
+            arms += [ArmSpec(**a) for a in expand_arm(arm, f"arms[{i}]", task)]
+    if "name" not in data:
+        raise ConfigError("a study needs a name")
     study = StudySpec(arms=arms, **data)
     validate_study(study)
     return study
 
 
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def validate_study(study: StudySpec) -> None:
-    """Check every value of a study; raise :class:`ConfigError` naming the bad one."""
-    if not isinstance(study.name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", study.name):
-        raise ConfigError(f"name must be letters, digits, '_', '.', '-', got {study.name!r}")
+    """Check every value of a study; raise :class:`ConfigError` naming the bad one.
+
+    Everything is checked before the first chunk starts: a value that would only fail when the
+    summary is written (a description that is not text) fails here.
+    """
+    if not isinstance(study.name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", study.name) \
+            or study.name in (".", ".."):
+        raise ConfigError(
+            f"name must be letters, digits, '_', '.', '-' (not '.' or '..'), got {study.name!r}"
+        )
     for key, value, low in (("runs", study.runs, 1), ("seed", study.seed, 0),
                             ("chunk_runs", study.chunk_runs, 0)):
         if not isinstance(value, int) or isinstance(value, bool) or value < low:
             raise ConfigError(f"{key} must be an integer >= {low}, got {key}={value!r}")
-    if not (isinstance(study.minutes, (int, float)) and math.isfinite(study.minutes)
-            and study.minutes > 0):
-        raise ConfigError(f"minutes must be a number > 0, got minutes={study.minutes!r}")
-    if study.task not in TASKS:
+    if not (_is_number(study.minutes) and study.minutes > 0):
+        raise ConfigError(f"minutes must be a number > 0 (finite), got minutes={study.minutes!r}")
+    if not isinstance(study.description, str):
+        raise ConfigError(
+            f"description must be text (quote it in YAML), got description={study.description!r}"
+        )
+    if not isinstance(study.task, str) or study.task not in TASKS:
         raise ConfigError(f"task must be 'waterworld' or 'watermaze', got task={study.task!r}")
+    if not isinstance(study.env, dict):
+        raise ConfigError(f"env must be a mapping of the task's parameters, got {study.env!r}")
     try:
         world = study.world()
+        steps_per_bin_for(BIN_SECONDS, world.dt)
     except ConfigError:
         raise
     except (TypeError, ValueError) as error:
         raise ConfigError(f"env: {error}") from None
-    steps_per_bin_for(BIN_SECONDS, world.dt)
+    for i, arm in enumerate(study.arms):
+        if not isinstance(arm.name, str) or not arm.name.strip():
+            raise ConfigError(
+                f"arms[{i}].name must be non-empty text (quote a number in YAML), got "
+                f"{arm.name!r}"
+            )
+        if arm.slug in (".", ".."):
+            raise ConfigError(
+                f"arms[{i}].name {arm.name!r} cannot name a folder (runs/{arm.slug} is not "
+                f"inside the study); use letters or digits"
+            )
     names = [arm.name for arm in study.arms]
     slugs = [arm.slug for arm in study.arms]
     if len(set(names)) != len(names) or len(set(slugs)) != len(slugs):
         raise ConfigError(f"arm names must be distinct (also as folder names), got {names}")
     for arm in study.arms:
         where = f"arm {arm.name!r}"
-        if not isinstance(arm.name, str) or not arm.name:
-            raise ConfigError(f"arm names must be non-empty strings, got {arm.name!r}")
-        if arm.kind not in ARM_KINDS:
+        if not isinstance(arm.kind, str) or arm.kind not in ARM_KINDS:
             raise ConfigError(f"{where}: kind must be one of {sorted(ARM_KINDS)}, got {arm.kind!r}")
         if not isinstance(arm.params, dict):
             raise ConfigError(f"{where}: params must be a mapping, got {arm.params!r}")
-        if not isinstance(arm.runs, int) or arm.runs < 0:
-            raise ConfigError(f"{where}: runs must be an integer >= 1, got {arm.runs!r}")
-        if not isinstance(arm.minutes, (int, float)) or arm.minutes < 0:
-            raise ConfigError(f"{where}: minutes must be a number > 0, got {arm.minutes!r}")
+        if not isinstance(arm.runs, int) or isinstance(arm.runs, bool) or arm.runs < 0:
+            raise ConfigError(
+                f"{where}: runs must be an integer >= 1 (or 0 for the study's), got "
+                f"runs={arm.runs!r}"
+            )
+        if not _is_number(arm.minutes) or arm.minutes < 0:
+            raise ConfigError(
+                f"{where}: minutes must be a number > 0 (finite; 0 for the study's), got "
+                f"minutes={arm.minutes!r}"
+            )
         try:
             validate_params(arm.kind, arm.params, f"{where} params", study.task)
         except ConfigError:

@@ -101,8 +101,11 @@ def load_train_config(path: str | Path, overrides: dict[str, Any] | None = None)
     """
     data = read_yaml(path)
     data.update(overrides or {})
-    config = from_dict(TrainConfig, data)
-    config.validate()
+    try:
+        config = from_dict(TrainConfig, data)
+        config.validate()
+    except ConfigError as error:
+        raise ConfigError(f"{path}: {error}") from None
     return config
 
 

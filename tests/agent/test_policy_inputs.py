@@ -10,10 +10,10 @@ import pytest
 import torch
 
 from neorl_torch import keys
-from neorl_torch.agent import NeoRLAgent
+from neorl_torch.agent.ovf import numba_available
+from neorl_torch.agent.policy import NeoRLAgent
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
 from neorl_torch.nres.modalities import ObjectVectorCells, PlaceCells
-from neorl_torch.ovf import numba_available
 
 BACKENDS = [
     "torch",
