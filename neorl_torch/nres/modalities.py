@@ -190,8 +190,17 @@ class PlaceCells(_SelfMotion, Modality):
                       else ())
 
     def navigation_points(self, state: TensorDictBase) -> torch.Tensor:
-        """The agent's position, [B*, 1, 2]."""
-        return state.get(keys.AGENT_POSITION).unsqueeze(-2)
+        """The agent's position, [B*, 1, 2]; one outside the map raises ``ValueError``."""
+        position = state.get(keys.AGENT_POSITION)
+        size = self.navigation_map.hi
+        if bool(((position < 0) | (position > size)).any()):
+            # The tiles would clamp it silently: a map sized for another world.
+            raise ValueError(
+                f"pc: agent positions reach {float(position.max()):g} px (and "
+                f"{float(position.min()):g}), outside the place cells' map "
+                f"[0, {float(size.max()):g}]^2 (px); build PlaceCells with the env's world_size"
+            )
+        return position.unsqueeze(-2)
 
     def next_navigation_points(
         self, state: TensorDictBase, next_state: TensorDictBase

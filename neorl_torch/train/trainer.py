@@ -50,6 +50,23 @@ def _checksum_path(path: Path) -> Path:
     return path.with_name(path.name + CHECKSUM_SUFFIX)
 
 
+def _check_world_size(agent: NeoRLAgent, env: Any) -> None:
+    """Place and object-vector cells must be sized for the env's world (their tiles clamp)."""
+    from neorl_torch.nres.modalities import ObjectVectorCells, PlaceCells
+
+    world = getattr(getattr(env, "config", None), "world_size", None)
+    if world is None:
+        return
+    for m in agent.modalities:
+        if isinstance(m, (PlaceCells, ObjectVectorCells)):
+            size = float(m.navigation_map.hi.max())
+            if not math.isclose(size, world):
+                raise ValueError(
+                    f"modality {m.name!r} is sized for a world of {size:g} px, the env's world "
+                    f"is {world:g} px: build it with world_size={world:g}"
+                )
+
+
 def write_checkpoint_file(path: Path, state: dict[str, Any]) -> None:
     """Write ``state`` to ``path`` atomically, with its checksum file."""
     buffer = io.BytesIO()
@@ -202,6 +219,7 @@ class NeoRLTrainer:
         self.agent = agent or build_agent(config.agent, self.run_ids, config.seed, self.world)
         if self.agent.num_runs != R:
             raise ValueError(f"agent must hold R={R} runs, got {self.agent.num_runs}")
+        _check_world_size(self.agent, env)
         self.steps_per_second = env.config.steps_per_second
         self.steps_per_batch = steps_per_batch(config.batch_seconds, self.steps_per_second)
         self.total_steps = total_steps(config.minutes, self.steps_per_second, self.steps_per_batch)

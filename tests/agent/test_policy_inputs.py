@@ -126,3 +126,23 @@ def test_learn_needs_transitions_and_act_needs_the_agents_batch():
     with pytest.raises(ValueError, match=re.escape(
             "the agent holds R=2 runs and acts on world states [R], got batch_size (3,)")):
         env.rollout(2, agent)
+
+
+def test_place_cells_sized_for_another_world_are_refused():
+    env = WaterWorldTorchEnv(2, seed=0, world_size=500.0)
+    agent = NeoRLAgent([PlaceCells(250.0)], num_runs=2, seed=0)
+    with pytest.raises(ValueError, match=re.escape("outside the place cells' map [0, 250]^2")):
+        env.rollout(400, agent, break_when_any_done=False)
+
+
+def test_the_trainer_refuses_modalities_sized_for_another_world():
+    from neorl_torch.train.config import TrainConfig
+    from neorl_torch.train.trainer import NeoRLTrainer
+
+    config = TrainConfig(runs=2, minutes=0.01, env={"world_size": 500.0})
+    agent = NeoRLAgent([PlaceCells(250.0), ObjectVectorCells(250.0, 3)], num_runs=2)
+    with pytest.raises(ValueError, match=re.escape(
+            "modality 'pc' is sized for a world of 250 px, the env's world is 500 px")):
+        NeoRLTrainer(config, None, agent=agent, tensorboard=False, progress=False)
+    with pytest.raises(ValueError, match=re.escape("config must be a TrainConfig")):
+        NeoRLTrainer({"runs": 2}, None)
