@@ -1,10 +1,10 @@
-"""The same study on the local backend and on a local Ray instance: wall and CPU time, per chunk.
+"""The same study on the local backend and on a local Ray instance: wall time, and per chunk.
 
 Each backend runs the study from scratch in a fresh output folder, as a separate
 ``neorl-torch study`` process (so the Ray instance's start and stop are in its time); the order
-alternates over ``--repeats``. CPU time is the study process's and its children's (workers,
-Ray's raylet and its workers: this process adopts and reaps the ones orphaned at shutdown), so it
-holds up better than wall time on a busy machine.
+alternates over ``--repeats`` so that a change in the machine's load hits both. (CPU time is not
+reported: Ray's worker processes are not children the study process waits for, so theirs is
+lost.)
 
     python benchmarks/bench_backends.py configs/quickstart.yaml --runs 4 --minutes 1
     python benchmarks/bench_backends.py configs/quickstart.yaml --runs 8 --minutes 0.1 \
@@ -16,7 +16,6 @@ Prints one line per run and the mean per backend; every run's digests must agree
 import argparse
 import hashlib
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -37,29 +36,7 @@ def digests(out: Path) -> dict[str, str]:
     return found
 
 
-def adopt_orphans() -> None:
-    """Become the subreaper of this process's descendants (Linux), so their CPU time counts."""
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        pr_set_child_subreaper = 36
-        ctypes.CDLL(None, use_errno=True).prctl(pr_set_child_subreaper, 1)
-
-
-def reap_orphans(wait_seconds: float = 60.0) -> None:
-    """Wait for the adopted descendants (Ray's processes exit shortly after the study)."""
-    deadline = time.monotonic() + wait_seconds
-    while time.monotonic() < deadline:
-        try:
-            pid, _ = os.waitpid(-1, os.WNOHANG)
-        except ChildProcessError:
-            return
-        if pid == 0:
-            time.sleep(0.1)
-
-
-def run(config: Path, out: Path, backend: str, workers: int) -> tuple[float, float, str]:
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+def run(config: Path, out: Path, backend: str, workers: int) -> tuple[float, str]:
     start = time.perf_counter()
     proc = subprocess.run(
         [sys.executable, "-m", "neorl_torch.cli", "study", str(config), "--out", str(out),
@@ -67,13 +44,10 @@ def run(config: Path, out: Path, backend: str, workers: int) -> tuple[float, flo
         capture_output=True, text=True,
     )
     wall = time.perf_counter() - start
-    reap_orphans()
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         sys.exit(f"{backend} failed:\n{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}")
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     chunks = next(line for line in proc.stdout.splitlines() if line.startswith("study "))
-    return wall, cpu, chunks
+    return wall, chunks
 
 
 def main() -> None:
@@ -85,7 +59,6 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=1)
     args = parser.parse_args()
-    adopt_orphans()
     data = yaml.safe_load(Path(args.config).read_text())
     for key in ("runs", "minutes"):
         if getattr(args, key) is not None:
@@ -97,28 +70,26 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench-backends-") as tmp:
         config = Path(tmp) / "study.yaml"
         config.write_text(yaml.safe_dump(data, sort_keys=False))
-        times: dict[str, list[tuple[float, float]]] = {"local": [], "ray": []}
+        times: dict[str, list[float]] = {"local": [], "ray": []}
         reference = None
         for repeat in range(args.repeats):
             order = ("local", "ray") if repeat % 2 == 0 else ("ray", "local")
             for backend in order:
                 out = Path(tmp) / f"{backend}{repeat}"
-                wall, cpu, chunks = run(config, out, backend, args.workers)
+                wall, chunks = run(config, out, backend, args.workers)
                 found = digests(out)
                 reference = reference or found
                 same = "same run files" if found == reference else "RUN FILES DIFFER"
-                print(f"{backend:5s} wall {wall:7.1f} s  cpu {cpu:7.1f} s  {same}  ({chunks})",
-                      flush=True)
-                times[backend].append((wall, cpu))
+                print(f"{backend:5s} wall {wall:7.1f} s  {same}  ({chunks})", flush=True)
+                times[backend].append(wall)
         count = int(chunks.split(", ")[-1].split(" chunks")[0].rsplit(" ", 1)[-1])
-        mean = {b: np.mean(t, axis=0) for b, t in times.items()}
+        mean = {b: float(np.mean(t)) for b, t in times.items()}
         print(f"load average at the end: {os.getloadavg()[0]:.1f}")
-        for backend, (wall, cpu) in mean.items():
-            print(f"mean {backend:5s}: wall {wall:.1f} s, cpu {cpu:.1f} s")
-        extra_wall, extra_cpu = mean["ray"] - mean["local"]
-        print(f"Ray minus local over {count} chunks: wall {extra_wall:+.1f} s "
-              f"({extra_wall / count:+.2f} s per chunk), cpu {extra_cpu:+.1f} s "
-              f"({extra_cpu / count:+.2f} s per chunk)")
+        for backend, wall in mean.items():
+            print(f"mean {backend:5s}: wall {wall:.1f} s")
+        extra = mean["ray"] - mean["local"]
+        print(f"Ray minus local over {count} chunks: {extra:+.1f} s ({extra / count:+.2f} s per "
+              f"chunk, Ray's start and stop included)")
 
 
 if __name__ == "__main__":

@@ -40,7 +40,8 @@ def main() -> None:
     parser.add_argument("configs", nargs="+")
     parser.add_argument("--runs", type=int, default=25, help="runs of the measured chunk")
     parser.add_argument("--minutes", type=float, default=1.0, help="its game minutes")
-    parser.add_argument("--chunk-runs", type=int, default=25)
+    parser.add_argument("--chunk-runs", default="25",
+                        help="runs per paper-scale chunk; a comma list gives one table each")
     parser.add_argument("--paper-runs", type=int, default=100)
     parser.add_argument("--paper-minutes", type=float, default=160.0)
     parser.add_argument("--cpus", type=int, default=2, help="CPUs per machine")
@@ -49,10 +50,13 @@ def main() -> None:
     parser.add_argument("--overhead", type=float, default=0.0, help="s per chunk (backend)")
     args = parser.parse_args()
 
+    import tempfile
+
     from neorl_torch.studies.arms import run_chunk
     from neorl_torch.studies.spec import load_study
     from neorl_torch.train.chunks import ChunkRequest
 
+    tb_root = Path(tempfile.mkdtemp(prefix="chunk-costs-"))
     cost: dict[str, float] = {}
     studies = []
     for path in args.configs:
@@ -67,9 +71,11 @@ def main() -> None:
                 arm=arm.name, kind=arm.kind, params=arm.params,
                 run_ids=list(range(args.runs)), seed=study.arm_seed(arm), minutes=args.minutes,
                 world=study.world(), task=study.task, threads=1,
+                tb_dir=tb_root / f"{len(cost)}",  # TensorBoard logs, as a study writes them
             )
             # warm-up (imports, compiled kernels): one run for a few game seconds
-            run_chunk(ChunkRequest(**{**request.__dict__, "run_ids": [0], "minutes": 0.05}))
+            run_chunk(ChunkRequest(**{**request.__dict__, "run_ids": [0], "minutes": 0.05,
+                                      "tb_dir": tb_root / "warm-up" / f"{len(cost)}"}))
             cpu, wall = time.process_time(), time.perf_counter()
             run_chunk(request)
             cpu, wall = time.process_time() - cpu, time.perf_counter() - wall
@@ -79,22 +85,23 @@ def main() -> None:
         studies.append((Path(path).stem, keys))
     machines = [int(m) for m in args.machines.split(",")]
     scale = args.paper_minutes / args.minutes
-    per_arm = math.ceil(args.paper_runs / args.chunk_runs)
-    print(f"\npaper scale: {args.paper_runs} runs x {args.paper_minutes:g} game min per arm, "
-          f"chunks of {args.chunk_runs} runs; machines of {args.cpus} CPUs; estimates")
-    print("| study | chunks | CPU hours | " + " | ".join(f"{n} machine{'s' * (n > 1)}"
-                                                     for n in machines) + " |")
-    print("|---|---:|---:|" + "---:|" * len(machines))
-    for name, keys in studies:
-        chunks = [cost[k] * scale * args.chunk_runs / args.runs + args.overhead
-                  for k in keys for _ in range(per_arm)]
-        cells = []
-        for n in machines:
-            seconds = schedule(chunks, n * args.cpus) + args.start
-            hours = seconds >= 3600
-            cells.append(f"{seconds / 3600:.1f} h" if hours else f"{seconds / 60:.0f} min")
-        print(f"| {name} | {len(chunks)} | {sum(chunks) / 3600:.1f} | " + " | ".join(cells) + " |")
-
+    for chunk_runs in (int(c) for c in args.chunk_runs.split(",")):
+        per_arm = math.ceil(args.paper_runs / chunk_runs)
+        print(f"\npaper scale: {args.paper_runs} runs x {args.paper_minutes:g} game min per arm, "
+              f"chunks of {chunk_runs} runs; machines of {args.cpus} CPUs; estimates")
+        print("| study | chunks | CPU hours | " + " | ".join(
+            f"{n} machine{'s' * (n > 1)}" for n in machines) + " |")
+        print("|---|---:|---:|" + "---:|" * len(machines))
+        for name, keys in studies:
+            chunks = [cost[k] * scale * chunk_runs / args.runs + args.overhead
+                      for k in keys for _ in range(per_arm)]
+            cells = []
+            for n in machines:
+                seconds = schedule(chunks, n * args.cpus) + args.start
+                hours = seconds >= 3600
+                cells.append(f"{seconds / 3600:.1f} h" if hours else f"{seconds / 60:.0f} min")
+            print(f"| {name} | {len(chunks)} | {sum(chunks) / 3600:.1f} | " + " | ".join(cells)
+                  + " |")
 
 if __name__ == "__main__":
     main()
