@@ -346,14 +346,22 @@ def linear_schedule(start: float, end: float, duration: float, t: float) -> floa
 
 
 # ---------------------------------------------------------------------------- LOOP
-def run(request: ChunkRequest) -> ArmResult:
-    """Run a chunk of R = len(run_ids) independent DQN agents for ``request.minutes``."""
+def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
+    """Run a chunk of R = len(run_ids) independent DQN agents for ``request.minutes``.
+
+    On WaterWorld (vector and nres) the chunk runs in :func:`_run_lean`, the same algorithm
+    without the torchrl plumbing, several times faster; ``lean=False`` (and the water maze)
+    runs the Collector, ``DQNLoss`` and ``ReplayBuffer`` pipeline below.
+    """
     from torchrl.collectors import Collector
     from torchrl.data import LazyTensorStorage, ReplayBuffer
     from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
     validate_dqn(request.params, request.arm, request.task)
     args = args_from_request(Args, request)
+    torch.set_num_threads(request.threads)
+    if lean and _lean_supported(request, args):
+        return _run_lean(request, args)
     maze = request.task == "watermaze"
     obs_key = PIXELS if maze else keys.OBSERVATION
     torch.set_num_threads(request.threads)
@@ -478,3 +486,270 @@ def main(argv: list[str] | None = None) -> ArmResult:
 
 if __name__ == "__main__":
     main()
+
+
+# ---------------------------------------------------------------------------- LEAN LOOP
+class LeanQ:
+    """The R Q-networks of a :class:`QNetwork` as plain batched tensor calls, runs first.
+
+    The same function with the same parameters (the module's own ``Parameter`` objects), laid
+    out ``[R, N, ...]``: the nres first layer is one ``embedding_bag`` over the stacked weights
+    (as :class:`RunsLinear`), every further layer one ``baddbmm`` over the runs instead of a
+    vmapped ``MultiAgentMLP`` call. Results agree with the module to float32 rounding.
+
+    Args:
+        net (QNetwork): the networks; :meth:`clone` makes a target copy.
+    """
+
+    def __init__(self, net: QNetwork) -> None:
+        self.net = net
+        params = net.mlp.params
+        self.layers = [
+            (params[key]["weight"], params[key]["bias"])
+            for key in sorted(params.keys(), key=int)
+        ]
+        self.first = (net.first.weight, net.first.bias) if net.first is not None else None
+        R = net.mlp.n_agents
+        self.runs = torch.arange(R).view(R, 1, 1)
+        self._grad = None  # the first layer's weight gradient, a buffer kept between updates
+
+    def first_layer_backward(self, x: Any, grad: torch.Tensor) -> None:
+        """Set the first layer's gradients from that of its pre-activations [R, N, H].
+
+        Only the rows the inputs (index, value) read receive gradient; they are added by a
+        compiled loop into a buffer kept between updates, whose rows of the previous update are
+        zeroed first, instead of a fresh dense gradient each time.
+        """
+        import numpy as np
+
+        from neorl_torch import _lean_kernels
+
+        weight, bias = self.first
+        index, value = (t.contiguous() for t in x)
+        if self._grad is None:
+            self._grad = torch.zeros_like(weight)
+            self._marked = np.zeros(weight.shape[:2], dtype=bool)
+            self._rows, self._count = np.zeros(0, dtype=np.int64), 0
+        _lean_kernels.zero_rows(self._rows, self._count, self._grad.numpy(), self._marked)
+        if self._rows.size < index.numel():
+            self._rows = np.zeros(index.numel(), dtype=np.int64)
+        self._count = _lean_kernels.sparse_rows_backward(
+            index.numpy(), value.numpy(), grad.contiguous().numpy(), self._grad.numpy(),
+            self._marked, self._rows,
+        )
+        weight.grad = self._grad
+        bias.grad = grad.sum(1)
+
+    def parameters(self) -> list[torch.Tensor]:
+        """The tensors the networks are made of, in a fixed order."""
+        flat = [t for layer in self.layers for t in layer]
+        return (list(self.first) if self.first is not None else []) + flat
+
+    def first_layer(self, weight: torch.Tensor, bias: torch.Tensor, x: Any) -> torch.Tensor:
+        """The nres first layer's pre-activations [R, N, H] of (index, value) [R, N, n]."""
+        index, value = x
+        R, D, H = weight.shape
+        flat = (index + self.runs * D).reshape(-1, index.shape[-1])
+        out = nn.functional.embedding_bag(
+            flat, weight.view(R * D, H), per_sample_weights=value.reshape(flat.shape), mode="sum"
+        )
+        return out.view(R, -1, H) + bias.unsqueeze(1)
+
+    def forward(self, params: list[torch.Tensor], x: Any, first: torch.Tensor | None = None
+                ) -> torch.Tensor:
+        """Action values [R, N, A]; x is (index, value) [R, N, n] (nres) or inputs [R, N, D].
+
+        ``first`` (nres) stands in for the first layer's pre-activations, when the caller wants
+        their gradient (:meth:`first_layer_backward`).
+        """
+        i = 0
+        if self.first is not None:
+            x = torch.relu(first if first is not None else self.first_layer(*params[:2], x))
+            i = 2
+        layers = len(self.layers)
+        for n in range(layers):
+            weight, bias = params[i + 2 * n], params[i + 2 * n + 1]
+            x = torch.baddbmm(bias.unsqueeze(1), x, weight.transpose(1, 2))
+            if n < layers - 1:
+                x = torch.relu(x)
+        return x
+
+
+def _lean_supported(request: ChunkRequest, args: Args) -> bool:
+    return request.task == "waterworld" and args.observation in ("nres", "vector")
+
+
+def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
+    """:func:`run` on the WaterWorld engine directly, with plain tensors (vector and nres).
+
+    The same algorithm, hyperparameters and random streams as the Collector loop: decisions every
+    ``action_repeat`` steps, epsilon from the same counter-based draws, transitions per decision
+    with the discounted reward, a replay ring of ``[N, R]`` items sampled with the same generator,
+    double-DQN targets with the Huber loss, Adam and soft (or hard) target updates. What differs is
+    the plumbing: no TensorDicts, the NRES inputs computed once per sample by a compiled kernel
+    instead of once per network call, the networks as batched matmuls (:class:`LeanQ`) and one
+    pass of the online network over a sample's states and next states. Results agree with the
+    Collector loop's in distribution (float32 rounding makes runs drift apart), not bit for bit.
+    """
+    import numpy as np
+
+    from neorl_torch import _lean_kernels
+
+    world, R = request.world, len(request.run_ids)
+    T = round(BATCH_SECONDS * world.steps_per_second)
+    repeat = args.action_repeat
+    steps_total = total_steps(request, T)
+    steps_per_minute = 60 * world.steps_per_second
+    env = make_env(request)
+    engine = env.engine
+    actor = make_q_network(args, world, request.run_ids, request.seed)
+    torch.manual_seed(torch_seed(request.seed, "dqn"))
+    net = next(m for m in actor.modules() if isinstance(m, QNetwork))
+    lean = LeanQ(net)
+    online = lean.parameters()
+    target = [p.detach().clone() for p in online]
+    optimizer = torch.optim.Adam(online, lr=args.lr, fused=True)
+    explore = EpsilonGreedy(request.seed, request.run_ids)
+    explore.calls = 1  # the Collector's probe call of the policy drew once
+    gamma_decision = args.gamma**repeat
+    discounts = args.gamma ** torch.arange(repeat, dtype=torch.float32)
+    capacity = min(args.buffer_size, steps_total // repeat)
+    D_obs = world.observation_size
+    obs_store = torch.zeros(capacity, R, D_obs)
+    next_store = torch.zeros(capacity, R, D_obs)
+    action_store = torch.zeros(capacity, R, dtype=torch.long)
+    reward_store = torch.zeros(capacity, R)
+    stored, cursor = 0, 0
+    generator = torch.Generator().manual_seed(torch_seed(request.seed, "dqn-replay"))
+    qin = net.input
+    pc, ovc = qin.pc.navigation_map, qin.ovc.navigation_map
+    tables = (pc.lo.numpy(), pc._span.numpy(), ovc.lo.numpy(), ovc._span.numpy(),
+              np.array(pc.resolutions, dtype=np.float64),
+              np.array(pc.resolutions, dtype=np.int64), pc.offsets.numpy().astype(np.int64),
+              qin.features_per_stream)
+    C = world.num_creeps
+    n_active = (1 + C) * pc.num_resolutions
+
+    def inputs(obs: torch.Tensor) -> Any:
+        """Network input of observations [R, N, D_obs]."""
+        if args.observation == "vector":
+            return obs * qin.scale
+        flat = obs.reshape(-1, D_obs).numpy()
+        index = np.empty((flat.shape[0], n_active), dtype=np.int64)
+        value = np.empty((flat.shape[0], n_active), dtype=np.float32)
+        _lean_kernels.nres_sparse(flat, C, *tables, index, value)
+        shape = (*obs.shape[:2], n_active)
+        return torch.from_numpy(index).view(shape), torch.from_numpy(value).view(shape)
+
+    recorder = Recorder(request, {name: getattr(args, name) for name in PARAMS})
+    engine.reset()
+    obs = torch.from_numpy(engine.observation())  # [R, D_obs]
+    rewards = torch.zeros(R, T)
+    caught = torch.zeros(R, T, C, dtype=torch.bool)
+    contact_kind = torch.zeros(R, T, C, dtype=torch.long)
+    decision_obs = torch.zeros(T // repeat + 1, R, D_obs)
+    decision_actions = torch.zeros(T // repeat, R, dtype=torch.long)
+    step, updates_due, updates = 0, 0.0, 0
+    recorder.start()
+    while step < steps_total:
+        explore.eps = linear_schedule(
+            args.epsilon_start, args.epsilon_end, args.epsilon_minutes * steps_per_minute, step
+        )
+        chosen = []
+        for t in range(T):
+            if t % repeat == 0:  # a decision: greedy on the online networks, then epsilon
+                d = t // repeat
+                decision_obs[d] = obs
+                with torch.no_grad():
+                    q = lean.forward(online, inputs(obs.unsqueeze(1))).squeeze(1)  # [R, A]
+                value, greedy = q.max(dim=-1)
+                chosen.append(value)
+                u = uniform(explore.keys, explore.calls, 2).to(torch.float32)
+                explore.calls += 1
+                random_action = (u[:, 1] * explore.num_actions).long().clamp_(
+                    max=explore.num_actions - 1
+                )
+                action = torch.where(u[:, 0] < explore.eps, random_action, greedy)
+                decision_actions[d] = action
+                action_np = action.numpy()
+            events = engine._step_compiled(action_np)
+            rewards[:, t] = torch.from_numpy(events.reward.astype(np.float32))
+            caught[:, t] = torch.from_numpy(events.caught)
+            contact_kind[:, t] = torch.from_numpy(events.contact_kind)
+            obs = torch.from_numpy(engine.observation())
+        decision_obs[-1] = obs
+
+        # ALGO LOGIC: store one transition per decision; the learner's reward may be hidden
+        learner_reward = rewards
+        if args.reward_after_minutes is not None:
+            hidden_steps = args.reward_after_minutes * steps_per_minute - step
+            if hidden_steps > 0:
+                learner_reward = rewards * (torch.arange(T) >= hidden_steps).to(torch.float32)
+        decision_reward = (learner_reward.view(R, T // repeat, repeat) * discounts).sum(-1)
+        for d in range(T // repeat):
+            if cursor < capacity:
+                obs_store[cursor] = decision_obs[d]
+                next_store[cursor] = decision_obs[d + 1]
+                action_store[cursor] = decision_actions[d]
+                reward_store[cursor] = decision_reward[:, d]
+            stored = min(stored + 1, capacity)
+            cursor = (cursor + 1) % capacity if capacity else 0
+        step += T
+
+        # ALGO LOGIC: gradient steps, each on a minibatch [batch_size, R]
+        td_loss, abs_td = [], []
+        if step >= args.learning_starts:
+            updates_due += T / args.train_every
+            while updates_due >= 1:
+                updates_due -= 1
+                index = torch.randint(0, stored, (args.batch_size,), generator=generator)
+                N = args.batch_size
+                states = inputs(torch.cat([obs_store[index], next_store[index]]).transpose(0, 1))
+                if args.observation == "nres":
+                    now = (states[0][:, :N], states[1][:, :N])
+                    next_states = (states[0][:, N:], states[1][:, N:])
+                else:
+                    now, next_states = states[:, :N], states[:, N:]
+                actions = action_store[index].T  # [R, N]
+                first = None
+                if args.observation == "nres":  # its gradient is set by first_layer_backward
+                    with torch.no_grad():
+                        first = lean.first_layer(*online[:2], now)
+                    first.requires_grad_()
+                q_now = lean.forward(online, now, first)  # [R, N, A]
+                predicted = q_now.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+                with torch.no_grad():
+                    q_target = lean.forward(target, next_states)
+                    if args.double_dqn:  # the online networks choose, the targets value
+                        next_action = lean.forward(online, next_states).argmax(-1, keepdim=True)
+                        next_value = q_target.gather(-1, next_action).squeeze(-1)
+                    else:
+                        next_value = q_target.max(-1).values
+                    y = reward_store[index].T + gamma_decision * next_value
+                loss = nn.functional.smooth_l1_loss(predicted, y, reduction="none")  # [R, N]
+                optimizer.zero_grad()
+                loss.mean(1).sum().backward()
+                if first is not None:
+                    lean.first_layer_backward(now, first.grad)
+                optimizer.step()
+                updates += 1
+                with torch.no_grad():
+                    if args.target_every <= 0:
+                        torch._foreach_lerp_(target, online, args.tau)
+                    elif updates % args.target_every == 0:
+                        torch._foreach_copy_(target, online)
+                td_loss.append(loss.detach().mean().item())
+                abs_td.append((predicted - y).abs().mean().item())
+
+        # TRY NOT TO MODIFY: bins of the true game reward, progress, TensorBoard
+        losses = {"q_values": torch.stack(chosen).mean().item(), "charts/epsilon": explore.eps}
+        if td_loss:
+            losses.update(td_loss=sum(td_loss) / len(td_loss),
+                          abs_td_error=sum(abs_td) / len(abs_td))
+        next_td = TensorDict(
+            {keys.REWARD: rewards.unsqueeze(-1), keys.CAUGHT: caught,
+             keys.CONTACT_KIND: contact_kind},
+            batch_size=[R, T],
+        )
+        recorder.record(next_td, losses, learner_reward)
+    return recorder.result()

@@ -1,9 +1,10 @@
 """Before/after in one run: agent-steps/s of two source trees, measured interleaved.
 
 On a shared machine absolute rates drift from minute to minute, so a speed-up is only worth the
-ratio of two measurements taken side by side. This script trains neoRL PC+OVC agents (as
-``bench_agent.py`` does) with the code of two checkouts, alternating which goes first, several
-times, and prints each run, the medians and their ratio, with the machine's load average.
+ratio of two measurements taken side by side, and on a machine whose cores other jobs share, the
+agent-steps per CPU-second of a process is the steadier figure. This script trains neoRL PC+OVC
+agents (as ``bench_agent.py`` does) with the code of two checkouts, alternating which goes first,
+several times, and prints each run, the medians and their ratio, with the load average.
 
     python benchmarks/ab.py --before ../main-old --agents 100 --processes 2 --repeats 3
 
@@ -38,13 +39,14 @@ trainer = NeoRLTrainer(config, None, tensorboard=False, progress=False)
 marks = {}
 def mark(trainer, step):
     if step >= warmup * trainer.steps_per_second and "start" not in marks:
-        marks["start"] = (time.perf_counter(), step)
+        marks["start"] = (time.perf_counter(), step, time.process_time())
 trainer.on_phase = mark
 trainer.train(resume=False)
-end = time.perf_counter()
-t0, step0 = marks["start"]
+end, cpu_end = time.perf_counter(), time.process_time()
+t0, step0, cpu0 = marks["start"]
 rss = [int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmRSS:")][0]
 print(json.dumps({"rate": agents * (trainer.step - step0) / (end - t0), "rss_mib": rss / 1024,
+                  "cpu_rate": agents * (trainer.step - step0) / (cpu_end - cpu0),
                   "rewards": float(trainer.binner.bins.sum())}))
 """
 
@@ -57,13 +59,15 @@ def run_tree(tree: Path, agents: int, processes: int, coupling: str, seconds: fl
         subprocess.Popen(
             [sys.executable, "-c", CHILD, str(agents // processes), coupling, str(seconds),
              str(seed)],
-            env=env, stdout=subprocess.PIPE, text=True,
+            # In the tree's folder: ``python -c`` puts the working folder first on sys.path.
+            env=env, stdout=subprocess.PIPE, text=True, cwd=tree,
         )
         for seed in range(processes)
     ]
     results = [json.loads(child.communicate()[0].strip().splitlines()[-1]) for child in children]
     return {
         "rate": sum(r["rate"] for r in results),
+        "cpu_rate": sum(r["cpu_rate"] for r in results) / len(results),
         "rss_mib": sum(r["rss_mib"] for r in results),
         "rewards": sum(r["rewards"] for r in results),
     }
@@ -82,6 +86,7 @@ def main() -> None:
     args = parser.parse_args()
     trees = {"before": args.before.resolve(), "after": args.after.resolve()}
     rates: dict[str, list[float]] = {"before": [], "after": []}
+    cpu_rates: dict[str, list[float]] = {"before": [], "after": []}
     print(f"{args.coupling}, B = {args.agents} in {args.processes} process(es), "
           f"{args.seconds:g} game s each; load {os.getloadavg()[0]:.1f}")
     for repeat in range(args.repeats):
@@ -89,12 +94,17 @@ def main() -> None:
         for name in order:
             r = run_tree(trees[name], args.agents, args.processes, args.coupling, args.seconds)
             rates[name].append(r["rate"])
-            print(f"  repeat {repeat} {name:6s} {r['rate']:10,.0f} agent-steps/s  RSS "
+            cpu_rates[name].append(r["cpu_rate"])
+            print(f"  repeat {repeat} {name:6s} {r['rate']:10,.0f} agent-steps/s "
+                  f"({r['cpu_rate']:8,.0f} per CPU-second of a process)  RSS "
                   f"{r['rss_mib']:6.0f} MiB  reward sum {r['rewards']:.0f}  "
                   f"load {os.getloadavg()[0]:.1f}", flush=True)
     before, after = statistics.median(rates["before"]), statistics.median(rates["after"])
     print(f"median before {before:,.0f}, after {after:,.0f} agent-steps/s: "
           f"{after / before:.2f}x")
+    before, after = statistics.median(cpu_rates["before"]), statistics.median(cpu_rates["after"])
+    print(f"per CPU-second of a process (what a busy machine's share of the cores hides): "
+          f"median before {before:,.0f}, after {after:,.0f}: {after / before:.2f}x")
 
 
 if __name__ == "__main__":

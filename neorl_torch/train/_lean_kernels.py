@@ -362,3 +362,96 @@ def arrived(
         rewards[r, t] = np.float64(np.float32(reward[r]))
         green[r, t] = n_green
         red[r, t] = n_red
+
+
+@njit(cache=True)
+def nres_sparse(
+    obs, num_creeps, pc_lo, pc_span, ovc_lo, ovc_span, n, stride, offsets, features_per_stream,
+    index, value,
+):  # pragma: no cover - compiled
+    """The DQN baseline's sparse NRES input of flat observations (``QInput.sparse``).
+
+    Per observation: the PC stream (agent position on the PC map), then one OVC stream per creep
+    (agent - creep on the OVC map), each one active feature per resolution, at
+    ``stream * features_per_stream + feature``; PC inputs are +1, an OVC stream's are its creep's
+    kind sign (+1 green, -1 red).
+
+    Args:
+        obs (float32 [N, 4 + 5C]): flat observations.
+        num_creeps (int): C.
+        pc_lo (float64 [2]): the PC map's box corner.
+        pc_span (float64 [2]): the PC map's box side.
+        ovc_lo (float64 [2]): the OVC map's box corner.
+        ovc_span (float64 [2]): the OVC map's box side.
+        n (float64 [M]): resolutions (both maps).
+        stride (int64 [M]): resolutions as integers.
+        offsets (int64 [M]): first feature of each resolution.
+        features_per_stream (int): F, features of one map.
+        index (int64 [N, (1 + C) M], out): active inputs.
+        value (float32 [N, (1 + C) M], out): their values.
+    """
+    M = n.shape[0]
+    for i in range(obs.shape[0]):
+        ax = obs[i, 0]
+        ay = obs[i, 1]
+        for k in range(M):
+            index[i, k] = _tile(np.float64(ax), np.float64(ay), pc_lo, pc_span, n[k], n[k] - 1.0,
+                                stride[k], offsets[k])
+            value[i, k] = 1.0
+        for c in range(num_creeps):
+            base = 4 + 5 * c
+            px = np.float64(np.float32(ax - obs[i, base]))
+            py = np.float64(np.float32(ay - obs[i, base + 1]))
+            sign = obs[i, base + 4]
+            for k in range(M):
+                j = (1 + c) * M + k
+                index[i, j] = (1 + c) * features_per_stream + _tile(
+                    px, py, ovc_lo, ovc_span, n[k], n[k] - 1.0, stride[k], offsets[k]
+                )
+                value[i, j] = sign
+
+
+@njit(cache=True)
+def sparse_rows_backward(index, value, grad_out, grad_weight, marked, rows):  # pragma: no cover
+    """Gradient of a sparse first layer ``out[r, i] = sum_j value[r, i, j] W[r, index[r, i, j]]``.
+
+    Args:
+        index (int64 [R, N, n]): active inputs.
+        value (float32 [R, N, n]): their values.
+        grad_out (float32 [R, N, H]): gradient of the outputs.
+        grad_weight (float32 [R, D, H], out): accumulates the weights' gradient; every row not
+            marked must be zero.
+        marked (bool [R, D], out): rows that hold gradient (see :func:`zero_rows`).
+        rows (int64 [R * N * n], out): the newly marked rows, as r * D + d.
+
+    Returns:
+        int: how many rows were newly marked.
+    """
+    R, N, n = index.shape
+    D = marked.shape[1]
+    H = grad_out.shape[2]
+    count = 0
+    for r in range(R):
+        for i in range(N):
+            g = grad_out[r, i]
+            for j in range(n):
+                d = index[r, i, j]
+                if not marked[r, d]:
+                    marked[r, d] = True
+                    rows[count] = r * D + d
+                    count += 1
+                v = value[r, i, j]
+                row = grad_weight[r, d]
+                for h in range(H):
+                    row[h] += v * g[h]
+    return count
+
+
+@njit(cache=True)
+def zero_rows(rows, count, grad_weight, marked):  # pragma: no cover - compiled
+    """Zero and unmark the first ``count`` rows of ``rows`` (r * D + d) of ``grad_weight``."""
+    D = marked.shape[1]
+    for k in range(count):
+        r, d = divmod(rows[k], D)
+        grad_weight[r, d] = 0.0
+        marked[r, d] = False
