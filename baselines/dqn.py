@@ -522,7 +522,7 @@ class LeanQ:
         """
         import numpy as np
 
-        from neorl_torch import _lean_kernels
+        from neorl_torch.train import _lean_kernels
 
         weight, bias = self.first
         index, value = (t.contiguous() for t in x)
@@ -593,7 +593,7 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
     """
     import numpy as np
 
-    from neorl_torch import _lean_kernels
+    from neorl_torch.train import _lean_kernels
 
     world, R = request.world, len(request.run_ids)
     T = round(BATCH_SECONDS * world.steps_per_second)

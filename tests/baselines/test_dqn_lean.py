@@ -1,12 +1,12 @@
-"""The DQN baseline's lean loop: the same networks, gradients and algorithm as torchrl's pipeline."""
+"""The DQN baseline's lean loop: the networks, gradients and algorithm of torchrl's pipeline."""
 
 import numpy as np
 import pytest
 import torch
 
-from baselines.dqn import Args, LeanQ, QNetwork, run
-from neorl_torch.arms import ChunkRequest
+from neorl_torch.baselines.dqn import Args, LeanQ, QNetwork, run
 from neorl_torch.envs import WaterWorldConfig, WaterWorldEngine
+from neorl_torch.train.chunks import ChunkRequest
 
 WORLD = WaterWorldConfig()
 
@@ -23,7 +23,7 @@ def _observations(num_worlds, steps=40, seed=0):
 
 
 def _lean_inputs(net, obs):
-    from neorl_torch import _lean_kernels
+    from neorl_torch.train import _lean_kernels
 
     qin = net.input
     if qin.observation == "vector":
@@ -80,6 +80,7 @@ def test_lean_and_torchrl_loops_learn_alike():
     reference = run(ChunkRequest(**request), lean=False)
     assert lean.rewards.shape == reference.rewards.shape
     # Exploration is near 1 this early, so the catches follow the same draws.
-    assert np.abs(lean.rewards - reference.rewards).sum() <= 0.2 * np.abs(reference.rewards).sum() + 4
+    difference = np.abs(lean.rewards - reference.rewards).sum()
+    assert difference <= 0.2 * np.abs(reference.rewards).sum() + 4
     again = run(ChunkRequest(**request))
     assert again.rewards.tobytes() == lean.rewards.tobytes()  # deterministic
