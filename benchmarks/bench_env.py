@@ -30,7 +30,7 @@ from torchrl.envs.utils import step_mdp
 import neorl_torch.envs  # noqa: F401  (registers neorl_torch/WaterWorld-v0)
 import neorl_torch.envs.engine as engine_module
 from neorl_torch import keys
-from neorl_torch.envs import WaterWorldVectorEnv
+from neorl_torch.envs import WaterWorldEngine, WaterWorldVectorEnv
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
 
 ENV_ID = "neorl_torch/WaterWorld-v0"
@@ -65,8 +65,10 @@ def bench_gym_single(seconds: float) -> float:
     return measure(step, 1, seconds)
 
 
-def bench_torchrl(num_worlds: int, seconds: float) -> float:
+def bench_torchrl(num_worlds: int, seconds: float, physics: str = "numba") -> float:
     env = WaterWorldTorchEnv(num_worlds, seed=0)
+    if physics != env.engine.physics:
+        env.engine = WaterWorldEngine(env.config, num_worlds, seed=0, physics=physics)
     td = env.reset()
     generator = torch.Generator().manual_seed(0)
     actions = torch.randint(0, 4, (ACTION_BLOCK, num_worlds), generator=generator)
@@ -139,16 +141,18 @@ def _timed_method(obj: object, name: str, label: str, totals: dict[str, float]) 
     setattr(obj, name, timed)
 
 
-def profile_torchrl_step(num_worlds: int, steps: int) -> tuple[dict[str, float], float]:
+def profile_torchrl_step(num_worlds: int, steps: int, physics: str = "pymunk"
+                         ) -> tuple[dict[str, float], float]:
     """Seconds per batched step spent in each part of ``env.step`` + ``step_mdp``."""
     totals: dict[str, float] = defaultdict(float)
     env = WaterWorldTorchEnv(num_worlds, seed=0)
-    engine = env.engine
+    env.engine = engine = WaterWorldEngine(env.config, num_worlds, seed=0, physics=physics)
     real_pmb = engine_module.pmb
     engine_module.pmb = _TimedPymunkBatch(real_pmb, totals)
     try:
-        _timed_method(engine._space, "step", "pymunk space.step (3 per step)", totals)
-        _timed_method(engine, "_advance", "_advance", totals)
+        if physics == "pymunk":
+            _timed_method(engine._space, "step", "pymunk space.step (3 per step)", totals)
+            _timed_method(engine, "_advance", "_advance", totals)
         _timed_method(engine, "step", "engine.step", totals)
         _timed_method(env, "_state", "_state", totals)
         td = env.reset()
@@ -169,26 +173,34 @@ def profile_torchrl_step(num_worlds: int, steps: int) -> tuple[dict[str, float],
     return per_step, wall / steps
 
 
-def print_profile(num_worlds: int, steps: int) -> None:
-    per, wall = profile_torchrl_step(num_worlds, steps)
+def print_profile(num_worlds: int, steps: int, physics: str = "pymunk") -> None:
+    per, wall = profile_torchrl_step(num_worlds, steps, physics)
+    per = defaultdict(float, per)
     pymunk_labels = ["pymunk set bodies", "pymunk space.step (3 per step)", "pymunk get bodies",
                      "pymunk get arbiters"]
     pymunk = sum(per[label] for label in pymunk_labels)
-    rows = [(label, per[label]) for label in pymunk_labels]
+    if physics == "pymunk":
+        rows = [(label, per[label]) for label in pymunk_labels]
+        rows += [
+            ("engine: contact decoding, buffers (numpy)", per["_advance"] - pymunk),
+            ("engine: rule code, validation (numpy)", per["engine.step"] - per["_advance"]),
+        ]
+    else:
+        rows = [("engine: compiled step, respawns", per["engine.step"])]
     rows += [
-        ("engine: contact decoding, buffers (numpy)", per["_advance"] - pymunk),
-        ("engine: rule code, validation (numpy)", per["engine.step"] - per["_advance"]),
         ("torchrl: state tensors (_state)", per["_state"]),
         ("torchrl: EnvBase.step, TensorDict, step_mdp",
          wall - per["engine.step"] - per["_state"]),
     ]
-    print(f"\nWhere one torchrl step goes at B = {num_worlds} ({steps} steps, instrumented: "
-          f"{wall * 1e6:.0f} us/step = {num_worlds / wall:,.0f} world-steps/s)")
+    print(f"\nWhere one torchrl step goes at B = {num_worlds}, physics={physics!r} ({steps} "
+          f"steps, instrumented: {wall * 1e6:.0f} us/step = {num_worlds / wall:,.0f} "
+          f"world-steps/s)")
     print(f"{'part':46s} {'us/step':>8s} {'share':>6s}")
     for label, seconds in rows:
         print(f"{label:46s} {seconds * 1e6:8.1f} {seconds / wall:6.1%}")
-    print(f"{'  of which pymunk (set/step/get/arbiters)':46s} {pymunk * 1e6:8.1f} "
-          f"{pymunk / wall:6.1%}")
+    if physics == "pymunk":
+        print(f"{'  of which pymunk (set/step/get/arbiters)':46s} {pymunk * 1e6:8.1f} "
+              f"{pymunk / wall:6.1%}")
 
 
 def main() -> None:
@@ -202,6 +214,7 @@ def main() -> None:
     rows = [("(a) gymnasium.make single env", 1, base)]
     for B in BATCHES:
         rows.append(("(b) torchrl step + step_mdp", B, bench_torchrl(B, args.seconds)))
+    rows.append(("(b) the same, physics='pymunk'", 100, bench_torchrl(100, args.seconds, "pymunk")))
     rows.append(("(b) torchrl env.rollout(500)", 100, bench_torchrl_rollout(100, args.seconds)))
     for B in BATCHES:
         rows.append(("(c) gymnasium vector env", B, bench_gym_vector(B, args.seconds)))
@@ -215,7 +228,8 @@ def main() -> None:
     verdict = "meets" if rate_100 >= target else "misses"
     print(f"\ntorchrl at B = 100, tensors included: {rate_100:,.0f} ws/s ({verdict} the "
           f"{target:,} ws/s aim)")
-    print_profile(100, 2000)
+    print_profile(100, 2000, "pymunk")
+    print_profile(100, 2000, "numba")
 
 
 if __name__ == "__main__":
