@@ -86,6 +86,7 @@ from neorl_torch.baselines.common import (
 )
 from neorl_torch.baselines.dqn_networks import PixelQNetwork, QNetwork
 from neorl_torch.envs.config import WaterWorldConfig
+from neorl_torch.envs.engine import KIND_GREEN, KIND_RED
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
 from neorl_torch.envs.watermaze import PIXELS, REACHED, WaterMazeConfig, WaterMazeTorchEnv
 from neorl_torch.train.chunks import TASKS, ArmResult, ChunkRequest, check_task
@@ -596,9 +597,9 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
     from neorl_torch.train import _lean_kernels
 
     world, R = request.world, len(request.run_ids)
-    T = round(BATCH_SECONDS * world.steps_per_second)
+    T = steps_per_batch(BATCH_SECONDS, world.steps_per_second)
     repeat = args.action_repeat
-    steps_total = total_steps(request, T)
+    steps_total = total_steps(request.minutes, world.steps_per_second, T)
     steps_per_minute = 60 * world.steps_per_second
     env = make_env(request)
     engine = env.engine
@@ -622,11 +623,11 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
     stored, cursor = 0, 0
     generator = torch.Generator().manual_seed(torch_seed(request.seed, "dqn-replay"))
     qin = net.input
-    pc, ovc = qin.pc.navigation_map, qin.ovc.navigation_map
+    pc, ovc = qin.nres.pc.navigation_map, qin.nres.ovc.navigation_map
     tables = (pc.lo.numpy(), pc._span.numpy(), ovc.lo.numpy(), ovc._span.numpy(),
               np.array(pc.resolutions, dtype=np.float64),
               np.array(pc.resolutions, dtype=np.int64), pc.offsets.numpy().astype(np.int64),
-              qin.features_per_stream)
+              qin.nres.features_per_stream)
     C = world.num_creeps
     n_active = (1 + C) * pc.num_resolutions
 
@@ -641,7 +642,7 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
         shape = (*obs.shape[:2], n_active)
         return torch.from_numpy(index).view(shape), torch.from_numpy(value).view(shape)
 
-    recorder = Recorder(request, {name: getattr(args, name) for name in PARAMS})
+    recorder = Recorder.for_chunk(request, {name: getattr(args, name) for name in PARAMS})
     engine.reset()
     obs = torch.from_numpy(engine.observation())  # [R, D_obs]
     rewards = torch.zeros(R, T)
@@ -746,10 +747,8 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
         if td_loss:
             losses.update(td_loss=sum(td_loss) / len(td_loss),
                           abs_td_error=sum(abs_td) / len(abs_td))
-        next_td = TensorDict(
-            {keys.REWARD: rewards.unsqueeze(-1), keys.CAUGHT: caught,
-             keys.CONTACT_KIND: contact_kind},
-            batch_size=[R, T],
-        )
-        recorder.record(next_td, losses, learner_reward)
+        green = (caught & (contact_kind == KIND_GREEN)).sum(-1).numpy()
+        red = (caught & (contact_kind == KIND_RED)).sum(-1).numpy()
+        recorder.record_outcome(rewards.numpy().astype(np.float64), green, red, losses=losses,
+                                learner_reward=learner_reward)
     return recorder.result()

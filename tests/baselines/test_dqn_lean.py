@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from neorl_torch.baselines.dqn import Args, LeanQ, QNetwork, run
+from neorl_torch.baselines.dqn import LeanQ, QNetwork, run
 from neorl_torch.envs import WaterWorldConfig, WaterWorldEngine
 from neorl_torch.train.chunks import ChunkRequest
 
@@ -28,21 +28,21 @@ def _lean_inputs(net, obs):
     qin = net.input
     if qin.observation == "vector":
         return obs.transpose(0, 1) * qin.scale
-    pc, ovc = qin.pc.navigation_map, qin.ovc.navigation_map
+    pc, ovc = qin.nres.pc.navigation_map, qin.nres.ovc.navigation_map
     flat = obs.transpose(0, 1).reshape(-1, obs.shape[-1]).numpy()
     n = (1 + WORLD.num_creeps) * pc.num_resolutions
     index, value = np.empty((flat.shape[0], n), np.int64), np.empty((flat.shape[0], n), np.float32)
     res = np.array(pc.resolutions, dtype=np.float64)
     _lean_kernels.nres_sparse(flat, WORLD.num_creeps, pc.lo.numpy(), pc._span.numpy(),
                               ovc.lo.numpy(), ovc._span.numpy(), res, res.astype(np.int64),
-                              pc.offsets.numpy(), qin.features_per_stream, index, value)
+                              pc.offsets.numpy(), qin.nres.features_per_stream, index, value)
     shape = (obs.shape[1], obs.shape[0], n)
     return torch.from_numpy(index).view(shape), torch.from_numpy(value).view(shape)
 
 
 @pytest.mark.parametrize("observation", ["nres", "vector"])
 def test_lean_networks_compute_the_modules_action_values(observation):
-    net = QNetwork(Args(observation=observation, hidden=16), WORLD, [0, 1, 2], seed=1)
+    net = QNetwork(observation, 16, 2, WORLD, [0, 1, 2], seed=1)
     obs = _observations(3)
     expected = net(obs).transpose(0, 1)  # [R, N, A]
     lean = LeanQ(net)
@@ -51,7 +51,7 @@ def test_lean_networks_compute_the_modules_action_values(observation):
 
 
 def test_lean_first_layer_gradient_equals_autograd():
-    net = QNetwork(Args(observation="nres", hidden=16), WORLD, [0, 1], seed=2)
+    net = QNetwork("nres", 16, 2, WORLD, [0, 1], seed=2)
     lean = LeanQ(net)
     obs = _observations(2, seed=3)
     x = _lean_inputs(net, obs)
