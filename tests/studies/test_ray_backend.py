@@ -114,11 +114,13 @@ def _title(pid: int) -> str:
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_a_worker_killed_mid_chunk_is_retried_and_the_study_completes(cluster, reference,
-                                                                      tmp_path):
-    ref_study, ref_out = reference
-    names = ["linear Q", "random"]
-    study = _config(tmp_path, names)
+def test_a_worker_killed_mid_chunk_is_retried_and_the_study_completes(cluster, tmp_path):
+    # One game minute of linear Q: a chunk long enough to be caught running, even on a quiet
+    # machine with warm workers; its reference is run here by the local backend.
+    names = ["linear Q"]
+    ref_study = _config(tmp_path, names, minutes=1.0)
+    run_study(ref_study, tmp_path / "local", workers=1, progress=False)
+    study = _config(tmp_path, names, minutes=1.0)
     errors: list[BaseException] = []
 
     def study_thread() -> None:
@@ -143,7 +145,7 @@ def test_a_worker_killed_mid_chunk_is_retried_and_the_study_completes(cluster, r
     thread.join(timeout=120)
     assert killed is not None, "no worker ran linear Q's chunk"
     assert not thread.is_alive() and not errors, errors
-    _same_runs(study, tmp_path / "out", ref_study, ref_out, names)
+    _same_runs(study, tmp_path / "out", ref_study, tmp_path / "local", names)
 
 
 def test_a_chunk_failing_every_retry_is_named_and_the_rest_is_kept(cluster, tmp_path,
