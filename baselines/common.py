@@ -197,6 +197,7 @@ def run_script(
         seed=args.seed,
         minutes=args.minutes,
         tb_dir=Path(args.tb_dir) if args.tb_dir else None,
+        device=getattr(args, "device", None),
         threads=args.threads,
         world=world,
         task=task,

@@ -66,7 +66,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torch import nn
 
@@ -92,6 +92,7 @@ from neorl_torch.envs.watermaze import PIXELS, REACHED, WaterMazeConfig, WaterMa
 from neorl_torch.train.chunks import TASKS, ArmResult, ChunkRequest, check_task
 from neorl_torch.train.clock import steps_per_batch, total_steps
 from neorl_torch.train.recorder import BATCH_SECONDS, Recorder
+from neorl_torch.train.saved_agent import SavedAgent
 
 OBSERVATIONS = ("vector", "nres", "pixels")
 #: Allowed action repeats: divisors of the 10 game steps of a 0.2 s batch.
@@ -115,6 +116,8 @@ class Args:
     """TensorBoard folder (none: no logs)"""
     task: str = common("waterworld")
     """waterworld or watermaze (script only; the water maze needs observation pixels)"""
+    device: str = common("cpu")
+    """torch device of the Q-networks, the loss and the replay: cpu, or a CUDA device"""
 
     # Algorithm specific arguments
     observation: str = "vector"
@@ -274,6 +277,7 @@ class EpsilonGreedy(TensorDictModuleBase):
         u = uniform(self.keys, self.calls, 2).to(torch.float32)  # [R, 2]
         self.calls += 1
         greedy = td.get(keys.ACTION)
+        u = u.to(greedy.device)
         explore = u[:, 0] < self.eps
         random_action = (u[:, 1] * self.num_actions).long().clamp_(max=self.num_actions - 1)
         td.set(keys.ACTION, torch.where(explore, random_action, greedy))
@@ -361,7 +365,7 @@ def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
     validate_dqn(request.params, request.arm, request.task)
     args = args_from_request(Args, request)
     torch.set_num_threads(request.threads)
-    if lean and _lean_supported(request, args):
+    if lean and _lean_supported(request, args) and (request.device or "cpu") == "cpu":
         return _run_lean(request, args)
     maze = request.task == "watermaze"
     obs_key = PIXELS if maze else keys.OBSERVATION
@@ -377,10 +381,11 @@ def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
         )
     steps_total = total_steps(request.minutes, world.steps_per_second, T)
     steps_per_minute = 60 * world.steps_per_second
+    device = _device(request.device)
 
     # SETUP: env, R Q-networks, exploration, loss, target updates, replay
     env = make_env(request)
-    actor = make_q_network(args, world, request.run_ids, request.seed)
+    actor = make_q_network(args, world, request.run_ids, request.seed).to(device)
     torch.manual_seed(torch_seed(request.seed, "dqn"))
     explore = EpsilonGreedy(request.seed, request.run_ids)
     policy = ActionRepeat(TensorDictSequential(actor, explore), args.action_repeat)
@@ -401,12 +406,14 @@ def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
     decisions_total = steps_total // args.action_repeat  # no more transitions are stored
     replay = ReplayBuffer(
         # items are [R]: the storage is [N, R]
-        storage=LazyTensorStorage(min(args.buffer_size, decisions_total)),
+        storage=LazyTensorStorage(min(args.buffer_size, decisions_total), device=device),
         batch_size=args.batch_size,
         generator=torch.Generator().manual_seed(torch_seed(request.seed, "dqn-replay")),
     )
     stored_keys = [obs_key, keys.ACTION, (keys.NEXT, obs_key), (keys.NEXT, keys.REWARD),
                    (keys.NEXT, keys.DONE), (keys.NEXT, keys.TERMINATED)]
+    on_gpu = {} if device.type == "cpu" else {
+        "policy_device": device, "env_device": "cpu", "storing_device": "cpu"}
     collector = Collector(
         env,
         policy,
@@ -414,6 +421,7 @@ def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
         total_frames=-1,
         auto_register_policy_transforms=False,
         track_traj_ids=False,
+        **on_gpu,
     )
     policy.restart()  # the collector's probe call was not a decision
     recorder = Recorder.for_chunk(request, {name: getattr(args, name) for name in PARAMS})
@@ -476,7 +484,21 @@ def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
             recorder.record(batch.get(keys.NEXT), losses, learner_reward)
     finally:
         collector.shutdown()
-    return recorder.result()
+    saved = None
+    if request.save_agents:
+        saved = dqn_payloads(policy, explore, saved_config(request), request.run_ids, step)
+    return recorder.result(saved)
+
+
+def _device(name: str | None) -> torch.device:
+    """The chunk's torch device (the CPU unless asked), checked."""
+    from neorl_torch.agent.ovf import check_device
+    from neorl_torch.config import ConfigError
+
+    try:
+        return check_device(name or "cpu")
+    except ValueError as error:
+        raise ConfigError(f"--device / device: {error}") from None
 
 
 def main(argv: list[str] | None = None) -> ArmResult:
@@ -751,4 +773,88 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
         red = (caught & (contact_kind == KIND_RED)).sum(-1).numpy()
         recorder.record_outcome(rewards.numpy().astype(np.float64), green, red, losses=losses,
                                 learner_reward=learner_reward)
-    return recorder.result()
+    saved = None
+    if request.save_agents:  # the policy the Collector loop would have: at a decision step
+        policy = ActionRepeat(TensorDictSequential(actor, explore), repeat)
+        policy.calls = step  # as the Collector loop's after restart(): the next step decides
+        saved = dqn_payloads(policy, explore, saved_config(request), request.run_ids, step)
+    return recorder.result(saved)
+
+
+# ---------------------------------------------------------------------------- SAVED AGENTS
+def saved_config(request: ChunkRequest) -> dict[str, Any]:
+    """The JSON-able config of a DQN arm's saved agents (:mod:`neorl_torch.train.agent_file`)."""
+    import dataclasses
+
+    return {"kind": "dqn", "arm": request.arm, "task": request.task, "params": request.params,
+            "world": dataclasses.asdict(request.world), "seed": int(request.seed),
+            "minutes": float(request.minutes)}
+
+
+def dqn_payloads(policy: ActionRepeat, explore: EpsilonGreedy, config: dict[str, Any],
+                 run_ids: list[int], steps: int) -> list[dict[str, Any]]:
+    """One saved-agent payload per run: its Q-network and where its exploration stands.
+
+    The target network, the optimizer and the replay are not saved: a saved DQN agent acts.
+    """
+    from neorl_torch.train.agent_file import make_payload
+
+    actor = policy.policy[0]
+    params = {name: p.detach() for name, p in actor.named_parameters()}
+    held = {} if policy._held is None else {
+        f"held.{k}": policy._held.get(k) for k in (keys.ACTION, "action_value",
+                                                   "chosen_action_value")
+    }
+    shared = {"epsilon": torch.tensor(float(explore.eps), dtype=torch.float64),
+              "explore_calls": torch.tensor(explore.calls),
+              "repeat_calls": torch.tensor(policy.calls)}
+    return [
+        make_payload(config, run, steps,
+                     {**{k: v[r] for k, v in params.items()}, **{k: v[r] for k, v in held.items()}},
+                     shared)
+        for r, run in enumerate(run_ids)
+    ]
+
+
+class SavedDQN(SavedAgent):
+    """Saved DQN runs: their Q-networks, epsilon-greedy at the epsilon they ended with.
+
+    They act only (``can_learn`` is False): the replay, the target network and the
+    optimizer's state are not saved.
+    """
+
+    can_learn = False
+
+    def build(self, state: dict[str, torch.Tensor], shared: dict[str, torch.Tensor]) -> Any:
+        """Q-networks of the saved config with the saved weights; exploration where it was."""
+        args = Args(**self.config["params"])
+        actor = make_q_network(args, self.world(), self.run_ids, self.config["seed"])
+        params = dict(actor.named_parameters())
+        held = {k: v for k, v in state.items() if k.startswith("held.")}
+        self.fit({k: p.detach() for k, p in params.items()},
+                 {k: v for k, v in state.items() if k not in held})
+        with torch.no_grad():
+            for name, p in params.items():
+                p.copy_(state[name])
+        actor.to(self.device)
+        explore = EpsilonGreedy(self.config["seed"], self.run_ids)
+        explore.eps = float(shared["epsilon"])
+        explore.calls = int(shared["explore_calls"])
+        policy = ActionRepeat(TensorDictSequential(actor, explore), args.action_repeat)
+        policy.calls = int(shared["repeat_calls"])
+        if held:
+            policy._held = TensorDict(
+                {k[len("held."):]: v for k, v in held.items()}, batch_size=[self.num_runs]
+            )
+        self.network = actor.module[0].module
+        self.observation_key = PIXELS if args.observation == "pixels" else keys.OBSERVATION
+        return policy
+
+    @torch.no_grad()
+    def values_at(self, run: int, states: TensorDictBase) -> torch.Tensor:
+        """Run ``run``'s action values [N, A] at N states (its Q-network's output)."""
+        x = states.get(self.observation_key)
+        N, R = x.shape[0], self.num_runs
+        x = x.unsqueeze(1).expand(N, R, *x.shape[1:]).to(self.device)
+        return self.network(x)[:, run].cpu()
+

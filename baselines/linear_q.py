@@ -75,6 +75,7 @@ from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
 from neorl_torch.train.chunks import ArmResult, ChunkRequest, check_task
 from neorl_torch.train.clock import steps_per_batch, total_steps
 from neorl_torch.train.recorder import BATCH_SECONDS, Recorder
+from neorl_torch.train.saved_agent import SavedAgent
 
 
 @dataclass
@@ -272,7 +273,59 @@ def run(request: ChunkRequest) -> ArmResult:
             )
     finally:
         collector.shutdown()
-    return recorder.result()
+    saved = None
+    if request.save_agents:
+        saved = linear_q_payloads(agent, saved_config(request), request.run_ids, step)
+    return recorder.result(saved)
+
+
+# ---------------------------------------------------------------------------- SAVED AGENTS
+def saved_config(request: ChunkRequest) -> dict[str, Any]:
+    """The JSON-able config of a linear-Q arm's saved agents (in the saved-agent files)."""
+    import dataclasses
+
+    return {"kind": "linear-q", "arm": request.arm, "task": request.task,
+            "params": request.params, "world": dataclasses.asdict(request.world),
+            "seed": int(request.seed), "minutes": float(request.minutes)}
+
+
+def linear_q_payloads(agent: LinearQ, config: dict[str, Any], run_ids: list[int], steps: int
+                      ) -> list[dict[str, Any]]:
+    """One saved-agent payload per run: its weights W [A, F] (and the shared step counter)."""
+    from neorl_torch.train.agent_file import make_payload
+
+    shared = {"calls": torch.tensor(agent.calls)}
+    return [make_payload(config, run, steps, {"W": agent.W[r]}, shared)
+            for r, run in enumerate(run_ids)]
+
+
+class SavedLinearQ(SavedAgent):
+    """Saved linear Q runs; they keep learning from the game's reward unless ``learning`` is off."""
+
+    def build(self, state: dict[str, torch.Tensor], shared: dict[str, torch.Tensor]) -> Any:
+        """The saved config's learners with the saved weights."""
+        args = Args(**self.config["params"])
+        agent = LinearQ(
+            NRESFeatures(self.world(), args.share_ovc), self.num_runs, args.alpha, args.gamma,
+            args.epsilon, self.config["seed"], self.run_ids,
+        )
+        self.fit({"W": agent.W}, state)
+        agent.W.copy_(state["W"])
+        agent.calls = int(shared["calls"])
+        self.learning = True
+        return agent
+
+    def learn(self, batch: TensorDictBase) -> None:
+        """Q-learning on a collector batch [R, T] with the game's reward (as in training)."""
+        if self.learning:
+            self.policy.learn(batch, batch.get((keys.NEXT, keys.REWARD)).squeeze(-1))
+
+    @torch.no_grad()
+    def values_at(self, run: int, states: TensorDictBase) -> torch.Tensor:
+        """Run ``run``'s action values [N, A] at N states."""
+        index, value = self.policy.features(states)  # [N, n]
+        rows = self.policy.W[run].T[index]  # [N, n, A]
+        return (rows * value.unsqueeze(-1)).sum(-2)
 
 
 def main(argv: list[str] | None = None) -> ArmResult:

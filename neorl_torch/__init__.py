@@ -12,7 +12,8 @@ layers below it (``tests/test_layers.py`` checks every import):
 4. :mod:`neorl_torch.baselines`: DQN, linear Q, random and chase (the top-level ``baselines/``
    folder of the repository);
 5. :mod:`neorl_torch.studies`: comparison studies (spec, runner, run files, report, arm
-   registry, the neoRL arm);
+   registry, the neoRL arm), and beside it :mod:`neorl_torch.playback`: saved agents used
+   (``load_agent``, ``neorl-torch eval`` and ``watch``, videos);
 6. :mod:`neorl_torch.cli`: the ``neorl-torch`` command (and :mod:`neorl_torch.docs_configs`,
    which writes ``docs/configs.md`` from the typed configs).
 

@@ -1,4 +1,4 @@
-"""The ``neorl-torch`` command line: train, study, plot.
+"""The ``neorl-torch`` command line: train, study, plot, eval, watch.
 
 Examples:
     neorl-torch train --config configs/pc-ovc.yaml
@@ -7,6 +7,8 @@ Examples:
     neorl-torch study configs/quickstart.yaml --backend ray --address HEAD:6379
     neorl-torch plot results/quickstart
     neorl-torch plot results/compositionality --window 10-15 --window 25-30
+    neorl-torch eval results/quickstart/agents --minutes 2 --desire -1 1 --no-learning
+    neorl-torch watch results/quickstart/agents/neoRL-PC-OVC --run 0 --out run0.mp4
 """
 
 from __future__ import annotations
@@ -14,13 +16,17 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from neorl_torch import __version__
 
+_DEVICE_HELP = "torch device of DQN and of neoRL's torch backend (default cpu), e.g. cuda"
+
 
 def _train(args: argparse.Namespace) -> int:
+    from neorl_torch.config import read_yaml
     from neorl_torch.train.config import load_train_config
     from neorl_torch.train.metrics import BIN_SECONDS, summarize
     from neorl_torch.train.trainer import NeoRLTrainer
@@ -32,11 +38,14 @@ def _train(args: argparse.Namespace) -> int:
         overrides["minutes"] = args.minutes
     if args.seed is not None:
         overrides["seed"] = args.seed
+    if args.device is not None:
+        overrides["agent"] = {**read_yaml(args.config).get("agent", {}), "device": args.device}
     config = load_train_config(args.config, overrides)
     out = Path(args.out) if args.out else Path("runs") / config.name
     trainer = NeoRLTrainer(config, out, progress=not args.no_progress)
     result = trainer.train(resume=not args.fresh)
     np.savez(out / "rewards.npz", rewards=result.rewards, green=result.green, red=result.red)
+    agents = save_train_agents(trainer, out / "agents")
     summary = summarize(result.rewards, BIN_SECONDS)
     print(
         f"{config.name}: {config.runs} runs x {config.minutes:g} game-min; final proficiency "
@@ -44,8 +53,27 @@ def _train(args: argparse.Namespace) -> int:
         f"90 % of it after {summary.minutes_to_fraction:.2f} game-min; "
         f"{result.agent_steps_per_second:,.0f} agent-steps/s"
     )
-    print(f"results: {out}   TensorBoard: tensorboard --logdir {out / 'tb'}")
+    logs = trainer.tb_dir
+    print(f"results: {out}   logs: " + (f"tensorboard --logdir {logs}"
+                                        if config.logger == "tensorboard" else f"{logs}"))
+    print(f"agents:  {agents}   (neorl-torch eval {agents}; neorl-torch watch {agents} --run 0 "
+          f"--out run0.mp4)")
     return 0
+
+
+def save_train_agents(trainer: Any, folder: Path) -> Path:
+    """Write every run's agent of a finished ``train`` under ``folder`` (run_0000.pt ...)."""
+    from neorl_torch.config import to_dict
+    from neorl_torch.train.agent_file import write_agent_file
+    from neorl_torch.train.neorl_saved import neorl_payloads, saved_config
+
+    config = trainer.config
+    params = {"agent": to_dict(config.agent), "batch_seconds": config.batch_seconds}
+    saved = saved_config(config.name, "waterworld", params, config.world_config(), config.seed,
+                         config.minutes, trainer.agent)
+    for payload in neorl_payloads(trainer.agent, saved, trainer.run_ids, trainer.step):
+        write_agent_file(folder / f"run_{payload['run']:04d}.pt", payload)
+    return folder
 
 
 def _study(args: argparse.Namespace) -> int:
@@ -58,6 +86,26 @@ def _plot(args: argparse.Namespace) -> int:
     from neorl_torch.studies.report import plot_command
 
     return plot_command(args)
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from neorl_torch.playback.evaluate import eval_command
+
+    eval_command(args.path, args.minutes, args.seed, not args.no_learning, args.desire,
+                 runs=args.run, device=args.device)
+    return 0
+
+
+def _watch(args: argparse.Namespace) -> int:
+    from neorl_torch.playback import load_agent
+    from neorl_torch.playback.watch import watch
+
+    agent = load_agent(args.path, runs=[args.run], device=args.device)
+    frames = watch(agent, args.out, seconds=args.seconds, fps=args.fps, seed=args.seed,
+                   learning=not args.no_learning, desire=args.desire, grid=args.grid)
+    print(f"{args.out}: {frames} frames ({args.seconds:g} game s at {args.fps:g} fps) of run "
+          f"{args.run} of {agent.config.get('arm', agent.kind)}")
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -75,6 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     train.add_argument("--seed", type=int, help="override the seed")
     train.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.add_argument("--device", help=_DEVICE_HELP)
     train.set_defaults(func=_train)
 
     study = sub.add_parser("study", help="run every arm of a study config, resumably")
@@ -99,6 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     study.add_argument("--retries", type=int, default=3,
                        help="with --backend ray: retries of a chunk that fails (default 3)")
+    study.add_argument("--device", help=_DEVICE_HELP)
     study.set_defaults(func=_study)
 
     plot = sub.add_parser("plot", help="redraw a study's figure and table from its saved runs")
@@ -110,14 +160,53 @@ def main(argv: list[str] | None = None) -> int:
     )
     plot.set_defaults(func=_plot)
 
+    evaluate = sub.add_parser(
+        "eval", help="run saved agents on fresh worlds: R/s with its interval, catches per second"
+    )
+    evaluate.add_argument("path", help="an agent file, or a folder of them (e.g. a study's "
+                                       "agents/ or agents/<arm>/)")
+    evaluate.add_argument("--minutes", type=float, default=2.0,
+                          help="game minutes per run (default 2)")
+    evaluate.add_argument("--desire", type=float, nargs=2, metavar=("G", "R"),
+                          help="neoRL: desire of green and red for the evaluation (re-valuation "
+                               "without relearning), e.g. --desire -1 1")
+    evaluate.add_argument("--no-learning", action="store_true",
+                          help="act only (by default agents keep learning as in training)")
+    evaluate.add_argument("--seed", type=int,
+                          help="seed of the fresh worlds (default: derived from the arm's seed)")
+    evaluate.add_argument("--run", type=int, action="append",
+                          help="only this run (repeatable; default: every run at PATH)")
+    evaluate.add_argument("--device", default="cpu", help=_DEVICE_HELP)
+    evaluate.set_defaults(func=_eval)
+
+    show = sub.add_parser(
+        "watch", help="a video of one saved agent: the world beside its value map"
+    )
+    show.add_argument("path", help="an agent file or a folder of one arm's agents")
+    show.add_argument("--run", type=int, required=True, help="which run")
+    show.add_argument("--out", required=True, help="the video: FILE.mp4 or FILE.gif")
+    show.add_argument("--seconds", type=float, default=10.0,
+                      help="game seconds to show (default 10)")
+    show.add_argument("--fps", type=float, default=25.0, help="frames per second (default 25)")
+    show.add_argument("--desire", type=float, nargs=2, metavar=("G", "R"),
+                      help="neoRL: desire of green and red to watch with")
+    show.add_argument("--no-learning", action="store_true", help="act only")
+    show.add_argument("--seed", type=int, help="seed of the fresh world")
+    show.add_argument("--grid", type=int, default=40, help="value-map cells per side")
+    show.add_argument("--device", default="cpu", help=_DEVICE_HELP)
+    show.set_defaults(func=_watch)
+
     args = parser.parse_args(argv)
     from neorl_torch.config import CheckpointError, ConfigError
+    from neorl_torch.train.agent_file import AgentFileError
 
     try:
         return args.func(args)
     except ConfigError as error:
         print(f"neorl-torch: config error: {error}", file=sys.stderr)
         return 2
+    except AgentFileError as error:
+        print(f"neorl-torch: {error}", file=sys.stderr)
     except CheckpointError as error:
         hint = "; --fresh starts over" if args.command == "train" else ""
         print(f"neorl-torch: {error}{hint}", file=sys.stderr)

@@ -213,6 +213,8 @@ def _coerce(name: str, value: Any, hint: Any) -> Any:
         return float(value)
     if hint is int and isinstance(value, int) and not isinstance(value, bool):
         return value
+    if hint is bool and isinstance(value, bool):
+        return value
     if hint is str and isinstance(value, str):
         return value
     if origin is list and isinstance(value, (list, tuple)):

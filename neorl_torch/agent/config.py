@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -50,7 +51,7 @@ class AgentConfig:
     velocity_range: float = 1000.0
     """the velocity map covers [-velocity_range, velocity_range]^2 (px/s)"""
     backend: str = "auto"
-    """OVF kernels: auto (numba if installed), numba or torch"""
+    """OVF kernels: auto (numba if installed, on the CPU), numba or torch"""
     resolution_weights: list[float] | None = None
     """weight of each resolution's OVFs in the desire-weighted sum, in the order of resolutions
     (None: 1 each, the paper's sum)"""
@@ -63,6 +64,9 @@ class AgentConfig:
     replay_batches: int = 0
     """after each batch, learn the last this many batches again, newest first and each backwards
     in time (Dyna-style replay of real transitions; 0: none, the paper's agent)"""
+    device: str = "cpu"
+    """where the OVF weights live and learn: cpu, or a CUDA device (cuda, cuda:1) with the torch
+    backend"""
 
     def validate(self, where: str = "agent") -> None:
         """Raise :class:`ConfigError` for a bad value."""
@@ -77,6 +81,18 @@ class AgentConfig:
             _check_resolutions(f"{where}.velocity_resolutions", self.velocity_resolutions)
         require_choice(f"{where}.coupling", self.coupling, COUPLINGS)
         require_choice(f"{where}.backend", self.backend, BACKENDS)
+        if not isinstance(self.device, str) or not (
+            self.device == "cpu" or re.fullmatch(r"cuda(:\d+)?", self.device)
+        ):
+            raise ConfigError(
+                f"{where}.device must be 'cpu' or a CUDA device ('cuda', 'cuda:1'), got "
+                f"{self.device!r}"
+            )
+        if self.device != "cpu" and self.backend == "numba":
+            raise ConfigError(
+                f"{where}.backend='numba' runs on the CPU; {where}.device={self.device!r} needs "
+                f"backend 'torch' (or 'auto')"
+            )
         require_range(f"{where}.alpha", self.alpha, 0, 1, low_open=True)
         require_range(f"{where}.gamma", self.gamma, 0, 1, high_open=True)
         require_range(f"{where}.epsilon", self.epsilon, 0, 1)
@@ -163,6 +179,7 @@ def build_agent(
         replay_batches=agent.replay_batches,
         aversion_balance=agent.aversion_balance,
         anticipation=agent.anticipation,
+        device=agent.device,
     )
 
 

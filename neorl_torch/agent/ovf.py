@@ -39,6 +39,20 @@ COUPLINGS = ("per-map", "all-maps")
 BACKENDS = ("auto", "numba", "torch")
 
 
+def check_device(device: str | torch.device) -> torch.device:
+    """A torch device, checked: ``"cpu"``, or a CUDA device that torch can see."""
+    try:
+        value = torch.device(device)
+    except (RuntimeError, TypeError):
+        raise ValueError(f"device must be 'cpu' or a CUDA device like 'cuda', got {device!r}"
+                         ) from None
+    if value.type not in ("cpu", "cuda"):
+        raise ValueError(f"device must be 'cpu' or a CUDA device like 'cuda', got {device!r}")
+    if value.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device={device!r} asked for, but torch sees no CUDA GPU here")
+    return value
+
+
 def numba_available() -> bool:
     """Whether the fused kernels can be used (numba importable)."""
     try:
@@ -74,7 +88,11 @@ class OVFLayer(nn.Module):
         coupling (str): ``"per-map"`` or ``"all-maps"``.
         num_runs (int): R, independent agents; each has its own weights.
         num_actions (int): A.
-        backend (str): ``"auto"`` (numba if installed), ``"numba"`` or ``"torch"``.
+        backend (str): ``"auto"`` (numba if installed and the device is the CPU), ``"numba"``
+            or ``"torch"``.
+        device (str or torch.device): where the weights live and the torch backend computes
+            (``"cpu"``; a CUDA device needs the torch backend). Inputs may be on the CPU; the
+            results come back to the CPU, where the env and the features are.
 
     A stream's active features ``phi`` are a LongTensor ``[..., n]``, n the number of resolutions
     summed over the maps; entry j is the active feature of block j in the stream's feature space
@@ -96,8 +114,10 @@ class OVFLayer(nn.Module):
         num_runs: int = 1,
         num_actions: int = 4,
         backend: str = "auto",
+        device: str | torch.device = "cpu",
     ) -> None:
         super().__init__()
+        device = check_device(device)
         if coupling not in COUPLINGS:
             raise ValueError(f"coupling must be one of {COUPLINGS}, got coupling={coupling!r}")
         for name, value in (("num_runs", num_runs), ("num_actions", num_actions)):
@@ -107,7 +127,14 @@ class OVFLayer(nn.Module):
             raise ValueError(f"backend must be one of {BACKENDS}, got backend={backend!r}")
         if backend == "numba" and not numba_available():
             raise ValueError("backend='numba' needs numba: pip install numba")
-        self.backend = ("numba" if numba_available() else "torch") if backend == "auto" else backend
+        if backend == "numba" and device.type != "cpu":
+            raise ValueError(
+                f"backend='numba' runs on the CPU; device={str(device)!r} needs backend='torch'"
+            )
+        on_cpu = device.type == "cpu"
+        self.backend = (
+            ("numba" if numba_available() and on_cpu else "torch") if backend == "auto" else backend
+        )
         M = target_map.num_resolutions
         if coupling == "per-map":
             for m in extra_maps:
@@ -166,6 +193,12 @@ class OVFLayer(nn.Module):
         self._feature_low = torch.tensor([b.f0 for b in blocks], dtype=torch.long)
         self._feature_high = torch.tensor([b.f0 + b.size for b in blocks], dtype=torch.long)
         self.register_buffer("weights", torch.zeros(num_runs, offset, dtype=torch.float32))
+        self.to(device)
+
+    @property
+    def device(self) -> torch.device:
+        """Where the weights are."""
+        return self.weights.device
 
     # ------------------------------------------------------------------ storage
     def block_weights(self, j: int) -> torch.Tensor:
@@ -253,9 +286,11 @@ class OVFLayer(nn.Module):
         """
         self._check(phi, "phi", 3)
         self._check_features(phi, "phi")
+        phi = phi.to(self.device)
         R, Q = phi.shape[:2]
-        runs = torch.arange(R, device=phi.device).view(R, 1).expand(R, Q)
-        q = torch.zeros(R, Q, self.num_actions, self.num_ovfs, dtype=self.weights.dtype)
+        runs = torch.arange(R, device=self.device).view(R, 1).expand(R, Q)
+        q = torch.zeros(R, Q, self.num_actions, self.num_ovfs, dtype=self.weights.dtype,
+                        device=self.device)
         for j, b in enumerate(self.blocks):
             q[..., b.k0 : b.k0 + b.width] += self.block_weights(j)[runs, phi[..., j] - b.f0]
         return q
@@ -278,10 +313,12 @@ class OVFLayer(nn.Module):
         if not 0 <= run < self.num_runs:
             raise ValueError(f"run must be in 0..{self.num_runs - 1}, got run={run!r}")
         self._check_features(phi, "phi")
-        q = torch.zeros(phi.shape[0], self.num_actions, self.num_ovfs, dtype=self.weights.dtype)
+        phi = phi.to(self.device)
+        q = torch.zeros(phi.shape[0], self.num_actions, self.num_ovfs, dtype=self.weights.dtype,
+                        device=self.device)
         for j, b in enumerate(self.blocks):
             q[..., b.k0 : b.k0 + b.width] += self.block_weights(j)[run][phi[:, j] - b.f0]
-        return q
+        return q.cpu()
 
     def action_values(
         self, phi: torch.Tensor, tiles: torch.Tensor, desire: torch.Tensor
@@ -318,14 +355,14 @@ class OVFLayer(nn.Module):
                 t["offset"], t["tile_blocks"], self.num_actions, out.numpy(),
             )
             return out
-        q = self._values_at(phi, tiles)  # [R, S, D, A]
-        return torch.einsum("rsda,rsd->ra", q, desire.to(q.dtype))
+        q = self._values_at(phi.to(self.device), tiles.to(self.device))  # [R, S, D, A]
+        return torch.einsum("rsda,rsd->ra", q, desire.to(self.device, q.dtype)).cpu()
 
     def _values_at(self, phi: torch.Tensor, tiles: torch.Tensor) -> torch.Tensor:
         """Q [R, S, D, A] of the OVFs ``tiles`` [R, S, D] at points phi [R, S, n] (torch)."""
         R, S, D = tiles.shape
-        q = torch.zeros(R, S, D, self.num_actions, dtype=self.weights.dtype)
-        runs = torch.arange(R).view(R, 1, 1).expand(R, S, D)
+        q = torch.zeros(R, S, D, self.num_actions, dtype=self.weights.dtype, device=self.device)
+        runs = torch.arange(R, device=self.device).view(R, 1, 1).expand(R, S, D)
         for j, b in enumerate(self.blocks):
             local = tiles - b.k0
             inside = (local >= 0) & (local < b.width)
@@ -395,11 +432,14 @@ class OVFLayer(nn.Module):
                 self._overlapping, error.numpy(),
             )
         else:
+            d = self.device
+            phi, actions, next_phi, valid = (x.to(d) for x in (phi, actions, next_phi, valid))
             for step in range(T):
                 step_error = self._td_step(
                     phi[:, step], actions[:, step], next_phi[:, step], valid[:, step], alpha, gamma
                 )
-            error = step_error
+            error = step_error.cpu()
+            valid = valid.cpu()
         count = valid[:, -1].sum(dim=1).to(torch.float64) * self.num_ovfs
         return error / count
 
@@ -415,7 +455,7 @@ class OVFLayer(nn.Module):
         """One step of :meth:`td_update` in torch; returns the sum of |delta| per run [R]."""
         R, S = phi.shape[:2]
         M = self.target_map.num_resolutions
-        runs = torch.arange(R).view(R, 1).expand(R, S)
+        runs = torch.arange(R, device=self.device).view(R, 1).expand(R, S)
         act = actions.view(R, 1).expand(R, S)
         q_next = self.values(next_phi)  # [R, S, A, K]
         target = gamma * q_next.amax(dim=2)

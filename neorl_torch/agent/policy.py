@@ -67,6 +67,8 @@ class NeoRLAgent(TensorDictModuleBase):
         run_ids (sequence of int, optional): run indices, default ``0..R-1``.
         num_actions (int): A.
         backend (str): OVF backend, ``"auto"``, ``"numba"`` or ``"torch"``.
+        device (str): where the OVF weights live and compute: ``"cpu"``, or a CUDA device with
+            the torch backend (features, desire and actions stay on the CPU, with the env).
         anticipation (str): how a learned anticipated reward becomes desire: ``"raw"`` (the
             mean reward on arriving in each tile) or ``"resolution-max"`` (divided by the
             largest of its resolution, so that every resolution's most rewarding tile weighs 1,
@@ -109,6 +111,7 @@ class NeoRLAgent(TensorDictModuleBase):
         aversion_radius: float | None = None,
         replay_batches: int = 0,
         aversion_balance: bool = False,
+        device: str = "cpu",
     ) -> None:
         super().__init__()
         if not modalities:
@@ -153,7 +156,7 @@ class NeoRLAgent(TensorDictModuleBase):
             {
                 m.name: OVFLayer(
                     m.navigation_map, m.extra_maps, coupling=coupling, num_runs=num_runs,
-                    num_actions=num_actions, backend=backend,
+                    num_actions=num_actions, backend=backend, device=device,
                 )
                 for m in modalities
             }

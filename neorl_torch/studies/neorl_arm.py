@@ -121,6 +121,8 @@ def run_neorl(request: ChunkRequest) -> ArmResult:
     from neorl_torch.train.trainer import NeoRLTrainer
 
     arm = validate_neorl(request.params, request.arm, request.task)
+    if request.device is not None:
+        arm.agent = dataclasses.replace(arm.agent, device=request.device)
     agent = arm.agent
     maze = request.task == "watermaze"
     config = TrainConfig(
@@ -133,6 +135,7 @@ def run_neorl(request: ChunkRequest) -> ArmResult:
         agent=agent,
         threads=request.threads,
         value_map_every_minutes=0.0 if maze else 1.0,
+        logger=request.logger,
     )
     desire = list(agent.desire)
     after = arm.desire_after_minutes
@@ -150,7 +153,7 @@ def run_neorl(request: ChunkRequest) -> ArmResult:
         config,
         request.work_dir,
         run_ids=request.run_ids,
-        tensorboard=request.tb_dir is not None,
+        tensorboard=request.tb_dir is not None and not request.keep_logs,
         progress=False,
         on_phase=on_phase,
         tb_dir=request.tb_dir,
@@ -160,8 +163,20 @@ def run_neorl(request: ChunkRequest) -> ArmResult:
         # A damaged chunk checkpoint is set aside and its runs redone, or every rerun of the
         # study would fail on it the same way.
         discard_damaged_checkpoint=True,
+        keep_logs=request.keep_logs,
     )
     result = trainer.train()
+    saved = None
+    if request.save_agents:
+        from neorl_torch.train.neorl_saved import neorl_payloads, saved_config
+
+        saved = neorl_payloads(
+            trainer.agent,
+            saved_config(request.arm, request.task, request.params, request.world,
+                         request.seed, request.minutes, trainer.agent),
+            request.run_ids, trainer.step,
+        )
+    memory = trainer.recorder.memory
     if request.progress is not None:
         request.progress(request.minutes)
     return ArmResult(
@@ -171,6 +186,8 @@ def run_neorl(request: ChunkRequest) -> ArmResult:
         green=result.green,
         red=result.red,
         metrics=trainer.recorder.metrics(),
+        agents=saved,
+        logs=None if memory is None else memory.records,
     )
 
 

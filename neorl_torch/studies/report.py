@@ -168,7 +168,13 @@ def print_outputs(study: StudySpec, out: Path, rows: list[dict[str, Any]]) -> No
     print(f"table:  {out / 'summary.md'}  {out / 'summary.csv'}"
           + (f"  grids: {out / 'grid.md'}" if grids else ""))
     print(f"figure: {out / 'proficiency.png'}")
-    print(f"logs:   tensorboard --logdir {out / 'tb'}")
+    from neorl_torch.train.logs import LOG_FOLDERS
+
+    logs = out / LOG_FOLDERS[study.logger]
+    print(f"logs:   tensorboard --logdir {logs}" if study.logger == "tensorboard"
+          else f"logs:   {logs} ({study.logger})")
+    if study.save_agents:
+        print(f"agents: {out / 'agents'}   (neorl-torch eval / watch)")
 
 
 def plot_command(args: argparse.Namespace) -> int:

@@ -10,7 +10,11 @@ together). Everything lands under one output folder:
   written atomically as its chunk ends. A rerun skips the runs that are done; a corrupt or partial
   file is detected and its run is done again. Ctrl-C leaves every finished run intact.
 - ``work/<arm>/<chunk>/``: checkpoints of chunks in progress (neoRL arms resume from them).
-- ``tb/<arm>/<chunk>/``: TensorBoard logs per arm.
+- ``tb/<arm>/<chunk>/``: TensorBoard logs per arm (``csv_logs/`` or ``wandb/`` with
+  ``logger: csv`` or ``wandb``).
+- ``agents/<arm>/run_0007.pt``: with ``save_agents: true``, what each run of a learning arm
+  (neoRL, DQN, linear Q) knew at its end (docs/agent-files.md), for ``neorl-torch eval`` and
+  ``neorl-torch watch``.
 - ``summary.csv``, ``summary.md`` and ``proficiency.png``: per arm, final proficiency with a 95 %
   interval over runs, time to 90 % of it, agent-steps per second; the figure in the paper's style.
 
@@ -38,6 +42,9 @@ from neorl_torch.studies.arms import relative_cost, run_chunk
 from neorl_torch.studies.report import print_outputs, write_summary
 from neorl_torch.studies.runs import (
     RUN_FILE_VERSION,
+    agent_config,
+    agent_file_ok,
+    agent_path,
     arm_fingerprint,
     expected_bins,
     read_run,
@@ -48,6 +55,7 @@ from neorl_torch.studies.runs import (
 from neorl_torch.studies.spec import ArmSpec, StudySpec, describe_changes, load_study
 from neorl_torch.studies.worker import init_worker, run_in_worker
 from neorl_torch.train.chunks import ArmResult, ChunkRequest
+from neorl_torch.train.logs import LOG_FOLDERS
 
 MAX_CHUNK_RUNS = 25
 
@@ -78,13 +86,23 @@ def auto_chunk_runs(runs: int, num_arms: int, workers: int) -> int:
     return min(MAX_CHUNK_RUNS, max(1, math.ceil(runs / chunks_per_arm)))
 
 
-def plan_jobs(study: StudySpec, out: Path, workers: int) -> tuple[list[_Job], int]:
-    """The chunks still to run, and how many runs are already done."""
+#: Study options that do not change any run's results: a study may be resumed with others.
+RUN_OPTIONS = ("save_agents", "logger")
+
+
+def plan_jobs(study: StudySpec, out: Path, workers: int, device: str | None = None
+              ) -> tuple[list[_Job], int]:
+    """The chunks still to run, and how many runs are already done.
+
+    With ``save_agents``, a run of a learning arm is done only when its agent file is there too
+    (and fits the arm's config). ``device`` is handed to the chunks (DQN, neoRL's torch backend).
+    """
     jobs, done = [], 0
     world = study.world()
     for arm in study.arms:
         runs, fingerprint = study.arm_runs(arm), arm_fingerprint(study, arm)
         nbins = expected_bins(study, arm)
+        expected = agent_config(study, arm) if study.save_agents else None
         for r in range(runs):
             path = run_path(out, arm, r)
             if path.exists() and not path.is_file():
@@ -92,7 +110,9 @@ def plan_jobs(study: StudySpec, out: Path, workers: int) -> tuple[list[_Job], in
                     f"{path} is not a file, where arm {arm.name!r} keeps run {r}; move it away"
                 )
         todo = [
-            r for r in range(runs) if read_run(run_path(out, arm, r), fingerprint, nbins) is None
+            r for r in range(runs)
+            if read_run(run_path(out, arm, r), fingerprint, nbins) is None
+            or not agent_file_ok(out, arm, r, expected)
         ]
         done += runs - len(todo)
         chunk = study.chunk_runs or auto_chunk_runs(runs, len(study.arms), workers)
@@ -102,8 +122,10 @@ def plan_jobs(study: StudySpec, out: Path, workers: int) -> tuple[list[_Job], in
             request = ChunkRequest(
                 arm=arm.name, kind=arm.kind, params=arm.params, run_ids=ids,
                 seed=study.arm_seed(arm), minutes=study.arm_minutes(arm), world=world,
-                work_dir=out / "work" / arm.slug / name, tb_dir=out / "tb" / arm.slug / name,
-                threads=1, task=study.task,
+                work_dir=out / "work" / arm.slug / name,
+                tb_dir=out / LOG_FOLDERS[study.logger] / arm.slug / name,
+                threads=1, task=study.task, logger=study.logger,
+                save_agents=expected is not None, device=device,
             )
             jobs.append(_Job(arm, ids, request))
     # Longest first (estimated), so that the last chunks to start are short ones and the
@@ -115,7 +137,7 @@ def plan_jobs(study: StudySpec, out: Path, workers: int) -> tuple[list[_Job], in
 
 def run_study(
     study: StudySpec, out: Path, workers: int | None = None, progress: bool = True,
-    ray: Any = None,
+    ray: Any = None, device: str | None = None,
 ) -> list[dict[str, Any]]:
     """Run every unfinished run of every arm, then write the tables and the figure.
 
@@ -127,6 +149,7 @@ def run_study(
         progress: show the progress bar.
         ray (RayOptions, optional): run the chunks as Ray tasks
             (:mod:`neorl_torch.studies.ray_backend`) instead of in local worker processes.
+        device (str, optional): torch device of the DQN and neoRL torch-backend chunks.
 
     Returns:
         The summary rows (one per arm).
@@ -147,7 +170,7 @@ def run_study(
             cluster = stack.enter_context(ray_backend.connect(ray, workers))
             workers = cluster.cpus
         workers = workers or os.cpu_count() or 1
-        jobs, done = plan_jobs(study, out, workers)
+        jobs, done = plan_jobs(study, out, workers, device)
         total_runs = sum(study.arm_runs(a) for a in study.arms)
         total = sum(study.arm_runs(a) * study.arm_minutes(a) for a in study.arms)
         finished = sum(
@@ -272,6 +295,11 @@ def _store_chunk(job: _Job, result: ArmResult, out: Path, study: StudySpec) -> N
             None if result.green is None else result.green[i],
             None if result.red is None else result.red[i],
         )
+    if result.agents is not None:
+        from neorl_torch.train.agent_file import write_agent_file
+
+        for run, payload in zip(job.run_ids, result.agents, strict=True):
+            write_agent_file(agent_path(out, job.arm, run), payload)
 
 
 def _check_or_store_config(study: StudySpec, out: Path) -> None:
@@ -279,7 +307,11 @@ def _check_or_store_config(study: StudySpec, out: Path) -> None:
     resolved = study.resolved()
     if path.exists():
         stored = read_study_json(path)
-        changes = describe_changes(stored, resolved)
+        # Options that cannot change a run's results may differ from the stored ones.
+        changes = describe_changes(
+            {k: v for k, v in stored.items() if k not in RUN_OPTIONS},
+            {k: v for k, v in resolved.items() if k not in RUN_OPTIONS},
+        )
         if changes:
             raise ConfigError(
                 f"{out} holds a study with another config; changed:\n  " + "\n  ".join(changes)
@@ -308,5 +340,6 @@ def run_study_command(args: argparse.Namespace) -> int:
                          retries=args.retries)
     elif getattr(args, "address", None) or getattr(args, "chunk_cpus", None):
         raise ConfigError("--address and --chunk-cpus need --backend ray")
-    run_study(study, out, workers=args.workers, progress=not args.no_progress, ray=ray)
+    run_study(study, out, workers=args.workers, progress=not args.no_progress, ray=ray,
+              device=getattr(args, "device", None))
     return 0

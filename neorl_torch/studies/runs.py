@@ -32,6 +32,38 @@ def run_path(out: Path, arm: ArmSpec, run: int) -> Path:
     return out / "runs" / arm.slug / f"run_{run:04d}.npz"
 
 
+#: Arm kinds whose runs learn, and so save agents.
+LEARNING_KINDS = ("neorl", "dqn", "linear-q")
+
+
+def agent_path(out: Path, arm: ArmSpec, run: int) -> Path:
+    """Where run ``run`` of an arm keeps its saved agent (with ``save_agents``)."""
+    return out / "agents" / arm.slug / f"run_{run:04d}.pt"
+
+
+def agent_config(study: StudySpec, arm: ArmSpec) -> dict[str, Any] | None:
+    """The config an arm's saved agents carry (None for kinds that do not learn)."""
+    if arm.kind not in LEARNING_KINDS:
+        return None
+    return {"kind": arm.kind, "arm": arm.name, "task": study.task, "params": arm.params,
+            "world": dataclasses.asdict(study.world()), "seed": study.arm_seed(arm),
+            "minutes": float(study.arm_minutes(arm))}
+
+
+def agent_file_ok(out: Path, arm: ArmSpec, run: int, expected: dict[str, Any] | None) -> bool:
+    """Whether run ``run``'s agent file is there, sound, and saved for this arm's config."""
+    if expected is None:
+        return True
+    from neorl_torch.train.agent_file import AgentFileError, read_agent_file
+
+    try:
+        payload = read_agent_file(agent_path(out, arm, run))
+    except AgentFileError:
+        return False
+    config = {k: v for k, v in payload["config"].items() if k != "encoder"}
+    return payload["run"] == run and config == json.loads(json.dumps(expected))
+
+
 def arm_fingerprint(study: StudySpec, arm: ArmSpec) -> str:
     """A checksum of what determines an arm's runs (its config, env, seed, minutes)."""
     resolved = {

@@ -77,6 +77,10 @@ class StudySpec:
     at most 25 runs each; see ``auto_chunk_runs``)"""
     description: str = ""
     """what the study shows"""
+    save_agents: bool = False
+    """save every learning run's agent at its end, under agents/<arm>/ (docs/agent-files.md)"""
+    logger: str = "tensorboard"
+    """torchrl logger of the chunks' logs: tensorboard, csv or wandb (offline)"""
 
     def world(self) -> WorldConfig:
         """The world of every arm: the task's config with the fields of ``env``."""
@@ -188,6 +192,11 @@ def validate_study(study: StudySpec) -> None:
                             ("chunk_runs", study.chunk_runs, 0)):
         if not isinstance(value, int) or isinstance(value, bool) or value < low:
             raise ConfigError(f"{key} must be an integer >= {low}, got {key}={value!r}")
+    if not isinstance(study.save_agents, bool):
+        raise ConfigError(f"save_agents must be true or false, got {study.save_agents!r}")
+    from neorl_torch.train.logs import check_logger
+
+    check_logger(study.logger)
     if not (_is_number(study.minutes) and study.minutes > 0):
         raise ConfigError(f"minutes must be a number > 0 (finite), got minutes={study.minutes!r}")
     if not isinstance(study.description, str):

@@ -8,8 +8,10 @@ each run's reward in 0.2 s bins of game time. Every kind has a runner function
 
 A runner must: build one fresh world per run with ``world_ids=run_ids`` and ``seed=request.seed``
 (so run r of an arm is the same whatever chunk it is in), run all runs of the chunk batched,
-report progress through ``request.progress`` (game minutes done, per run), write TensorBoard logs
-under ``request.tb_dir`` when it is set, and return an :class:`ArmResult`.
+report progress through ``request.progress`` (game minutes done, per run), write logs (with
+``request.logger``) under ``request.tb_dir`` when it is set, or keep them in memory for the driver
+when ``request.keep_logs`` is set, hand back each run's saved agent when ``request.save_agents``
+is set (learning kinds), and return an :class:`ArmResult`.
 """
 
 from __future__ import annotations
@@ -39,11 +41,17 @@ class ChunkRequest:
         minutes (float): game minutes per run.
         world (WaterWorldConfig or WaterMazeConfig): the world of ``task``.
         work_dir (Path, optional): a folder the runner may use for checkpoints of this chunk.
-        tb_dir (Path, optional): TensorBoard folder for this chunk; None for no logs.
+        tb_dir (Path, optional): log folder for this chunk; None for no logs.
         progress (callable, optional): ``progress(minutes_done)`` with game minutes per run.
         threads (int): CPU threads the runner may use.
         task (str): ``"waterworld"`` (``world`` is a WaterWorldConfig) or ``"watermaze"``
             (``world`` is a WaterMazeConfig); see :mod:`neorl_torch.envs.tasks`.
+        logger (str): ``"tensorboard"``, ``"csv"`` or ``"wandb"`` (torchrl's loggers).
+        keep_logs (bool): log into a :class:`~neorl_torch.train.logs.MemoryLogger` and hand the
+            records back in ``ArmResult.logs`` (for a driver that writes them), not to tb_dir.
+        save_agents (bool): hand back every run's learned state in ``ArmResult.agents``.
+        device (str, optional): torch device of DQN and of neoRL's torch backend (None: the
+            arm's own setting, the CPU by default).
     """
 
     arm: str
@@ -58,6 +66,10 @@ class ChunkRequest:
     progress: Callable[[float], None] | None = None
     threads: int = 1
     task: str = "waterworld"
+    logger: str = "tensorboard"
+    keep_logs: bool = False
+    save_agents: bool = False
+    device: str | None = None
 
 
 @dataclass
@@ -73,6 +85,10 @@ class ArmResult:
         wall_seconds (float): wall time of the chunk.
         metrics (dict[str, ndarray [R]]): further per-run figures of the task (e.g. the water
             maze's escape latency), shown in the study's table.
+        agents (list of dict, optional): one saved-agent payload per run, in run order
+            (:mod:`neorl_torch.train.agent_file`), when the request asked for them.
+        logs (list, optional): the chunk's log records
+            (:class:`~neorl_torch.train.logs.MemoryLogger`) when the request kept them in memory.
     """
 
     rewards: np.ndarray
@@ -81,6 +97,8 @@ class ArmResult:
     green: np.ndarray | None = None
     red: np.ndarray | None = None
     metrics: dict[str, np.ndarray] = field(default_factory=dict)
+    agents: list[dict[str, Any]] | None = None
+    logs: list[Any] | None = None
 
 
 def check_task(task: str, supported: tuple[str, ...], what: str, where: str) -> None:

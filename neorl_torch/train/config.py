@@ -51,6 +51,8 @@ class TrainConfig:
     """wall-clock seconds between checkpoints (resuming is exact from any of them)"""
     threads: int = 1
     """CPU threads for torch and the OVF kernels"""
+    logger: str = "tensorboard"
+    """torchrl logger of the run's logs: tensorboard, csv or wandb (offline)"""
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` for a bad value."""
@@ -59,6 +61,9 @@ class TrainConfig:
         require_integer("runs", self.runs, 1)
         require_integer("seed", self.seed, 0)
         require_integer("threads", self.threads, 1)
+        from neorl_torch.train.logs import check_logger
+
+        check_logger(self.logger)
         require_range("minutes", self.minutes, 0, math.inf, low_open=True)
         require_range("batch_seconds", self.batch_seconds, 0, math.inf, low_open=True)
         require_range("log_every_seconds", self.log_every_seconds, 0, math.inf, low_open=True)

@@ -67,11 +67,13 @@ class Recorder:
         minutes (float): game minutes per run (for the last progress report and the metrics).
         task (str): ``"waterworld"`` or ``"watermaze"``.
         progress (callable, optional): ``progress(minutes_done)``, game minutes per run.
-        tb_dir (Path, optional): TensorBoard folder; None for no logs.
-        hyperparameters (dict, optional): written once to TensorBoard as a table (not on a
-            resume, ``purge_step`` > 0).
-        purge_step (int, optional): resuming at this game step: TensorBoard drops later points.
-        log_every (int): batches per TensorBoard point.
+        tb_dir (Path, optional): log folder; None for no logs.
+        hyperparameters (dict, optional): written once to the logs (TensorBoard's HParams
+            plugin; not on a resume, ``purge_step`` > 0).
+        purge_step (int, optional): resuming at this game step: the logs drop later points.
+        log_every (int): batches per logged point.
+        logger (str): torchrl's logger to write with: ``"tensorboard"``, ``"csv"`` or
+            ``"wandb"`` (:mod:`neorl_torch.train.logs`).
     """
 
     def __init__(
@@ -85,6 +87,7 @@ class Recorder:
         hyperparameters: dict[str, Any] | None = None,
         purge_step: int | None = None,
         log_every: int = 1,
+        logger: str = "tensorboard",
     ) -> None:
         self.num_runs = num_runs
         self.steps_per_second = steps_per_second
@@ -101,31 +104,48 @@ class Recorder:
         self.escapes = EscapeLog(num_runs, self.dt) if self.maze else None
         self._last_progress = 0.0
         self._window: dict[str, list[Any]] = {}
-        self.logger = None
+        self.logger: Any = None
+        #: The in-memory log (:meth:`keep_log`) whose records :meth:`result` hands back.
+        self.memory: Any = None
         if tb_dir is not None:
-            self.open_log(tb_dir, hyperparameters, purge_step)
+            self.open_log(tb_dir, hyperparameters, purge_step, logger)
         self._t_start = self._t_log = time.perf_counter()
         self._steps_at_log = 0
 
     def open_log(self, tb_dir: Any, hyperparameters: dict[str, Any] | None = None,
-                 purge_step: int | None = None) -> None:
-        """Write TensorBoard logs to ``tb_dir`` from now on (see the class's arguments)."""
-        from neorl_torch.train.tb import TBLogger
+                 purge_step: int | None = None, logger: str = "tensorboard") -> None:
+        """Write logs to ``tb_dir`` from now on (see the class's arguments)."""
+        from neorl_torch.train.logs import make_logger
 
-        self.logger = TBLogger(tb_dir, purge_step=purge_step or None)
-        if hyperparameters is not None and not purge_step:
+        self.use_log(make_logger(logger, tb_dir, purge_step=purge_step or None),
+                     None if purge_step else hyperparameters)
+
+    def keep_log(self, hyperparameters: dict[str, Any] | None = None) -> None:
+        """Log into memory from now on; :meth:`result` hands the records back (``logs``)."""
+        from neorl_torch.train.logs import MemoryLogger
+
+        self.memory = MemoryLogger()
+        self.use_log(self.memory, hyperparameters)
+
+    def use_log(self, logger: Any, hyperparameters: dict[str, Any] | None = None) -> None:
+        """Log through ``logger`` (a :mod:`neorl_torch.train.logs` logger) from now on."""
+        self.logger = logger
+        if hyperparameters is not None:
             self.logger.hyperparameters(hyperparameters)
 
     @classmethod
     def for_chunk(cls, request: ChunkRequest, hyperparameters: dict[str, Any]) -> Recorder:
-        """The recorder of a baseline's chunk (its progress callback, tb_dir, world, task)."""
-        return cls(
+        """The recorder of a baseline's chunk (its progress callback, logs, world, task)."""
+        values = {"arm": request.arm, "kind": request.kind, "run_ids": str(request.run_ids),
+                  "seed": request.seed, "minutes": request.minutes, **hyperparameters}
+        recorder = cls(
             len(request.run_ids), request.world.steps_per_second, request.minutes, request.task,
-            progress=request.progress, tb_dir=request.tb_dir,
-            hyperparameters={"arm": request.arm, "kind": request.kind,
-                             "run_ids": str(request.run_ids), "seed": request.seed,
-                             "minutes": request.minutes, **hyperparameters},
+            progress=request.progress, tb_dir=None if request.keep_logs else request.tb_dir,
+            hyperparameters=values, logger=request.logger,
         )
+        if request.keep_logs:
+            recorder.keep_log(values)
+        return recorder
 
     def start(self) -> None:
         """Start the wall clock (call right before the loop)."""
@@ -239,13 +259,13 @@ class Recorder:
         return {"escape_latency_s": self.escapes.late_mean(self.minutes * 60)}
 
     def close(self) -> None:
-        """Close the TensorBoard writer (a window not yet logged is dropped)."""
+        """Close the logs (a window not yet logged is dropped)."""
         if self.logger is not None:
             self.logger.close()
             self.logger = None
 
-    def result(self) -> ArmResult:
-        """The chunk's result; closes the TensorBoard writer and reports the last progress."""
+    def result(self, agents: list[dict[str, Any]] | None = None) -> ArmResult:
+        """The chunk's result (with the runs' saved agents, if given); closes the logs."""
         wall = time.perf_counter() - self._t_start
         self.close()
         if self.progress is not None and self._last_progress < self.minutes:
@@ -258,6 +278,8 @@ class Recorder:
             green=self.green,
             red=self.red,
             metrics=self.metrics(),
+            agents=agents,
+            logs=None if self.memory is None else self.memory.records,
         )
 
     def state_dict(self) -> dict[str, Any]:

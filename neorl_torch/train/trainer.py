@@ -147,8 +147,9 @@ class NeoRLTrainer:
         out_dir (Path): folder for the checkpoint and ``tb/`` logs; None writes nothing.
         run_ids (sequence of int, optional): which runs of the setup to train (default
             ``0..runs-1``); run r draws from (seed, r) whatever else shares the batch.
-        tensorboard (bool): write TensorBoard logs (to ``tb_dir``, default ``out_dir/tb``).
-        tb_dir (Path, optional): TensorBoard folder, when not ``out_dir/tb``.
+        tensorboard (bool): write logs (with ``config.logger``, to ``tb_dir``, default
+            ``out_dir/tb``; ``csv_logs/`` or ``wandb/`` for those loggers).
+        tb_dir (Path, optional): log folder, when not the default.
         progress (bool): show a progress bar in game minutes.
         on_phase (callable, optional): ``on_phase(trainer, step)`` is called before every
             batch, e.g. to switch desire on after a latent-learning phase.
@@ -169,6 +170,8 @@ class NeoRLTrainer:
             overwritten, not a checkpoint) is set aside as ``checkpoint.pt.damaged`` and the
             runs start over, with a warning naming it (what a study's chunks do); False raises
             :class:`CheckpointError` naming it.
+        keep_logs (bool): log into memory instead (``trainer.recorder.memory.records``), for a
+            driver that writes the logs elsewhere.
 
     Bins, catches, task metrics (the water maze's escape latencies) and TensorBoard scalars are
     the :class:`~neorl_torch.train.recorder.Recorder`'s, as for every baseline.
@@ -189,6 +192,7 @@ class NeoRLTrainer:
         lean: bool = True,
         on_progress: Callable[[float], None] | None = None,
         discard_damaged_checkpoint: bool = False,
+        keep_logs: bool = False,
     ) -> None:
         if not isinstance(config, TrainConfig):
             raise ValueError(
@@ -202,8 +206,11 @@ class NeoRLTrainer:
         self.world = config.world_config()
         self.run_ids = list(range(config.runs)) if run_ids is None else list(run_ids)
         self.out_dir = Path(out_dir) if out_dir is not None else None
+        self.keep_logs = keep_logs
         if tb_dir is None and self.out_dir is not None:
-            tb_dir = self.out_dir / "tb"
+            from neorl_torch.train.logs import LOG_FOLDERS
+
+            tb_dir = self.out_dir / LOG_FOLDERS[config.logger]
         self.tb_dir = Path(tb_dir) if tensorboard and tb_dir is not None else None
         self.progress = progress
         self.on_phase = on_phase
@@ -283,7 +290,8 @@ class NeoRLTrainer:
                 f"checkpoint {path} has version {state.get('version')!r}, expected "
                 f"{CHECKPOINT_VERSION}"
             )
-        if state.get("config") != to_dict(self.config) or state.get("run_ids") != self.run_ids:
+        if _results_config(state.get("config")) != _results_config(to_dict(self.config)) \
+                or state.get("run_ids") != self.run_ids:
             raise CheckpointError(
                 f"checkpoint {path} was written for another config or other runs; remove it or "
                 f"use another output folder"
@@ -315,8 +323,11 @@ class NeoRLTrainer:
                 "green": state["green"], "red": state["red"], "escapes": escapes,
             })
         recorder = self.recorder
-        if self.tb_dir is not None:
-            recorder.open_log(self.tb_dir, to_dict(self.config), purge_step=start_step)
+        if self.keep_logs:
+            recorder.keep_log(None if start_step else to_dict(self.config))
+        elif self.tb_dir is not None:
+            recorder.open_log(self.tb_dir, to_dict(self.config), purge_step=start_step,
+                              logger=self.config.logger)
         bar = _progress(self.config.minutes, start_step / 60 / self.steps_per_second,
                         self.progress, self.config.name)
         t_start = time.perf_counter()
@@ -363,7 +374,7 @@ class NeoRLTrainer:
         )
 
     def _log_value_map(self, logger: Any, state: TensorDictBase) -> None:
-        from neorl_torch.train.tb import value_map_image
+        from neorl_torch.train.draw import value_map_image
         from neorl_torch.train.value_map import value_map
 
         values = value_map(self.agent, state, self.world.world_size, run=0)
@@ -375,6 +386,15 @@ class NeoRLTrainer:
             self.world.world_size,
         )
         logger.image(f"value_map/run{self.run_ids[0]}", image, self.step)
+
+
+def _results_config(config: Any) -> Any:
+    """A config without what cannot change a run's results (its logger, the agent's device)."""
+    if not isinstance(config, dict):
+        return config
+    config = {k: v for k, v in config.items() if k != "logger"}
+    config["agent"] = {k: v for k, v in config.get("agent", {}).items() if k != "device"}
+    return config
 
 
 class _CollectorLoop:

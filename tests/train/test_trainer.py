@@ -48,8 +48,10 @@ def test_tensorboard_event_files_hold_the_documented_tags(tmp_path):
     steps = [e.step for e in events.Scalars("charts/proficiency")]
     assert steps == list(range(10, 301, 10))
     images = events.Images("value_map/run0")
-    assert len(images) == 2 and images[0].width == 200 and images[0].height == 200
-    assert any(tag.startswith("hyperparameters") for tag in events.Tags()["tensors"])
+    # The 200 x 200 map and its 56 px colour bar.
+    assert len(images) == 2 and images[0].width == 256 and images[0].height == 200
+    # Hyperparameters through the HParams plugin (not a Markdown text).
+    assert "_hparams_/session_start_info" in events.PluginTagToContent("hparams")
 
 
 def test_stopped_run_resumes_from_checkpoint_with_the_same_results(tmp_path):
@@ -117,3 +119,12 @@ def test_bad_config_values_are_errors_naming_the_key(tmp_path, text, message):
 def test_shipped_training_config_loads():
     config = load_train_config("configs/pc-ovc.yaml")
     assert config.agent.modalities == ["pc", "ovc"] and config.total_steps == 15 * 60 * 50
+
+
+def test_a_train_config_reads_boolean_agent_options(tmp_path):
+    path = tmp_path / "bool.yaml"
+    path.write_text("name: b\nagent: {aversion_balance: true}\n")
+    assert load_train_config(path).agent.aversion_balance is True
+    path.write_text("name: b\nagent: {aversion_balance: 1}\n")
+    with pytest.raises(ConfigError, match=r"agent.aversion_balance must be bool, got 1"):
+        load_train_config(path)
