@@ -24,6 +24,8 @@ from neorl_torch.train.metrics import (
 )
 
 RUN_FILE_VERSION = 1
+#: The arrays a run file may hold.
+_RUN_ARRAYS = {"rewards", "meta", "green", "red"}
 
 
 # ---------------------------------------------------------------------- run files
@@ -90,6 +92,9 @@ def write_run(path: Path, rewards: np.ndarray, meta: dict[str, Any],
         arrays["green"] = np.asarray(green, dtype=np.int32)
     if red is not None:
         arrays["red"] = np.asarray(red, dtype=np.int32)
+    # The arrays written, in the meta record the zip's CRC guards: a damaged zip directory can
+    # drop entries (the catches) from a file that otherwise reads fine.
+    arrays["meta"] = np.array(json.dumps({**meta, "arrays": sorted(arrays)}))
     np.savez(buffer, **arrays)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
@@ -109,8 +114,15 @@ def read_run(path: Path, fingerprint: str, nbins: int) -> dict[str, Any] | None:
         return None
     try:
         with np.load(path, allow_pickle=False) as data:
+            # The zip's CRCs guard the arrays, not the names in its directory: a damaged name
+            # would make the catches vanish from a run that otherwise reads fine.
+            names = set(data.files)
+            if not {"rewards", "meta"} <= names <= _RUN_ARRAYS:
+                return None
             rewards = np.asarray(data["rewards"], dtype=np.float64)
             meta = json.loads(str(data["meta"]))
+            if "arrays" in meta and set(meta["arrays"]) != names:
+                return None
             green = data["green"].copy() if "green" in data else None
             red = data["red"].copy() if "red" in data else None
     except Exception:

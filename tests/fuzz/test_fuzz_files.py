@@ -21,7 +21,7 @@ import yaml
 
 pytest.importorskip("hypothesis")
 import torch
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from neorl_torch.agent.config import AgentConfig
@@ -145,6 +145,10 @@ def _run_file() -> tuple[bytes, dict]:
 
 @given(cut=st.one_of(st.none(), st.integers(0, 10**6)), offset=st.integers(0, 10**6),
        patch=st.binary(min_size=1, max_size=8))
+# Found by the thorough profile: a damaged zip directory dropped the catches (green, red) from
+# a file whose rewards and meta still read fine.
+@example(cut=None, offset=149521, patch=b"\x01")
+@example(cut=None, offset=1328, patch=b"\x00")
 def test_a_damaged_run_file_reads_as_missing_never_as_other_numbers(cut, offset, patch):
     raw, good = _run_file()
     path = Path(tempfile.mkdtemp(prefix="fuzz-")) / "run_0000.npz"
