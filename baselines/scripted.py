@@ -4,7 +4,8 @@
 Neither learns. Both act on all R worlds of a chunk at once with tensor ops and step the batched
 env directly, 0.2 s of game time (10 steps) per batch. ``random`` also runs on the water maze
 (``task: watermaze``; it reports the platform reaches as "green" and the escape latency metric);
-``chase`` reads the creeps and runs on WaterWorld only.
+``chase`` reads the creeps on WaterWorld; on the water maze it steers at the platform (the maze
+reports the platform's position for analysis; no learner reads it), the maze's ceiling.
 
 - ``random`` (arm kind ``random``): each step, each run draws its action uniformly from the four,
   from a counter-based stream keyed by (seed, run id), so run r acts the same in any chunk.
@@ -14,6 +15,7 @@ env directly, 0.2 s of game time (10 steps) per batch. ``random`` also runs on t
   ``avoid_radius`` push the desired velocity away from them (weight ``avoid``, growing linearly as
   the red creep gets closer). The chosen action is the one whose velocity increment brings the
   agent's velocity closest to the desired one: ``argmin_a |v + acc * e_a - v_desired|``.
+  On the water maze the target is the platform, which stands still (no lead, nothing to avoid).
 
 Measured with the defaults (250 x 250, 50 steps/s, 3 creeps; 10 runs x 15 game minutes, seed 1;
 ``python -m neorl_torch.baselines.scripted --policy random --runs 10 --minutes 15``, and
@@ -92,7 +94,7 @@ class Args:
     policy: str = common("chase")
     """which controller: random or chase (script only)"""
     task: str = common("waterworld")
-    """waterworld or watermaze (script only; chase needs waterworld)"""
+    """waterworld or watermaze (script only)"""
 
     # Chase arguments
     speed: float = 600.0
@@ -118,7 +120,7 @@ def validate_random(params: dict[str, Any], where: str, task: str = "waterworld"
 
 def validate_chase(params: dict[str, Any], where: str, task: str = "waterworld") -> None:
     """Check a chase arm's parameters (the chase fields of :class:`Args`) and its task."""
-    check_task(task, ("waterworld",), "kind 'chase' (it steers by the creeps)", where)
+    check_task(task, TASKS, "kind 'chase'", where)
     check_keys(params, CHASE_PARAMS, where)
     check_number(params, "speed", where, 0, low_open=True)
     check_number(params, "gain", where, 0, low_open=True)
@@ -151,7 +153,7 @@ class RandomPolicy:
 
 
 class ChasePolicy:
-    """Steer toward the nearest green creep (see the module docstring)."""
+    """Steer toward the nearest green creep, or the water maze's platform (module docstring)."""
 
     def __init__(self, args: Args, world: WaterWorldConfig) -> None:
         self.args = args
@@ -163,6 +165,13 @@ class ChasePolicy:
         a = self.args
         p = td.get(keys.AGENT_POSITION)  # [R, 2] px
         v = td.get(keys.AGENT_VELOCITY)  # [R, 2] px/s
+        if keys.PLATFORM_POSITION in td.keys():
+            # The water maze: the platform stands still, nothing to avoid.
+            aim = td.get(keys.PLATFORM_POSITION) - p
+            aim_dist = aim.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+            desired = aim / aim_dist * torch.clamp(a.gain * aim_dist, max=a.speed)
+            candidates = v.unsqueeze(1) + self.accel * self.directions  # [R, A, 2]
+            return (candidates - desired.unsqueeze(1)).norm(dim=-1).argmin(dim=1)
         creeps = td.get(keys.CREEP_POSITION)  # [R, C, 2] px
         creep_v = td.get(keys.CREEP_VELOCITY)  # [R, C, 2] px/s
         kind = td.get(keys.CREEP_KIND)  # [R, C]
@@ -196,7 +205,7 @@ def _run(request: ChunkRequest, policy: Any, hyperparameters: dict[str, Any]) ->
     batch_steps = steps_per_batch(BATCH_SECONDS, request.world.steps_per_second)
     steps = total_steps(request.minutes, request.world.steps_per_second, batch_steps)
     recorder = Recorder.for_chunk(request, hyperparameters)
-    outcome = [keys.REWARD, REACHED, TRIAL_STEPS] if request.task == "watermaze" \
+    outcome = [keys.REWARD, REACHED, TRIAL_STEPS, keys.BOARD_RESET] if request.task == "watermaze" \
         else [keys.REWARD, keys.CAUGHT, keys.CONTACT_KIND]
     # TRY NOT TO MODIFY: step all worlds, one batch of 0.2 s game time at a time
     with torch.no_grad():
@@ -220,7 +229,7 @@ def run_random(request: ChunkRequest) -> ArmResult:
 
 
 def run_chase(request: ChunkRequest) -> ArmResult:
-    """Run a chunk of the chase-the-nearest-green controller (WaterWorld only)."""
+    """Run a chunk of the chase controller (nearest green creep; the maze's platform)."""
     validate_chase(request.params, request.arm, request.task)
     args = args_from_request(Args, request)
     params = {name: getattr(args, name) for name in CHASE_PARAMS}

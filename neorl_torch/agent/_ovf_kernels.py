@@ -48,6 +48,7 @@ def _row_max(w, base, width, num_actions, gamma, out):  # pragma: no cover - com
 def td_batch(
     W, phi, actions, next_phi, valid, alpha, gamma,
     f0, width, k0, offset, inv_reads, num_actions, num_ovfs, num_nav, overlapping, abs_error,
+    counts, count_step,
 ):  # pragma: no cover - compiled
     """Q-learning over T consecutive steps of S streams for every run, in time order.
 
@@ -72,6 +73,10 @@ def td_batch(
             each block's row holds its OVFs' whole value and the max is taken row by row.
         abs_error (float64 [R], out): sum of |delta| over the valid transitions of the last
             step and all OVFs (the error is tracked on one step per call, to stay cheap).
+        counts (float32 [R, F * A]): updates so far of each (feature, action) row; read and
+            advanced only when ``count_step``.
+        count_step (bool): the step size of a row's n-th update is ``max(alpha, 1 / n)``
+            (sample averages first, then a constant step); otherwise ``alpha``.
     """
     R, T, S, n = phi.shape
     A, K = num_actions, num_ovfs
@@ -125,8 +130,13 @@ def td_batch(
                     row = w[base : base + wj]
                     dj = d[kj : kj + wj]
                     ij = inv_reads[kj : kj + wj]
+                    step = alpha
+                    if count_step:
+                        i = phi[r, t, s, j] * A + a
+                        counts[r, i] += 1.0
+                        step = max(alpha, np.float32(1.0) / counts[r, i])
                     for c in range(wj):
-                        row[c] += alpha * ij[c] * dj[c]
+                        row[c] += step * ij[c] * dj[c]
         abs_error[r] = err
 
 

@@ -7,7 +7,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from neorl_torch.agent.ovf import BACKENDS, COUPLINGS
+from neorl_torch.agent.ovf import BACKENDS, COUPLINGS, STEP_SIZES
 from neorl_torch.agent.policy import ANTICIPATIONS, NeoRLAgent
 from neorl_torch.config import (
     ConfigError,
@@ -49,7 +49,7 @@ class AgentConfig:
     velocity_resolutions: list[int] | None = None
     """add a velocity map (speed cells) of the agent's velocity with these resolutions"""
     velocity_range: float = 1000.0
-    """the velocity map covers [-velocity_range, velocity_range]^2 (px/s)"""
+    """the velocity maps cover [-velocity_range, velocity_range]^2 (px/s)"""
     backend: str = "auto"
     """OVF kernels: auto (numba if installed, on the CPU), numba or torch"""
     resolution_weights: list[float] | None = None
@@ -67,6 +67,12 @@ class AgentConfig:
     device: str = "cpu"
     """where the OVF weights live and learn: cpu, or a CUDA device (cuda, cuda:1) with the torch
     backend"""
+    velocity_tiles: int | None = None
+    """option: add a conjunctive map, position tiles crossed with V x V velocity tiles (the OVFs
+    still target position tiles; their input tells rest from speed); None: off"""
+    step_size: str = "constant"
+    """option: "constant" (alpha) or "count" (a (feature, action) row's n-th TD update steps by
+    max(alpha, 1/n): sample averages while a tile is new, then alpha)"""
 
     def validate(self, where: str = "agent") -> None:
         """Raise :class:`ConfigError` for a bad value."""
@@ -111,6 +117,9 @@ class AgentConfig:
             require_range(f"{where}.aversion_radius", self.aversion_radius, 0, math.inf,
                           low_open=True, high_open=True)
         require_choice(f"{where}.anticipation", self.anticipation, ANTICIPATIONS)
+        if self.velocity_tiles is not None:
+            require_integer(f"{where}.velocity_tiles", self.velocity_tiles, 1)
+        require_choice(f"{where}.step_size", self.step_size, STEP_SIZES)
         if len(self.desire) != 2 or not all(is_number(d) for d in self.desire):
             raise ConfigError(
                 f"{where}.desire must be two numbers (green, red), got {self.desire!r}"
@@ -130,6 +139,7 @@ def build_modalities(agent: AgentConfig, world: WaterWorldConfig) -> list[Modali
         "resolutions": agent.resolutions,
         "velocity_resolutions": agent.velocity_resolutions,
         "velocity_range": agent.velocity_range,
+        "velocity_tiles": agent.velocity_tiles,
     }
     made = []
     for name in agent.modalities:
@@ -180,6 +190,7 @@ def build_agent(
         aversion_balance=agent.aversion_balance,
         anticipation=agent.anticipation,
         device=agent.device,
+        step_size=agent.step_size,
     )
 
 

@@ -36,6 +36,9 @@ from torch import nn
 from neorl_torch.nres.tile_map import MultiResolutionMap
 
 COUPLINGS = ("per-map", "all-maps")
+#: Step sizes of the TD update: ``"constant"`` (alpha) or ``"count"`` (``max(alpha, 1 / n)`` at a
+#: (feature, action) row's n-th update: sample averages while a row is new, then alpha).
+STEP_SIZES = ("constant", "count")
 BACKENDS = ("auto", "numba", "torch")
 
 
@@ -115,9 +118,13 @@ class OVFLayer(nn.Module):
         num_actions: int = 4,
         backend: str = "auto",
         device: str | torch.device = "cpu",
+        step_size: str = "constant",
     ) -> None:
         super().__init__()
         device = check_device(device)
+        if step_size not in STEP_SIZES:
+            raise ValueError(f"step_size must be one of {STEP_SIZES}, got step_size={step_size!r}")
+        self.step_size = step_size
         if coupling not in COUPLINGS:
             raise ValueError(f"coupling must be one of {COUPLINGS}, got coupling={coupling!r}")
         for name, value in (("num_runs", num_runs), ("num_actions", num_actions)):
@@ -193,6 +200,11 @@ class OVFLayer(nn.Module):
         self._feature_low = torch.tensor([b.f0 for b in blocks], dtype=torch.long)
         self._feature_high = torch.tensor([b.f0 + b.size for b in blocks], dtype=torch.long)
         self.register_buffer("weights", torch.zeros(num_runs, offset, dtype=torch.float32))
+        if step_size == "count":
+            # Updates so far of each (feature, action) row, for the count-based step size.
+            self.register_buffer(
+                "update_counts", torch.zeros(num_runs, f_start * num_actions, dtype=torch.float32)
+            )
         self.to(device)
 
     @property
@@ -424,12 +436,15 @@ class OVFLayer(nn.Module):
             from neorl_torch.agent import _ovf_kernels
 
             t = self._tables
+            count_step = self.step_size == "count"
+            counts = self.update_counts.numpy() if count_step \
+                else np.zeros((R, 1), dtype=np.float32)
             _ovf_kernels.td_batch(
                 self.weights.numpy(), phi.contiguous().numpy(), actions.contiguous().numpy(),
                 next_phi.contiguous().numpy(), valid.contiguous().numpy(), np.float32(alpha),
                 np.float32(gamma), t["f0"], t["width"], t["k0"], t["offset"], t["inv_reads"],
                 self.num_actions, self.num_ovfs, self.target_map.num_resolutions,
-                self._overlapping, error.numpy(),
+                self._overlapping, error.numpy(), counts, count_step,
             )
         else:
             d = self.device
@@ -466,9 +481,35 @@ class OVFLayer(nn.Module):
                 runs, phi[..., j] - b.f0, act
             ]
         delta = (target - q_now) * valid.unsqueeze(-1)
+        if self.step_size == "count":
+            return self._count_step(phi, act, delta, valid, alpha)
         step = alpha * (1.0 / self.reads_per_ovf) * delta
         for j, b in enumerate(self.blocks):
             self.block_weights(j).index_put_(
                 (runs, phi[..., j] - b.f0, act), step[..., b.k0 : b.k0 + b.width], accumulate=True
             )
+        return delta.abs().sum(dim=(1, 2)).to(torch.float64)
+
+    def _count_step(
+        self, phi: torch.Tensor, act: torch.Tensor, delta: torch.Tensor, valid: torch.Tensor,
+        alpha: float,
+    ) -> torch.Tensor:
+        """The update of :meth:`_td_step` with count-based step sizes, stream by stream.
+
+        A (feature, action) row's n-th update steps by ``max(alpha, 1 / n)``; the streams of a
+        step are counted in order, as the kernel counts them.
+        """
+        R, S = phi.shape[:2]
+        runs = torch.arange(R, device=phi.device)
+        counts = self.update_counts
+        scaled = delta / self.reads_per_ovf
+        for s in range(S):
+            for j, b in enumerate(self.blocks):
+                row = phi[:, s, j] * self.num_actions + act[:, s]  # [R]
+                counts[runs, row] += valid[:, s].to(counts.dtype)
+                step = torch.clamp(1.0 / counts[runs, row].clamp_min(1.0), min=alpha)  # [R]
+                step = step * valid[:, s]
+                self.block_weights(j)[runs, phi[:, s, j] - b.f0, act[:, s]] += (
+                    step.unsqueeze(-1) * scaled[:, s, b.k0 : b.k0 + b.width]
+                )
         return delta.abs().sum(dim=(1, 2)).to(torch.float64)

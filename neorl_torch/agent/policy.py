@@ -88,6 +88,9 @@ class NeoRLAgent(TensorDictModuleBase):
             (this one included) once more, newest first and each backwards in time, so that a
             value reached at the end of a path flows back along it at once (a Dyna-style replay
             of real transitions); 0 (the paper's agent) replays nothing.
+        step_size (str): option, ``"constant"`` (alpha) or ``"count"``: a (feature, action)
+            row's n-th TD update steps by ``max(alpha, 1 / n)``, so a tile seen a few times
+            already holds the mean of its targets instead of alpha of them.
 
     Reads the world-state keys its modalities need and writes ``"action"`` (LongTensor [R]),
     ``"action_value"`` ([R, A]) and ``("features", <modality>)`` ([R, S, n]).
@@ -112,6 +115,7 @@ class NeoRLAgent(TensorDictModuleBase):
         replay_batches: int = 0,
         aversion_balance: bool = False,
         device: str = "cpu",
+        step_size: str = "constant",
     ) -> None:
         super().__init__()
         if not modalities:
@@ -157,6 +161,7 @@ class NeoRLAgent(TensorDictModuleBase):
                 m.name: OVFLayer(
                     m.navigation_map, m.extra_maps, coupling=coupling, num_runs=num_runs,
                     num_actions=num_actions, backend=backend, device=device,
+                    step_size=step_size,
                 )
                 for m in modalities
             }

@@ -73,6 +73,8 @@ class MazeEvents:
             was restarted, the length of the trial that just ended.
         arrival_position (ndarray, [B, 2] float64): where the agent's move ended, before any
             restart (on the platform's edge for a maze that was reached).
+        arrival_velocity (ndarray, [B, 2] float64): the agent's velocity there, before any
+            restart.
     """
 
     reward: np.ndarray
@@ -81,6 +83,7 @@ class MazeEvents:
     board_reset: np.ndarray
     trial_steps: np.ndarray
     arrival_position: np.ndarray
+    arrival_velocity: np.ndarray | None = None
 
 
 class WaterMaze:
@@ -200,6 +203,7 @@ class WaterMaze:
             else np.zeros_like(reached)
         board_reset = reached | timed_out
         arrival = self.agent_position
+        arrival_velocity = self.agent_velocity
         for b in np.flatnonzero(board_reset):
             self._restart(int(b))
         return MazeEvents(
@@ -209,6 +213,7 @@ class WaterMaze:
             board_reset=board_reset,
             trial_steps=trial_steps,
             arrival_position=arrival,
+            arrival_velocity=arrival_velocity,
         )
 
     # ------------------------------------------------------------------ state access
@@ -430,7 +435,8 @@ class WaterMazeTorchEnv(BatchedTaskEnv):
                 # Where each step arrived before a restart, so the move onto the platform can be
                 # learned although the agent is restarted in the same step (keys.PRE_RESET).
                 keys.PRE_RESET: Composite(
-                    {PIXELS: box(0.0, 1.0, 1, H, H), keys.AGENT_POSITION: box(r, W - r, 2)},
+                    {PIXELS: box(0.0, 1.0, 1, H, H), keys.AGENT_POSITION: box(r, W - r, 2),
+                     keys.AGENT_VELOCITY: box(-v, v, 2)},
                     shape=(B,),
                     device=self.device,
                 ),
@@ -453,17 +459,21 @@ class WaterMazeTorchEnv(BatchedTaskEnv):
             trial_steps = torch.from_numpy(events.trial_steps)
         pixels = maze.pixels()
         position = maze.agent_position.astype(np.float32)
-        arrival_pixels, arrival = pixels, position
+        velocity = maze.agent_velocity.astype(np.float32)
+        arrival_pixels, arrival, arrival_velocity = pixels, position, velocity
         if events is not None and events.board_reset.any():
             reset = events.board_reset
             arrival = position.copy()
             arrival[reset] = events.arrival_position[reset]
+            arrival_velocity = velocity.copy()
+            arrival_velocity[reset] = events.arrival_velocity[reset]
             arrival_pixels = pixels.copy()
             arrival_pixels[reset] = maze.pixels(events.arrival_position[reset])
         pre_reset = TensorDict._new_unsafe(
             {
                 PIXELS: torch.from_numpy(arrival_pixels),
                 keys.AGENT_POSITION: torch.from_numpy(arrival),
+                keys.AGENT_VELOCITY: torch.from_numpy(arrival_velocity),
             },
             batch_size=torch.Size([B]),
         )
@@ -471,7 +481,7 @@ class WaterMazeTorchEnv(BatchedTaskEnv):
             PIXELS: torch.from_numpy(pixels),
             keys.PRE_RESET: pre_reset,
             keys.AGENT_POSITION: torch.from_numpy(position),
-            keys.AGENT_VELOCITY: torch.from_numpy(maze.agent_velocity.astype(np.float32)),
+            keys.AGENT_VELOCITY: torch.from_numpy(velocity),
             PLATFORM_POSITION: self._platform.expand(B, 2).clone(),
             REACHED: reached,
             keys.BOARD_RESET: board_reset,
@@ -493,6 +503,14 @@ class WaterMazeTorchEnv(BatchedTaskEnv):
 
     def _core(self) -> WaterMaze:
         return self.maze
+
+    def observe_at(self, points: torch.Tensor) -> dict[str, torch.Tensor]:
+        """What an agent placed at ``points`` [N, 2] would see: ``{"pixels": [N, 1, H, H]}``.
+
+        For value maps of agents that navigate by the pixels (a latent modality).
+        """
+        pixels = self.maze.pixels(points.detach().cpu().numpy().astype(np.float64))
+        return {PIXELS: torch.from_numpy(pixels)}
 
     def _reset_state(self) -> dict[str, torch.Tensor]:
         return self._state(None)
@@ -559,21 +577,34 @@ class EscapeLog:
     Args:
         num_runs (int): R.
         dt (float): game seconds per step.
-        records (list, optional): records to continue from (a checkpoint's).
+        records, trials (lists, optional): what to continue from (a checkpoint's).
     """
 
     def __init__(self, num_runs: int, dt: float,
-                 records: list[list[tuple[float, float]]] | None = None) -> None:
+                 records: list[list[tuple[float, float]]] | None = None,
+                 trials: list[list[float]] | None = None) -> None:
         self.dt = dt
         self.records = records if records is not None else [[] for _ in range(num_runs)]
+        #: Per run, the latency (s) of every trial in the order they ended, a timed-out trial
+        #: counting its length (the Morris convention): the escape-latency-by-trial figure.
+        self.trials = trials if trials is not None else [[] for _ in range(num_runs)]
 
-    def record(self, reached: np.ndarray, trial_steps: np.ndarray, start_step: int) -> None:
-        """Append every platform reach of a batch [R, T] that began after ``start_step`` steps."""
+    def record(self, reached: np.ndarray, trial_steps: np.ndarray, start_step: int,
+               ended: np.ndarray | None = None) -> None:
+        """Append every platform reach of a batch [R, T] that began after ``start_step`` steps.
+
+        ``ended`` ([R, T], the env's ``board_reset``) marks every trial that ended, timed out
+        or not; without it only the reaches count as ended trials.
+        """
         latencies = escape_latencies(reached, trial_steps, self.dt)
         for r, (steps, found) in enumerate(zip(np.asarray(reached), latencies, strict=True)):
             ends = (start_step + np.flatnonzero(steps) + 1) * self.dt
             self.records[r] += [(float(t), float(latency)) for t, latency in
                                 zip(ends, found, strict=True)]
+        ended = np.asarray(reached if ended is None else ended, dtype=bool)
+        trial_steps = np.asarray(trial_steps)
+        for r in range(ended.shape[0]):
+            self.trials[r] += [round(float(n) * self.dt, 6) for n in trial_steps[r, ended[r]]]
 
     def late_mean(self, total_seconds: float, fraction: float = 0.1) -> np.ndarray:
         """Per run: mean escape latency (s) of the trials ending late (NaN if none).

@@ -21,7 +21,7 @@ import torch
 from tensordict import TensorDictBase
 
 from neorl_torch import keys
-from neorl_torch.nres.tile_map import PAPER_RESOLUTIONS, MultiResolutionMap
+from neorl_torch.nres.tile_map import PAPER_RESOLUTIONS, ConjunctiveMap, MultiResolutionMap
 
 
 class Modality(ABC):
@@ -84,8 +84,16 @@ class Modality(ABC):
         """
 
     def extra_points(self, state: TensorDictBase) -> list[torch.Tensor]:
-        """Points [B*, S, 2] for each extra map (none by default)."""
+        """Points [B*, S, 2] for each extra map (none by default).
+
+        A :class:`~neorl_torch.nres.tile_map.ConjunctiveMap` gets the stream's velocity here;
+        its navigation point is prepended by :meth:`features`.
+        """
         return []
+
+    def next_extra_points(self, next_state: TensorDictBase) -> list[torch.Tensor]:
+        """The extra maps' points where a step arrived (default: :meth:`extra_points`)."""
+        return self.extra_points(next_state)
 
     @staticmethod
     def arrival(next_state: TensorDictBase, key: str) -> tuple[torch.Tensor, torch.Tensor]:
@@ -114,12 +122,14 @@ class Modality(ABC):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Active features at x' and the validity of each transition, [B*, S, n] and [B*, S]."""
         points, valid = self.next_navigation_points(state, next_state)
-        return self._features(points, self.extra_points(next_state)), valid
+        return self._features(points, self.next_extra_points(next_state)), valid
 
     def _features(self, points: torch.Tensor, extra: list[torch.Tensor]) -> torch.Tensor:
         phi = [self.navigation_map.indices(points)]
         offset = self.navigation_map.num_features
         for m, p in zip(self.extra_maps, extra, strict=True):
+            if isinstance(m, ConjunctiveMap):
+                p = torch.cat([points.to(p.dtype), p], dim=-1)  # (x, v) of each stream
             phi.append(m.indices(p) + offset)
             offset += m.num_features
         return phi[0] if len(phi) == 1 else torch.cat(phi, dim=-1)
@@ -130,26 +140,47 @@ class Modality(ABC):
 
 
 class _SelfMotion:
-    """Mixin: an optional velocity map of the agent's own velocity (speed cells)."""
+    """Mixin: optional maps of the agent's own velocity (speed cells).
+
+    ``velocity_resolutions`` adds a velocity map (its features add to the position's);
+    ``velocity_tiles`` adds a conjunctive map, position tiles crossed with V x V velocity tiles
+    (:class:`~neorl_torch.nres.tile_map.ConjunctiveMap`), so that an OVF can value an action
+    differently at rest and at speed. Both read the velocity where a step arrived (before a
+    task's restart, when the task reports it under ``("pre_reset", "agent_velocity")``).
+    """
 
     def _init_velocity(
-        self, velocity_resolutions: Sequence[int] | None, velocity_range: float
+        self, velocity_resolutions: Sequence[int] | None, velocity_range: float,
+        velocity_tiles: int | None = None,
     ) -> None:
-        if velocity_resolutions is None:
-            self.extra_maps = ()
-            return
-        if not velocity_range > 0:
-            raise ValueError(f"velocity_range must be > 0 (px/s), got {velocity_range!r}")
-        self.extra_maps = (
-            MultiResolutionMap(velocity_resolutions, -velocity_range, velocity_range),
-        )
+        maps: list = []
+        if velocity_resolutions is not None or velocity_tiles is not None:
+            if not velocity_range > 0:
+                raise ValueError(f"velocity_range must be > 0 (px/s), got {velocity_range!r}")
+        if velocity_resolutions is not None:
+            maps.append(MultiResolutionMap(velocity_resolutions, -velocity_range, velocity_range))
+        if velocity_tiles is not None:
+            maps.append(ConjunctiveMap(self.navigation_map, velocity_tiles, velocity_range))
+        self.extra_maps = tuple(maps)
 
-    def extra_points(self, state: TensorDictBase) -> list[torch.Tensor]:
-        """The agent's velocity for every stream, when a velocity map is on."""
+    def _velocity_points(self, velocity: torch.Tensor) -> list[torch.Tensor]:
         if not self.extra_maps:
             return []
-        velocity = state.get(keys.AGENT_VELOCITY).unsqueeze(-2)  # [B*, 1, 2]
-        return [velocity.expand(*velocity.shape[:-2], self.num_streams, 2)]
+        velocity = velocity.unsqueeze(-2)  # [B*, 1, 2]
+        return [velocity.expand(*velocity.shape[:-2], self.num_streams, 2)] * len(self.extra_maps)
+
+    def extra_points(self, state: TensorDictBase) -> list[torch.Tensor]:
+        """The agent's velocity for every stream and velocity map."""
+        if not self.extra_maps:
+            return []
+        return self._velocity_points(state.get(keys.AGENT_VELOCITY))
+
+    def next_extra_points(self, next_state: TensorDictBase) -> list[torch.Tensor]:
+        """The velocity where the step arrived (before a restart, if the task reports it)."""
+        if not self.extra_maps:
+            return []
+        velocity, _ = self.arrival(next_state, keys.AGENT_VELOCITY)
+        return self._velocity_points(velocity)
 
 
 class PlaceCells(_SelfMotion, Modality):
@@ -161,6 +192,9 @@ class PlaceCells(_SelfMotion, Modality):
         velocity_resolutions (sequence of int, optional): add a map of the agent's velocity
             (speed cells) with these resolutions.
         velocity_range (float): the velocity map covers ``[-range, range]^2`` (px/s).
+        desire_source (str): ``"elements"`` (the creeps) or ``"anticipated"`` (learned per tile).
+        velocity_tiles (int, optional): add a conjunctive map of position tiles crossed with
+            V x V velocity tiles over ``[-velocity_range, velocity_range]^2``.
     """
 
     name = "pc"
@@ -172,9 +206,10 @@ class PlaceCells(_SelfMotion, Modality):
         velocity_resolutions: Sequence[int] | None = None,
         velocity_range: float = 1000.0,
         desire_source: str = "elements",
+        velocity_tiles: int | None = None,
     ) -> None:
         self.navigation_map = MultiResolutionMap(resolutions, 0.0, world_size)
-        self._init_velocity(velocity_resolutions, velocity_range)
+        self._init_velocity(velocity_resolutions, velocity_range, velocity_tiles)
         self.desire_source = _check_desire_source(desire_source)
 
     @property
@@ -233,7 +268,8 @@ class ObjectVectorCells(_SelfMotion, Modality):
     Args:
         world_size (float): W (px).
         num_creeps (int): C, streams per state.
-        resolutions, velocity_resolutions, velocity_range: as for :class:`PlaceCells`.
+        resolutions, velocity_resolutions, velocity_range, velocity_tiles: as for
+            :class:`PlaceCells`.
     """
 
     name = "ovc"
@@ -245,10 +281,11 @@ class ObjectVectorCells(_SelfMotion, Modality):
         resolutions: Sequence[int] = PAPER_RESOLUTIONS,
         velocity_resolutions: Sequence[int] | None = None,
         velocity_range: float = 1000.0,
+        velocity_tiles: int | None = None,
     ) -> None:
         self.navigation_map = MultiResolutionMap(resolutions, -world_size, world_size)
         self._num_creeps = num_creeps
-        self._init_velocity(velocity_resolutions, velocity_range)
+        self._init_velocity(velocity_resolutions, velocity_range, velocity_tiles)
         tiles, shares = self.navigation_map.corner_tiles(torch.zeros(1, 2, dtype=torch.float64))
         unit = torch.zeros(self.navigation_map.num_features).index_add_(
             0, tiles.reshape(-1), shares.reshape(-1)

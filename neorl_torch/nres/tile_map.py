@@ -190,3 +190,71 @@ class TileMap(MultiResolutionMap):
     def n(self) -> int:
         """The resolution N."""
         return self.resolutions[0]
+
+
+class ConjunctiveMap:
+    """Position tiles crossed with coarse velocity tiles: a conjunctive code of (x, v).
+
+    For every resolution N of ``position`` there is one block of ``N^2 * V^2`` features: the
+    position tile (``N x N`` over the position map's box) times the velocity tile (``V x V`` over
+    ``[-velocity_range, velocity_range]^2``). Exactly one feature per resolution is active, so the
+    map stacks with a position map in an OVF layer (per-map coupling pairs block i with the
+    position map's resolution i). It tells an approach at speed from one at rest, which position
+    alone cannot in an inertial world.
+
+    Args:
+        position (MultiResolutionMap): the position tiles (usually the navigation map).
+        velocity_tiles (int): V, velocity tiles per axis (>= 1).
+        velocity_range (float): the velocity tiles cover ``[-range, range]^2``; faster points land
+            in the border tiles.
+
+    Points are ``[..., 4]``: (x, y, v_x, v_y).
+
+    Examples:
+        >>> m = ConjunctiveMap(MultiResolutionMap((2,), 0.0, 1.0), velocity_tiles=3,
+        ...                    velocity_range=1.0)
+        >>> m.num_features
+        36
+        >>> m.indices(torch.tensor([[0.9, 0.1, 0.0, -0.9]])).tolist()
+        [[10]]
+    """
+
+    def __init__(
+        self, position: MultiResolutionMap, velocity_tiles: int, velocity_range: float
+    ) -> None:
+        if not isinstance(velocity_tiles, int) or isinstance(velocity_tiles, bool) \
+                or velocity_tiles < 1:
+            raise ValueError(f"velocity_tiles must be an integer >= 1, got {velocity_tiles!r}")
+        if not (isinstance(velocity_range, (int, float)) and velocity_range > 0):
+            raise ValueError(f"velocity_range must be > 0, got velocity_range={velocity_range!r}")
+        self.position = position
+        self.velocity = TileMap(velocity_tiles, -float(velocity_range), float(velocity_range))
+        self.velocity_tiles = velocity_tiles
+        self.resolutions = position.resolutions
+        v2 = velocity_tiles * velocity_tiles
+        self.sizes = position.sizes * v2
+        self.offsets = torch.cat([torch.zeros(1, dtype=torch.long), self.sizes[:-1]]).cumsum(0)
+        self.num_features = int(self.sizes.sum())
+
+    @property
+    def num_resolutions(self) -> int:
+        """M, as the position map's."""
+        return self.position.num_resolutions
+
+    def indices(self, points: torch.Tensor) -> torch.Tensor:
+        """Active feature of each resolution for points ``[..., 4]`` (x, y, v_x, v_y): [..., M]."""
+        if not torch.is_tensor(points) or points.shape[-1:] != (4,):
+            raise ValueError(
+                f"a conjunctive map needs points [..., 4] (x, y, v_x, v_y), got shape "
+                f"{tuple(getattr(points, 'shape', ()))}"
+            )
+        local = self.position.indices(points[..., :2]) - self.position.offsets  # [..., M]
+        velocity = self.velocity.indices(points[..., 2:])  # [..., 1]
+        v2 = self.velocity_tiles * self.velocity_tiles
+        return local * v2 + velocity + self.offsets
+
+    def __repr__(self) -> str:
+        return (
+            f"ConjunctiveMap(position={self.position}, velocity_tiles={self.velocity_tiles}, "
+            f"velocity_range={float(self.velocity.hi[0])})"
+        )

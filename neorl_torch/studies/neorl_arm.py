@@ -134,7 +134,7 @@ def run_neorl(request: ChunkRequest) -> ArmResult:
         env={} if maze else dataclasses.asdict(request.world),
         agent=agent,
         threads=request.threads,
-        value_map_every_minutes=0.0 if maze else 1.0,
+        value_map_every_minutes=1.0,
         logger=request.logger,
     )
     desire = list(agent.desire)
@@ -188,6 +188,7 @@ def run_neorl(request: ChunkRequest) -> ArmResult:
         metrics=trainer.recorder.metrics(),
         agents=saved,
         logs=None if memory is None else memory.records,
+        trials=trainer.recorder.trials(),
     )
 
 
@@ -230,7 +231,12 @@ def _maze_parts(request: ChunkRequest, arm: NeoRLArmParams, seed: int) -> tuple[
     env = WaterMazeTorchEnv(len(request.run_ids), maze, seed=seed, world_ids=request.run_ids)
     if arm.modality == "pc":
         modalities = [
-            PlaceCells(maze.world_size, agent_config.resolutions, desire_source="anticipated")
+            PlaceCells(
+                maze.world_size, agent_config.resolutions, desire_source="anticipated",
+                velocity_resolutions=agent_config.velocity_resolutions,
+                velocity_range=agent_config.velocity_range,
+                velocity_tiles=agent_config.velocity_tiles,
+            )
         ]
     else:
         encoder, _ = load_encoder(ensure_encoder(arm.encoder, maze))

@@ -216,4 +216,91 @@ def plot_proficiency(
     return path
 
 
-__all__ = ["arm_colors", "plot_proficiency"]
+def trial_latency_curve(
+    trials: list[np.ndarray], min_share: float = 0.5
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Median, 25th and 75th percentile over runs of the latency of trial 1, 2, ...
+
+    Trial i is kept while at least ``min_share`` of the runs have i trials (later trials are
+    left out rather than summarised by the few fastest runs).
+
+    Args:
+        trials (list of 1-D arrays): per run, the latency (s) of every trial in order.
+        min_share (float): share of runs that must reach a trial for it to be shown, in (0, 1].
+
+    Returns:
+        median, q25, q75 (each [n] float64), n the number of trials shown (0 if none).
+    """
+    if not trials:
+        raise ValueError("trials must hold at least one run, got none")
+    if not 0 < min_share <= 1:
+        raise ValueError(f"min_share must be in (0, 1], got min_share={min_share!r}")
+    counts = np.array([len(t) for t in trials])
+    need = max(1, int(np.ceil(min_share * len(trials))))
+    n = int(np.sort(counts)[::-1][need - 1])
+    if n == 0:
+        empty = np.zeros(0)
+        return empty, empty, empty
+    table = np.full((len(trials), n), np.nan)
+    for r, t in enumerate(trials):
+        table[r, : min(n, len(t))] = np.asarray(t, dtype=np.float64)[:n]
+    q25, median, q75 = np.nanpercentile(table, [25, 50, 75], axis=0)
+    return median, q25, q75
+
+
+def plot_escape_latency_by_trial(
+    trials_by_arm: Mapping[str, list[np.ndarray]],
+    path: str | os.PathLike,
+    title: str | None = None,
+    timeout_seconds: float | None = None,
+    dpi: int = 150,
+) -> Path:
+    """Escape latency against trial number, one line per arm (as in Morris's experiments).
+
+    The line is the median over runs of trial i's latency (a timed-out trial counts its length),
+    the band the interquartile range; trial numbers are on a log axis, since a good learner
+    finishes a thousand trials in the time a poor one finishes ten.
+
+    Args:
+        trials_by_arm (Mapping[str, list of arrays]): per arm, per run, the latencies in order.
+        path (str or PathLike): where to write the PNG.
+        title (str, optional): figure title.
+        timeout_seconds (float, optional): drawn as a dotted line (the trial timeout).
+        dpi (int): resolution.
+
+    Returns:
+        Path: the path written.
+    """
+    if not trials_by_arm:
+        raise ValueError("trials_by_arm must name at least one arm, got none")
+    path = Path(path)
+    figure_cls, canvas_cls, _ = _import_matplotlib()
+    fig = figure_cls(figsize=(7.0, 4.2), layout="constrained")
+    canvas_cls(fig)
+    ax = fig.add_subplot()
+    colors = arm_colors(len(trials_by_arm))
+    for index, (name, trials) in enumerate(trials_by_arm.items()):
+        median, q25, q75 = trial_latency_curve(trials)
+        if median.size == 0:
+            continue
+        number = np.arange(1, median.size + 1)
+        ax.plot(number, median, color=colors[index], linewidth=1.3,
+                label=f"{name} (n={len(trials)})")
+        ax.fill_between(number, q25, q75, color=colors[index], alpha=0.15, lw=0)
+    if timeout_seconds is not None:
+        ax.axhline(timeout_seconds, color="0.6", linestyle=":", linewidth=0.9)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("trial number")
+    ax.set_ylabel("escape latency [s]")
+    if title is not None:
+        ax.set_title(title)
+    ax.legend(title="median over runs; shaded: 25-75 %", title_fontsize="x-small",
+              fontsize="small", frameon=False, alignment="left")
+    ax.grid(True, color="0.92", linewidth=0.6, which="both")
+    _save_atomically(fig, path, int(dpi))
+    return path
+
+
+__all__ = ["arm_colors", "plot_escape_latency_by_trial", "plot_proficiency",
+           "trial_latency_curve"]

@@ -57,11 +57,14 @@ def write_summary(
 ) -> list[dict[str, Any]]:
     """Write summary.csv, summary.md and proficiency.png from the saved runs.
 
+    On the water maze, also escape_latency.png (escape latency by trial number) from the arms
+    whose runs kept their trials.
+
     ``runs_by_arm`` (arm name -> :func:`load_arm_runs`) saves reading the files again.
     """
-    from neorl_torch.studies.plots import plot_proficiency
+    from neorl_torch.studies.plots import plot_escape_latency_by_trial, plot_proficiency
 
-    rows, curves = [], {}
+    rows, curves, trials = [], {}, {}
     for arm in study.arms:
         runs = (runs_by_arm[arm.name] if runs_by_arm is not None
                 else load_arm_runs(study, out, arm))
@@ -70,6 +73,8 @@ def write_summary(
         if runs:
             rewards = np.stack([r["rewards"] for r in runs])
             curves[f"{arm.name}"] = rewards
+            if all("trials" in r["meta"] for r in runs):
+                trials[arm.name] = [np.asarray(r["meta"]["trials"], float) for r in runs]
             summary = summarize(rewards, BIN_SECONDS)
             chunks = {r["meta"]["chunk"]: r["meta"] for r in runs}
             row.update(
@@ -96,6 +101,10 @@ def write_summary(
         write_text(out / "grid.md", grids)
     if curves:
         plot_proficiency(curves, BIN_SECONDS, out / "proficiency.png", title=study.name)
+    if trials:
+        timeout = study.world().trial_timeout_seconds if study.task == "watermaze" else None
+        plot_escape_latency_by_trial(trials, out / "escape_latency.png", title=study.name,
+                                     timeout_seconds=timeout)
     return rows
 
 

@@ -288,10 +288,11 @@ def _store_chunk(job: _Job, result: ArmResult, out: Path, study: StudySpec) -> N
     }
     for i, run in enumerate(job.run_ids):
         metrics = {name: float(values[i]) for name, values in result.metrics.items()}
+        extra = {} if result.trials is None else {"trials": result.trials[i].tolist()}
         write_run(
             run_path(out, job.arm, run),
             result.rewards[i],
-            {**meta, "run": run, "metrics": metrics},
+            {**meta, "run": run, "metrics": metrics, **extra},
             None if result.green is None else result.green[i],
             None if result.red is None else result.red[i],
         )

@@ -89,6 +89,9 @@ class ArmResult:
             (:mod:`neorl_torch.train.agent_file`), when the request asked for them.
         logs (list, optional): the chunk's log records
             (:class:`~neorl_torch.train.logs.MemoryLogger`) when the request kept them in memory.
+        trials (list of ndarray, optional): water maze: per run, the latency (s) of every trial
+            in the order they ended, a timed-out trial counting its length (the Morris
+            convention), for the escape-latency-by-trial figure.
     """
 
     rewards: np.ndarray
@@ -99,6 +102,7 @@ class ArmResult:
     metrics: dict[str, np.ndarray] = field(default_factory=dict)
     agents: list[dict[str, Any]] | None = None
     logs: list[Any] | None = None
+    trials: list[np.ndarray] | None = None
 
 
 def check_task(task: str, supported: tuple[str, ...], what: str, where: str) -> None:

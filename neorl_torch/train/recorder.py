@@ -170,8 +170,12 @@ class Recorder:
                 logged as ``charts/learner_reward_per_s``; the bins always hold the game's.
         """
         reward, green, red = batch_outcome(next_td)
-        trial_steps = next_td.get(TRIAL_STEPS).numpy() if self.escapes is not None else None
-        self.record_outcome(reward, green, red, trial_steps, losses, learner_reward)
+        trial_steps = ended = None
+        if self.escapes is not None:
+            trial_steps = next_td.get(TRIAL_STEPS).numpy()
+            if keys.BOARD_RESET in next_td.keys():
+                ended = next_td.get(keys.BOARD_RESET).numpy()
+        self.record_outcome(reward, green, red, trial_steps, losses, learner_reward, ended)
 
     def record_outcome(
         self,
@@ -181,16 +185,18 @@ class Recorder:
         trial_steps: np.ndarray | None = None,
         losses: dict[str, float] | None = None,
         learner_reward: torch.Tensor | None = None,
+        ended: np.ndarray | None = None,
     ) -> None:
         """Take one batch as :func:`batch_outcome` gives it (reward, green, red, each [R, T]).
 
         For loops that compute the outcome themselves (the trainer's lean loop); the arrays are
         read at once, never kept. ``trial_steps`` ([R, T]) is the water maze's, for its escape
-        latencies; the rest as in :meth:`record`.
+        latencies, and ``ended`` ([R, T], its ``board_reset``) marks every trial that ended,
+        timed out or not; the rest as in :meth:`record`.
         """
         T = reward.shape[1]
         if self.escapes is not None:  # green are the platform reaches
-            self.escapes.record(green, trial_steps, self.step)
+            self.escapes.record(green, trial_steps, self.step, ended)
         self.binner.update(reward)
         self._green.append(green.sum(axis=1, keepdims=True))
         self._red.append(red.sum(axis=1, keepdims=True))
@@ -258,6 +264,12 @@ class Recorder:
             return {}
         return {"escape_latency_s": self.escapes.late_mean(self.minutes * 60)}
 
+    def trials(self) -> list[np.ndarray] | None:
+        """The water maze's latency of every trial per run, in order (None elsewhere)."""
+        if self.escapes is None:
+            return None
+        return [np.asarray(t, dtype=np.float64) for t in self.escapes.trials]
+
     def close(self) -> None:
         """Close the logs (a window not yet logged is dropped)."""
         if self.logger is not None:
@@ -280,6 +292,7 @@ class Recorder:
             metrics=self.metrics(),
             agents=agents,
             logs=None if self.memory is None else self.memory.records,
+            trials=self.trials(),
         )
 
     def state_dict(self) -> dict[str, Any]:
@@ -291,6 +304,7 @@ class Recorder:
             "green": self.green if self._green else None,
             "red": self.red if self._red else None,
             "escapes": None if self.escapes is None else self.escapes.records,
+            "escape_trials": None if self.escapes is None else self.escapes.trials,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -301,6 +315,7 @@ class Recorder:
         self._green = [state["green"]] if state["green"] is not None else []
         self._red = [state["red"]] if state["red"] is not None else []
         if self.escapes is not None:
-            self.escapes = EscapeLog(self.num_runs, self.dt, state.get("escapes") or None)
+            self.escapes = EscapeLog(self.num_runs, self.dt, state.get("escapes") or None,
+                                     state.get("escape_trials") or None)
         self._last_progress = self.step / 60 / self.steps_per_second
         self._steps_at_log = self.step

@@ -377,12 +377,16 @@ class NeoRLTrainer:
         from neorl_torch.train.draw import value_map_image
         from neorl_torch.train.value_map import value_map
 
-        values = value_map(self.agent, state, self.world.world_size, run=0)
+        values = value_map(self.agent, state, self.world.world_size, run=0,
+                           observe=getattr(self.env, "observe_at", None))
+        if keys.CREEP_POSITION in state.keys():
+            elements = state.get(keys.CREEP_POSITION)[0].numpy()
+            kinds = state.get(keys.CREEP_KIND)[0].numpy()
+        else:  # the water maze: its platform, drawn as a green element
+            elements = state.get(keys.PLATFORM_POSITION)[0].numpy().reshape(1, 2)
+            kinds = np.zeros(1, dtype=np.int64)
         image = value_map_image(
-            values.numpy(),
-            state.get(keys.CREEP_POSITION)[0].numpy(),
-            state.get(keys.CREEP_KIND)[0].numpy(),
-            state.get(keys.AGENT_POSITION)[0].numpy(),
+            values.numpy(), elements, kinds, state.get(keys.AGENT_POSITION)[0].numpy(),
             self.world.world_size,
         )
         logger.image(f"value_map/run{self.run_ids[0]}", image, self.step)

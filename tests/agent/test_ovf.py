@@ -495,3 +495,57 @@ def test_td_update_with_mismatched_actions_or_valid_raises():
     with pytest.raises(ValueError, match=re.escape(message)):
         layer.td_update(phi, torch.zeros(2, 4, dtype=torch.long), phi,
                         torch.ones(2, 4, dtype=torch.bool), 0.1, 0.9)
+
+
+# ---------------------------------------------------------------------------------------------
+# Option: count-based step sizes
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_count_step_size_makes_a_new_rows_value_the_mean_of_its_targets(backend):
+    m = TileMap(4, 0.0, 4.0)
+    layer = OVFLayer(m, num_runs=1, backend=backend, step_size="count")
+    x, a = m.indices(torch.tensor([[0.5, 0.5]])), 2
+    # From tile 0, action 2 arrives twice in tile 1 and once in tile 4 (three transitions).
+    arrivals = [[1.5, 0.5], [1.5, 0.5], [0.5, 1.5]]
+    for p in arrivals:
+        nxt = m.indices(torch.tensor([p]))
+        layer.td_update(x.view(1, 1, 1, 1), torch.tensor([[a]]), nxt.view(1, 1, 1, 1),
+                        torch.ones(1, 1, 1, dtype=torch.bool), alpha=0.01, gamma=0.9)
+    q = layer.values(x.view(1, 1, 1))[0, 0, a]  # [K]
+    # Sample means (steps 1, 1/2, 1/3), not alpha-sized steps from zero.
+    torch.testing.assert_close(q[1], torch.tensor(2 / 3))
+    torch.testing.assert_close(q[4], torch.tensor(1 / 3))
+    assert layer.update_counts[0, int(x) * 4 + a] == 3
+    constant = OVFLayer(m, num_runs=1, backend=backend)
+    for p in arrivals:
+        nxt = m.indices(torch.tensor([p]))
+        constant.td_update(x.view(1, 1, 1, 1), torch.tensor([[a]]), nxt.view(1, 1, 1, 1),
+                           torch.ones(1, 1, 1, dtype=torch.bool), alpha=0.01, gamma=0.9)
+    assert constant.values(x.view(1, 1, 1))[0, 0, a, 1] < 0.03
+
+
+@pytest.mark.skipif(not numba_available(), reason="numba is not installed")
+@pytest.mark.parametrize("extra", [False, True], ids=["nav-only", "with-velocity-map"])
+@pytest.mark.parametrize("coupling", COUPLINGS)
+def test_count_step_size_backends_agree(coupling, extra):
+    nav, extra_maps = make_maps(extra)
+    layers = [OVFLayer(nav, extra_maps, coupling=coupling, num_runs=2, backend=b,
+                       step_size="count") for b in ("torch", "numba")]
+    generator = torch.Generator().manual_seed(3)
+    phi = random_phi(layers[0], extra_maps, (2, 30, 2), generator)
+    next_phi = random_phi(layers[0], extra_maps, (2, 30, 2), generator)
+    actions = torch.randint(0, 4, (2, 30), generator=generator)
+    valid = torch.rand(2, 30, 2, generator=generator) > 0.2
+    for layer in layers:
+        layer.td_update(phi, actions, next_phi, valid, 0.05, 0.9)
+    torch.testing.assert_close(layers[0].weights, layers[1].weights, atol=1e-6, rtol=0)
+    assert torch.equal(layers[0].update_counts, layers[1].update_counts)
+    assert layers[0].update_counts.sum() == valid.sum() * phi.shape[-1]
+
+
+def test_bad_step_size_raises():
+    message = "step_size must be one of ('constant', 'count'), got step_size='adam'"
+    with pytest.raises(ValueError, match=re.escape(message)):
+        OVFLayer(TileMap(2), step_size="adam")

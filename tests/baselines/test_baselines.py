@@ -303,6 +303,30 @@ def test_maze_baselines_return_reward_bins_reaches_and_escape_latency(kind, para
     assert progress and progress[-1] == pytest.approx(0.05)
 
 
+def test_chase_on_the_maze_steers_at_the_platform_far_faster_than_random():
+    chase = run_chunk(_maze_request("chase", {}, runs=2, minutes=0.5))
+    rand = run_chunk(_maze_request("random", {}, runs=2, minutes=0.5))
+    # Straight at the platform from the edge: well under a second per trial.
+    assert chase.rewards.sum(1).min() / 30 > 1.5 > 0.5 > rand.rewards.sum(1).max() / 30
+    assert np.nanmax(chase.metrics["escape_latency_s"]) < 0.8
+
+
+def test_maze_arms_keep_every_trials_latency_timeouts_included():
+    from neorl_torch.envs.watermaze import WaterMazeConfig
+
+    # A 1 s timeout: random actions time out often; each trial's latency is its length.
+    world = WaterMazeConfig(trial_timeout_seconds=1.0)
+    result = run_chunk(_request("random", {}, runs=2, minutes=0.5, task="watermaze", world=world))
+    for r in range(2):
+        trials = result.trials[r]
+        reaches = int(result.green[r].sum())
+        assert trials.size >= 29 and trials.size >= reaches
+        assert (trials <= 1.0 + 1e-9).all() and (trials > 0).all()
+        # Timed-out trials last exactly the timeout; the others are the reaches.
+        assert int((trials < 1.0 - 1e-9).sum()) <= reaches
+        assert trials.sum() <= 30.0 + 1e-9
+
+
 def test_maze_escape_latency_is_the_mean_of_the_trials_ending_in_the_last_tenth():
     from neorl_torch.baselines.scripted import RandomPolicy
     from neorl_torch.envs.watermaze import (
@@ -412,8 +436,6 @@ def test_dqn_decisions_end_at_a_reach_and_drop_the_rewards_after_it():
         ("dqn", {"observation": "nres"}, "watermaze",
          "DQN.observation='nres' reads WaterWorld's creeps"),
         ("dqn", {}, "watermaze", "on task 'watermaze' use params.observation='pixels'"),
-        ("chase", {}, "watermaze", "DQN: kind 'chase' (it steers by the creeps) runs on task "
-         "'waterworld' only, got task='watermaze'"),
         ("linear-q", {}, "watermaze", "DQN: kind 'linear-q' (its NRES features read the creeps) "
          "runs on task 'waterworld' only, got task='watermaze'"),
         ("random", {}, "gridworld", "DQN: task must be one of ['waterworld', 'watermaze'], got "

@@ -300,3 +300,51 @@ def test_velocity_map_reads_the_env_agent_velocity():
     expected = speed_map.indices(after[keys.AGENT_VELOCITY])[0] + 377  # after the 377 PC features
     torch.testing.assert_close(phi[0, 0, 6:], expected)
     assert after[keys.AGENT_VELOCITY][0, 0] > 0
+
+
+# Conjunctive position x velocity map (option velocity_tiles)
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("modality", ["pc", "ovc"])
+def test_velocity_tiles_add_a_conjunctive_map_that_tells_rest_from_speed(modality):
+    kwargs = dict(resolutions=(2, 5), velocity_tiles=3, velocity_range=90.0)
+    m = PlaceCells(W, **kwargs) if modality == "pc" else ObjectVectorCells(W, 2, **kwargs)
+    plain = (PlaceCells(W, resolutions=(2, 5)) if modality == "pc"
+             else ObjectVectorCells(W, 2, resolutions=(2, 5)))
+    creeps, kinds = [[[140.0, 60.0], [20.0, 230.0]]], [[0, 1]]
+    at_rest = make_state([[30.0, 200.0]], creeps, kinds, velocity=[[0.0, 0.0]])
+    fast = make_state([[30.0, 200.0]], creeps, kinds, velocity=[[80.0, -80.0]])
+    phi_rest, phi_fast = m.features(at_rest), m.features(fast)
+    assert phi_rest.shape == (1, m.num_streams, 4)
+    # The navigation features (the OVF targets) do not see the velocity ...
+    torch.testing.assert_close(phi_rest[..., :2], plain.features(at_rest))
+    torch.testing.assert_close(phi_fast[..., :2], plain.features(at_rest))
+    # ... the conjunctive ones do: local tile * 9 + velocity tile, after the 29 position features.
+    # At rest the velocity tile is the centre (1, 1) = 4; at (80, -80) it is (2, 0) = 2.
+    local = phi_rest[..., :2] - torch.tensor([0, 4])
+    offsets = torch.tensor([29, 29 + 4 * 9])
+    assert torch.equal(phi_rest[..., 2:], local * 9 + 4 + offsets)
+    assert torch.equal(phi_fast[..., 2:], local * 9 + 2 + offsets)
+    assert m.extra_maps[0].num_features == (4 + 25) * 9
+
+
+def test_velocity_tiles_read_the_velocity_where_the_step_arrived_before_a_restart():
+    m = PlaceCells(W, resolutions=(2,), velocity_tiles=3, velocity_range=90.0,
+                   desire_source="anticipated")
+    state = make_state([[30.0, 200.0]], [[[0.0, 0.0]]], [[0]])
+    after = make_state([[12.0, 12.0]], [[[0.0, 0.0]]], [[0]], board_reset=[True])
+    after.set(keys.PRE_RESET, TensorDict({
+        keys.AGENT_POSITION: torch.tensor([[200.0, 40.0]]),
+        keys.AGENT_VELOCITY: torch.tensor([[-80.0, 0.0]]),
+    }, batch_size=[1]))
+    next_phi, valid = m.next_features(state, after)
+    assert valid.tolist() == [[True]]
+    # Arrived at (200, 40): N2 tile 1; velocity (-80, 0): tile (0, 1) = 3; offset 4.
+    assert next_phi.tolist() == [[[1, 4 + 1 * 9 + 3]]]
+
+
+def test_bad_velocity_tiles_raise():
+    message = "velocity_tiles must be an integer >= 1, got 0"
+    with pytest.raises(ValueError, match=re.escape(message)):
+        PlaceCells(W, velocity_tiles=0)

@@ -246,3 +246,18 @@ def test_element_tiles_spread_desire_exactly_as_corner_tiles():
         want = dense_shares(*[t.flatten(-2) for t in m.corner_tiles(points)], m.num_features)
         got = dense_shares(*m.element_tiles(points), m.num_features)
         torch.testing.assert_close(got, want)
+
+
+def test_conjunctive_map_crosses_each_resolution_with_the_velocity_tiles():
+    from neorl_torch.nres.tile_map import ConjunctiveMap
+
+    position = MultiResolutionMap((2, 3), 0.0, 1.0)
+    m = ConjunctiveMap(position, velocity_tiles=2, velocity_range=1.0)
+    assert m.num_resolutions == 2
+    assert m.sizes.tolist() == [16, 36] and m.offsets.tolist() == [0, 16]
+    assert m.num_features == 52
+    points = torch.tensor([[0.9, 0.1, -0.5, 0.5], [0.9, 0.1, 0.5, 0.5]])
+    # (0.9, 0.1): N2 tile 1, N3 tile 2; velocity (-0.5, 0.5) tile (0, 1) = 2, (0.5, 0.5) = 3.
+    assert m.indices(points).tolist() == [[1 * 4 + 2, 16 + 2 * 4 + 2], [1 * 4 + 3, 16 + 2 * 4 + 3]]
+    with pytest.raises(ValueError, match=r"points \[\.\.\., 4\]"):
+        m.indices(torch.zeros(1, 2))

@@ -197,8 +197,6 @@ def test_plot_refuses_a_window_past_every_arm_before_writing(tmp_path):
          "unknown key arm 'A' params.agent.gama"),
         ("name: s\nminutes: -1\narms: [{name: A, kind: fake}]\n", "minutes must be a number > 0"),
         # An arm that cannot run on the study's task is refused before any run starts.
-        ("name: s\ntask: watermaze\narms: [{name: A, kind: chase}]\n",
-         "arm 'A' params: kind 'chase' (it steers by the creeps) runs on task 'waterworld' only"),
         ("name: s\ntask: watermaze\narms: [{name: A, kind: linear-q}]\n",
          "arm 'A' params: kind 'linear-q' (its NRES features read the creeps) runs on task"),
         ("name: s\ntask: watermaze\narms: [{name: A, kind: dqn}]\n",
