@@ -164,8 +164,10 @@ def stored_study(out: Path) -> StudySpec:
         study = study_from_dict(data, resolved=True)
     except (ConfigError, TypeError) as error:
         raise ConfigError(f"{path}: {error}") from None
-    if study.resolved() != data:
-        changes = describe_changes(data, study.resolved())
+    # Compared as JSON holds it (a tuple such as the maze's platform_position reads back a list).
+    resolved = json.loads(json.dumps(study.resolved()))
+    if resolved != data:
+        changes = describe_changes(data, resolved)
         raise ConfigError(f"{path} was edited: {'; '.join(changes)}")
     return study
 

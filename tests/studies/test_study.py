@@ -296,3 +296,19 @@ def test_the_worker_module_loads_neither_numba_nor_torch():
             "print(sorted(m for m in ('numba', 'torch') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_maze_study_plots_again_and_draws_escape_latency_by_trial(tmp_path):
+    # A real (tiny) water-maze study: its study.json holds the platform position as a list, which
+    # plot must read back as the config it was (a tuple in WaterMazeConfig).
+    config = tmp_path / "maze.yaml"
+    config.write_text("name: m\ntask: watermaze\nruns: 2\nminutes: 0.1\n"
+                      "arms:\n  - {name: R, kind: random}\n  - {name: C, kind: chase}\n")
+    out = tmp_path / "out"
+    run_study(load_study(config), out, workers=1, progress=False)
+    assert (out / "escape_latency.png").exists()
+    trials = json.loads(str(np.load(run_path(out, load_study(config).arms[1], 0))["meta"]))
+    assert len(trials["trials"]) >= 5  # chase: a trial well under a second
+    (out / "escape_latency.png").unlink()
+    plot_command(type("Args", (), {"folder": str(out)})())
+    assert (out / "escape_latency.png").exists()
