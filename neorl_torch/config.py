@@ -217,6 +217,8 @@ def _coerce(name: str, value: Any, hint: Any) -> Any:
         return value
     if hint is str and isinstance(value, str):
         return value
+    if hint is bool and isinstance(value, bool):
+        return value
     if origin is list and isinstance(value, (list, tuple)):
         return [_coerce(f"{name}[{i}]", v, args[0]) for i, v in enumerate(value)]
     if origin is dict and isinstance(value, dict):

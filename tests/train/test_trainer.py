@@ -101,6 +101,7 @@ def test_config_file_with_unknown_key_is_an_error_naming_it(tmp_path):
         ("env: {size: 3}", "unknown key(s) env.size"),
         ("batch_seconds: 0.21", "batch_seconds must be a whole number of game steps"),
         ("minutes: fast", "minutes must be float, got 'fast'"),
+        ("agent: {aversion_balance: 1}", "agent.aversion_balance must be bool, got 1"),
         ("agent: {resolution_weights: [1, 1]}",
          "agent.resolution_weights must be one number >= 0 per resolution (6 for resolutions="),
         ("agent: {resolutions: [5, 7], resolution_weights: [1, -1]}",
