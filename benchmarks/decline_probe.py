@@ -61,6 +61,8 @@ def main() -> None:
     parser.add_argument("--agent", default="{}", help="AgentConfig fields as JSON")
     parser.add_argument("--every", type=int, default=5, help="probe every n-th step")
     parser.add_argument("--out", help="append the windows as JSON lines to this file")
+    parser.add_argument("--flip-after", type=float, default=None,
+                        help="swap the desire of green and red after these game minutes")
     args = parser.parse_args()
     agent_config = AgentConfig(**json.loads(args.agent))
     config = TrainConfig(
@@ -144,8 +146,16 @@ def main() -> None:
         if (trainer.step + batch.batch_size[1]) % steps_per_window == 0:
             fields[int(trainer.step / steps_per_window)] = field(trainer)
 
+    flipped = list(reversed(agent_config.desire))
+
+    def on_phase(trainer: NeoRLTrainer, step: int) -> None:
+        if args.flip_after is not None and step == round(
+            args.flip_after * 60 * trainer.steps_per_second
+        ):
+            trainer.agent.set_desire(flipped)
+
     trainer = NeoRLTrainer(config, None, progress=False, tensorboard=False,
-                           on_batch=on_batch_and_field)
+                           on_batch=on_batch_and_field, on_phase=on_phase)
     result = trainer.train()
     rate = result.rewards / 0.2
     bins_per_window = int(args.window * 60 / 0.2)

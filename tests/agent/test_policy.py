@@ -372,10 +372,20 @@ def train_on_lattice(agent: NeoRLAgent) -> None:
         )
 
 
-@pytest.fixture(scope="module")
-def lattice_agent() -> NeoRLAgent:
-    """Two runs of a PC + OVC agent (2 creeps) whose OVFs learned the arena from the lattice."""
-    agent = NeoRLAgent(pc_ovc(num_creeps=2), num_runs=2, epsilon=0.0, seed=0)
+@pytest.fixture(scope="module", params=["paper", "recommended"])
+def lattice_agent(request) -> NeoRLAgent:
+    """Two runs of a PC + OVC agent (2 creeps) whose OVFs learned the arena from the lattice.
+
+    Both the paper's agent and the recommended one (configs/neorl-recommended.yaml: N5-N13,
+    aversion balance): the desire switch must act at once in each.
+    """
+    if request.param == "paper":
+        agent = NeoRLAgent(pc_ovc(num_creeps=2), num_runs=2, epsilon=0.0, seed=0)
+    else:
+        fine = (5, 7, 11, 13)
+        modalities = [PlaceCells(WORLD, resolutions=fine),
+                      ObjectVectorCells(WORLD, 2, resolutions=fine)]
+        agent = NeoRLAgent(modalities, num_runs=2, epsilon=0.0, seed=0, aversion_balance=True)
     train_on_lattice(agent)
     return agent
 
