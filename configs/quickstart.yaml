@@ -1,10 +1,11 @@
 # What `make run` runs: a small real study, about 2 to 3 minutes on 2 CPU cores.
-# neoRL (PC+OVC, multi-resolution) against DQN and linear Q-learning on the same NRES features,
-# uniform random actions (the floor) and the scripted chase controller (the ceiling):
-# 5 arms x 8 runs x 10 game minutes.
+# neoRL (the paper's PC+OVC agent, and the recommended agent of configs/neorl-recommended.yaml)
+# against DQN and linear Q-learning on the same NRES features, uniform random actions (the floor)
+# and the scripted chase controller (the ceiling): 6 arms x 8 runs x 10 game minutes.
 name: quickstart
 description: >
-  A small real study: the neoRL PC+OVC agent learning from scratch, side by side with DQN and
+  A small real study: the neoRL PC+OVC agent learning from scratch (as in the paper, and the
+  recommended agent: aversion balance, resolutions N5-N13), side by side with DQN and
   linear Q-learning on the NRES features, uniform random actions (the floor) and a scripted
   chase-the-nearest-green controller (the ceiling). 8 runs per arm, 10 game minutes each.
 runs: 8
@@ -16,6 +17,10 @@ arms:
     kind: neorl
     params:
       agent: {modalities: [pc, ovc]}
+  - name: neoRL recommended
+    kind: neorl
+    params:
+      agent: {modalities: [pc, ovc], resolutions: [5, 7, 11, 13], aversion_balance: true}
   - name: DQN NRES
     kind: dqn
     params: {observation: nres}

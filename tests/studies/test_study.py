@@ -223,7 +223,8 @@ def test_study_config_errors_name_the_bad_key(tmp_path, yaml_text, message):
 
 @pytest.mark.parametrize(
     "name", ["quickstart", "generality", "compositionality", "neorl-vs-dqn", "latent-learning",
-             "latent-watermaze", "resolution-subsets", "paper-scale-pc-ovc"]
+             "latent-watermaze", "resolution-subsets", "paper-scale-pc-ovc", "decline-ablation",
+             "decline-ablation-maze", "paper-scale-recommended"]
 )
 def test_shipped_study_configs_load(name):
     study = load_study(f"configs/{name}.yaml")

@@ -8,7 +8,7 @@ import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from neorl_torch.agent.config import AgentConfig
-from neorl_torch.config import ConfigError
+from neorl_torch.config import ConfigError, from_dict
 from neorl_torch.train.config import TrainConfig, load_train_config
 from neorl_torch.train.trainer import NeoRLTrainer
 
@@ -129,3 +129,16 @@ def test_a_train_config_reads_boolean_agent_options(tmp_path):
     path.write_text("name: b\nagent: {aversion_balance: 1}\n")
     with pytest.raises(ConfigError, match=r"agent.aversion_balance must be bool, got 1"):
         load_train_config(path)
+
+
+def test_recommended_config_is_the_quickstart_and_ablation_arm():
+    # One recommended agent: the training config, the quickstart's arm, the ablation's and the
+    # paper-scale study's arm must not drift apart.
+    from neorl_torch.studies.spec import load_study
+
+    agent = load_train_config("configs/neorl-recommended.yaml").agent
+    assert agent.aversion_balance and agent.resolutions == [5, 7, 11, 13]
+    for study, arm in (("quickstart", "neoRL recommended"), ("decline-ablation", "recommended"),
+                       ("paper-scale-recommended", "recommended")):
+        spec = next(a for a in load_study(f"configs/{study}.yaml").arms if a.name == arm)
+        assert from_dict(AgentConfig, spec.params["agent"], "agent") == agent, study
