@@ -12,10 +12,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
 
+from neorl_torch.train.clock import steps_per_batch, total_steps
 from neorl_torch.train.saved_agent import SavedAgent
 
 #: Game seconds per collector batch (as in training).
@@ -69,6 +71,27 @@ def eval_seed(arm_seed: int) -> int:
     return int(entropy.generate_state(1, np.uint32)[0] >> 1)
 
 
+def playback_env(
+    agent: SavedAgent,
+    seed: int | None,
+    desire: Sequence[float] | None,
+    learning: bool,
+) -> tuple[Any, int, bool]:
+    """Set saved agents up for playback and build their fresh worlds (for eval and watch).
+
+    Returns:
+        (env, seed, learning): the batched env on ``seed`` (default :func:`eval_seed` of the
+        arm's), the seed used, and whether the agents keep learning (only kinds that can).
+    """
+    seed = eval_seed(agent.config["seed"]) if seed is None else int(seed)
+    if desire is not None:
+        agent.set_desire(list(desire))
+    learning = bool(learning and agent.can_learn)
+    if hasattr(agent, "learning"):
+        agent.learning = learning
+    return agent.make_env(seed), seed, learning
+
+
 def evaluate(
     agent: SavedAgent,
     minutes: float = 2.0,
@@ -92,16 +115,10 @@ def evaluate(
 
     if not (isinstance(minutes, (int, float)) and math.isfinite(minutes) and minutes > 0):
         raise ValueError(f"minutes must be a number > 0, got minutes={minutes!r}")
-    seed = eval_seed(agent.config["seed"]) if seed is None else int(seed)
-    if desire is not None:
-        agent.set_desire(list(desire))
-    learning = bool(learning and agent.can_learn)
-    if hasattr(agent, "learning"):
-        agent.learning = learning
-    env = agent.make_env(seed)
+    env, seed, learning = playback_env(agent, seed, desire, learning)
     steps_per_second = env.config.steps_per_second
-    T = round(BATCH_SECONDS * steps_per_second)
-    batches = max(1, math.ceil(minutes * 60 * steps_per_second / T - 1e-9))
+    T = steps_per_batch(BATCH_SECONDS, steps_per_second)
+    batches = total_steps(minutes, steps_per_second, T) // T
     R = agent.num_runs
     collector = Collector(env, agent, frames_per_batch=R * T, total_frames=-1,
                           auto_register_policy_transforms=False, track_traj_ids=False)

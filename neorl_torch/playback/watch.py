@@ -144,19 +144,13 @@ def watch(
     Returns:
         int: frames written.
     """
-    from neorl_torch.playback.evaluate import eval_seed
+    from neorl_torch.playback.evaluate import playback_env
     from neorl_torch.playback.video import VideoWriter
 
     if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds > 0):
         raise ValueError(f"seconds must be a number > 0, got seconds={seconds!r}")
     frames = max(1, round(seconds * fps))
-    seed = eval_seed(agent.config["seed"]) if seed is None else int(seed)
-    if desire is not None:
-        agent.set_desire(list(desire))
-    learning = bool(learning and agent.can_learn)
-    if hasattr(agent, "learning"):
-        agent.learning = learning
-    env = agent.make_env(seed)
+    env, seed, learning = playback_env(agent, seed, desire, learning)
     sps = env.config.steps_per_second
     W = env.config.world_size
     scale = PANEL / W
