@@ -8,6 +8,7 @@ import re
 
 import pytest
 import torch
+from ovf_helpers import BACKENDS, one_numba_thread  # noqa: F401 (an autouse fixture)
 from tensordict import TensorDict
 from torchrl.envs.utils import step_mdp
 
@@ -17,34 +18,6 @@ from neorl_torch.agent.policy import ACTION_VALUE, NeoRLAgent
 from neorl_torch.envs import ACTION_DIRECTIONS, KIND_GREEN, KIND_RED, WaterWorldConfig
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
 from neorl_torch.nres.modalities import ObjectVectorCells, PlaceCells
-
-BACKENDS = [
-    "torch",
-    pytest.param(
-        "numba", marks=pytest.mark.skipif(not numba_available(), reason="numba is not installed")
-    ),
-]
-
-
-@pytest.fixture(autouse=True, scope="module")
-def one_numba_thread():
-    """Run the numba kernels on one thread while this module's tests run.
-
-    The tests hold at most a few runs, so threads over runs buy nothing, while on a busy machine
-    (a CI runner, pytest-xdist) the OpenMP pool waits on descheduled threads at every call and a
-    2 ms test takes seconds. The kernels' results do not depend on the thread count (each run
-    owns its weights), which test_ovf.py checks.
-    """
-    if not numba_available():
-        yield
-        return
-    import numba
-
-    before = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(before)
-
 
 N, S, E, W = range(4)  # actions: N (-y), S (+y), E (+x), W (-x)
 WORLD = 250.0
