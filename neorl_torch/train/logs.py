@@ -53,8 +53,8 @@ def check_logger(name: Any, where: str = "logger") -> str:
             import wandb  # noqa: F401
         except ImportError:
             raise ConfigError(
-                f"{where}='wandb' needs the wandb package (pip install wandb); it logs offline, "
-                f"under the output folder's wandb/; or use 'tensorboard' or 'csv'"
+                f"{where}='wandb' needs the wandb package (pip install 'neorl-torch[wandb]'); it "
+                f"logs offline, under the output folder's wandb/; or use 'tensorboard' or 'csv'"
             ) from None
     return name
 
@@ -237,3 +237,69 @@ def read_csv_scalars(log_dir: str | Path) -> dict[str, list[tuple[int, float]]]:
         with path.open(newline="") as handle:
             out[tag] = [(int(float(s)), float(v)) for s, v in csv.reader(handle)]
     return out
+
+
+def read_wandb_scalars(log_dir: str | Path, wait: float = 30.0
+                       ) -> dict[str, list[tuple[int, float]]]:
+    """The scalars an offline W&B logger wrote: tag -> [(step, value), ...] (for tests, people).
+
+    Reads the run's ``.wandb`` file (wandb's own record format, through wandb's reader) under
+    ``log_dir``; the step of a tag is torchrl's step metric of its namespace (``charts/step``
+    for ``charts/proficiency``). wandb's service process writes the file after the run's
+    ``finish()`` has returned: the reader waits up to ``wait`` seconds for the run's exit
+    record, then reads what is there (a run cut short has none).
+
+    Raises:
+        FileNotFoundError: when ``log_dir`` holds no offline W&B run, or several.
+    """
+    import time
+
+    runs = sorted(p for p in Path(log_dir).rglob("offline-run-*/*.wandb"))
+    if len(runs) != 1:
+        raise FileNotFoundError(
+            f"{str(log_dir)!r} holds {len(runs)} offline W&B runs (run-*.wandb files); "
+            f"expected one"
+        )
+    deadline = time.monotonic() + wait
+    while True:
+        rows, ended = _wandb_history(runs[0])
+        if ended or time.monotonic() > deadline:
+            break
+        time.sleep(0.1)
+    out: dict[str, list[tuple[int, float]]] = {}
+    for row in rows:
+        for tag, value in row.items():
+            if tag.startswith("_") or tag == "step" or tag.endswith("/step") \
+                    or not isinstance(value, (int, float)) or isinstance(value, bool):
+                continue
+            prefix, sep, _ = tag.rpartition("/")
+            step = row.get(f"{prefix}{sep}step", row.get("_step"))
+            out.setdefault(tag, []).append((int(step), float(value)))
+    return out
+
+
+def _wandb_history(path: Path) -> tuple[list[dict[str, Any]], bool]:
+    """The history rows of a ``.wandb`` file, and whether it holds the run's exit record."""
+    import json
+
+    from wandb.proto import wandb_internal_pb2
+    from wandb.sdk.internal import datastore
+
+    store = datastore.DataStore()
+    rows, ended = [], False
+    try:
+        store.open_for_scan(str(path))
+        while (data := store.scan_data()) is not None:
+            record = wandb_internal_pb2.Record()
+            record.ParseFromString(data)
+            kind = record.WhichOneof("record_type")
+            ended |= kind == "exit"
+            if kind == "history":
+                rows.append({item.key or item.nested_key[0]: json.loads(item.value_json)
+                             for item in record.history.item
+                             if item.key or len(item.nested_key) == 1})  # not an image's fields
+    except Exception:  # wandb asserts on a header or record not written yet: read it later
+        pass
+    finally:
+        store.close()
+    return rows, ended

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from neorl_torch.config import ConfigError
-from neorl_torch.train.logs import MemoryLogger, RunLogger, check_logger, read_csv_scalars
+from neorl_torch.train.logs import (
+    LOG_FOLDERS,
+    MemoryLogger,
+    RunLogger,
+    check_logger,
+    read_csv_scalars,
+)
 
 HPARAMS = {"arm": "neoRL", "seed": 3, "agent": {"alpha": 0.05, "resolutions": [1, 2, 3],
                                                  "backend": "auto", "desire": [1.0, -1.0]}}
@@ -68,11 +74,47 @@ def test_csv_scalars_parse_and_images_are_files(tmp_path):
     assert read_csv_scalars(folder)["charts/proficiency"] == [(10, 0.1), (20, 9.0)]
 
 
-def test_wandb_logs_offline(tmp_path):
-    pytest.importorskip("wandb", reason="wandb is not installed (the logger is optional)")
+@pytest.fixture
+def offline_wandb(tmp_path, monkeypatch):
+    """wandb, offline, writing nothing outside tmp_path (skipped where it is not installed)."""
+    pytest.importorskip("wandb", reason="wandb is not installed (the wandb extra is optional)")
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.setenv("WANDB_DIR", str(tmp_path / "wandb-dir"))
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    monkeypatch.setenv("WANDB_DISABLE_GIT", "true")
+
+
+def test_wandb_logs_offline_and_reads_back(tmp_path, offline_wandb):
+    from neorl_torch.train.logs import read_wandb_scalars
+
     folder = tmp_path / "wandb" / "run"
     _log(RunLogger("wandb", folder))
-    assert list(folder.rglob("*.wandb")), "no offline W&B run file written"
+    scalars = read_wandb_scalars(folder)
+    assert set(scalars) == {"charts/proficiency", "losses/abs_td_error/pc"}
+    assert [(s, round(v, 6)) for s, v in scalars["charts/proficiency"]] == [
+        (10, 0.1), (20, 0.2), (30, 0.3)]
+    assert [s for s, _ in scalars["losses/abs_td_error/pc"]] == [10, 20, 30]
+
+
+def test_train_with_wandb_logs_what_csv_logs(tmp_path, offline_wandb):
+    """A tiny ``train`` with ``logger: wandb`` (offline) logs the same scalars as with csv."""
+    from neorl_torch.cli import main
+    from neorl_torch.train.logs import read_wandb_scalars
+
+    logged = {}
+    for logger in ("csv", "wandb"):
+        config = tmp_path / f"{logger}.yaml"
+        config.write_text(f"name: tiny\nruns: 2\nminutes: 0.05\nseed: 1\nlogger: {logger}\n"
+                          "agent: {resolutions: [1, 3]}\n")
+        out = tmp_path / logger
+        assert main(["train", "--config", str(config), "--out", str(out), "--no-progress"]) == 0
+        read = read_csv_scalars if logger == "csv" else read_wandb_scalars
+        logged[logger] = {tag: [(s, round(v, 6)) for s, v in values]
+                          for tag, values in read(out / LOG_FOLDERS[logger]).items()
+                          if not tag.startswith("time/")}  # wall-clock rates differ
+    assert "charts/proficiency" in logged["wandb"]
+    assert [s for s, _ in logged["wandb"]["charts/proficiency"]] == list(range(10, 151, 10))
+    assert logged["wandb"] == logged["csv"]
 
 
 def test_memory_logs_replay_into_a_real_logger(tmp_path):
