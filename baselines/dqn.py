@@ -65,6 +65,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
@@ -84,6 +85,7 @@ from neorl_torch.baselines.common import (
     run_script,
     torch_seed,
 )
+from neorl_torch.baselines.dqn_lazy import LazyFirstLayer, sparse_adam_rows
 from neorl_torch.baselines.dqn_networks import PixelQNetwork, QNetwork
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.envs.engine import KIND_GREEN, KIND_RED
@@ -97,6 +99,8 @@ from neorl_torch.train.saved_agent import SavedAgent
 OBSERVATIONS = ("vector", "nres", "pixels")
 #: Allowed action repeats: divisors of the 10 game steps of a 0.2 s batch.
 ACTION_REPEATS = (1, 2, 5, 10)
+#: How the nres first layer learns (``Args.first_layer``).
+FIRST_LAYERS = ("exact", "lazy")
 
 
 @dataclass
@@ -160,6 +164,11 @@ class Args:
     """game minutes of linear annealing from epsilon_start to epsilon_end"""
     reward_after_minutes: float | None = None
     """the learner sees reward 0 before this game minute (latent learning); none: always"""
+    first_layer: str = "exact"
+    """nres: how the first layer's weights learn: exact (dense Adam and soft target updates over
+    every row) or lazy (lazy Adam, torch.optim.SparseAdam's update: only the rows a minibatch
+    reads move; their soft target updates are caught up in closed form when read;
+    docs/dqn-tuning.md)"""
 
 
 PARAMS = algorithm_fields(Args)
@@ -197,6 +206,7 @@ def validate_dqn(params: dict[str, Any], where: str, task: str = "waterworld") -
     check_number(params, "epsilon_end", where, 0, 1)
     check_number(params, "epsilon_minutes", where, 0)
     check_number(params, "reward_after_minutes", where, 0, optional=True)
+    check_choice(params, "first_layer", where, FIRST_LAYERS)
     check_observation(task, params.get("observation", Args.observation), where)
 
 
@@ -402,7 +412,13 @@ def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
         target_updater = HardUpdate(loss_module, value_network_update_interval=args.target_every)
     else:
         target_updater = SoftUpdate(loss_module, tau=args.tau)
-    optimizer = torch.optim.Adam(loss_module.parameters(), lr=args.lr, fused=True)  # element-wise
+    net = actor.module[0].module
+    lazy = args.observation == "nres" and args.first_layer == "lazy"
+    if lazy:  # lazy Adam (sparse_adam_rows) on the first weight; the target updates are eager
+        first, rows_shape = net.first.weight, first_rows_shape(net)
+        lazy_state = [torch.zeros(rows_shape, device=first.device) for _ in range(2)]  # m, v
+    dense = [p for p in loss_module.parameters() if not (lazy and p is net.first.weight)]
+    optimizer = torch.optim.Adam(dense, lr=args.lr, fused=True)  # element-wise
     decisions_total = steps_total // args.action_repeat  # no more transitions are stored
     replay = ReplayBuffer(
         # items are [R]: the storage is [N, R]
@@ -468,8 +484,17 @@ def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
                     sample = replay.sample()
                     loss = loss_module(sample)["loss"]  # [N, R]
                     optimizer.zero_grad()
+                    if lazy:  # not the optimizer's: zeroed here
+                        first.grad = None
                     loss.mean(0).sum().backward()
                     optimizer.step()
+                    if lazy:
+                        index = net.input.sparse(sample.get(obs_key))[0]  # [N, R, n]
+                        runs = torch.arange(index.shape[1], device=index.device).view(1, -1, 1)
+                        rows = (index + runs * first.shape[1]).flatten().unique()
+                        with torch.no_grad():
+                            sparse_adam_rows(first.view(rows_shape), first.grad.view(rows_shape),
+                                             *lazy_state, rows, updates + 1, args.lr)
                     target_updater.step()
                     updates += 1
                     td_loss.append(loss.detach().mean().item())
@@ -488,6 +513,12 @@ def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
     if request.save_agents:
         saved = dqn_payloads(policy, explore, saved_config(request), request.run_ids, step)
     return recorder.result(saved)
+
+
+def first_rows_shape(net: QNetwork) -> tuple[int, int]:
+    """The 2-D shape [R * D, H] of an nres network's first weight [R, D, H]."""
+    R, D, H = net.first.weight.shape
+    return R * D, H
 
 
 def _device(name: str | None) -> torch.device:
@@ -543,8 +574,6 @@ class LeanQ:
         compiled loop into a buffer kept between updates, whose rows of the previous update are
         zeroed first, instead of a fresh dense gradient each time.
         """
-        import numpy as np
-
         from neorl_torch.train import _lean_kernels
 
         weight, bias = self.first
@@ -562,6 +591,16 @@ class LeanQ:
         )
         weight.grad = self._grad
         bias.grad = grad.sum(1)
+
+    def take_gradient(self) -> tuple[torch.Tensor, np.ndarray]:
+        """Hand the first layer's gradient over to a caller that zeroes and unmarks its rows.
+
+        Returns the gradient buffer [R, D, H] and the flags [R, D] of the rows it holds, for
+        :meth:`~neorl_torch.baselines.dqn_lazy.LazyFirstLayer.apply`; the next
+        :meth:`first_layer_backward` then has no rows of its own to zero.
+        """
+        self._count = 0
+        return self._grad, self._marked
 
     def parameters(self) -> list[torch.Tensor]:
         """The tensors the networks are made of, in a fixed order."""
@@ -614,8 +653,6 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
     pass of the online network over a sample's states and next states. Results agree with the
     Collector loop's in distribution (float32 rounding makes runs drift apart), not bit for bit.
     """
-    import numpy as np
-
     from neorl_torch.train import _lean_kernels
 
     world, R = request.world, len(request.run_ids)
@@ -631,7 +668,12 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
     lean = LeanQ(net)
     online = lean.parameters()
     target = [p.detach().clone() for p in online]
-    optimizer = torch.optim.Adam(online, lr=args.lr, fused=True)
+    lazy = None
+    if args.observation == "nres" and args.first_layer == "lazy":  # the first weight apart
+        lazy = LazyFirstLayer(online[0], target[0], args.lr,
+                              args.tau if args.target_every <= 0 else None)
+    dense, dense_target = (online[1:], target[1:]) if lazy is not None else (online, target)
+    optimizer = torch.optim.Adam(dense, lr=args.lr, fused=True)
     explore = EpsilonGreedy(request.seed, request.run_ids)
     explore.calls = 1  # the Collector's probe call of the policy drew once
     gamma_decision = args.gamma**repeat
@@ -734,6 +776,8 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
                 else:
                     now, next_states = states[:, :N], states[:, N:]
                 actions = action_store[index].T  # [R, N]
+                if lazy is not None:  # the target rows the next states read, up to date
+                    lazy.catch_up(next_states[0])
                 first = None
                 if args.observation == "nres":  # its gradient is set by first_layer_backward
                     with torch.no_grad():
@@ -755,12 +799,16 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
                 if first is not None:
                     lean.first_layer_backward(now, first.grad)
                 optimizer.step()
+                if lazy is not None:  # lazy Adam and soft updates of the rows it read
+                    lazy.apply(*lean.take_gradient())
                 updates += 1
                 with torch.no_grad():
                     if args.target_every <= 0:
-                        torch._foreach_lerp_(target, online, args.tau)
+                        torch._foreach_lerp_(dense_target, dense, args.tau)
                     elif updates % args.target_every == 0:
-                        torch._foreach_copy_(target, online)
+                        torch._foreach_copy_(dense_target, dense)
+                        if lazy is not None:
+                            lazy.hard_update()
                 td_loss.append(loss.detach().mean().item())
                 abs_td.append((predicted - y).abs().mean().item())
 
@@ -773,6 +821,8 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
         red = (caught & (contact_kind == KIND_RED)).sum(-1).numpy()
         recorder.record_outcome(rewards.numpy().astype(np.float64), green, red, losses=losses,
                                 learner_reward=learner_reward)
+    if lazy is not None:
+        lazy.sync()  # the target network whole, as eager updates would have left it
     saved = None
     if request.save_agents:  # the policy the Collector loop would have: at a decision step
         policy = ActionRepeat(TensorDictSequential(actor, explore), repeat)

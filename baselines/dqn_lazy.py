@@ -1,0 +1,230 @@
+"""The DQN baseline's lazy first layer: lazy Adam and lazy soft target updates of its rows.
+
+On the NRES input (``observation: nres``) the first layer is R x 1508 rows of ``hidden`` weights
+and a minibatch of 64 reads about 37 % of them (the coarse resolutions' few tiles every time, the
+fine ones' rarely). Dense Adam and the dense soft target update pass over every row at every
+gradient step; with ``first_layer: lazy`` (the default) only the rows the step reads are touched:
+
+- **Lazy Adam** (the update of ``torch.optim.SparseAdam``): a row the minibatch reads (its
+  gradient may be 0) updates its moments and moves; a row it does not read keeps its weights and
+  its moments. The bias correction counts every gradient step (SparseAdam's ``step``).
+- **Lazy soft target update.** While an online row does not change, n soft updates of its target
+  row, ``target <- target + tau (online - target)``, give in closed form
+  ``target = online + (1 - tau)^n (target_then - online)``. Each row keeps the step it was last
+  brought up to date at; a row is caught up when the target network's forward reads it (the rows
+  of the minibatch's next states), before its online row changes (the rows the step's gradient
+  reads, then updated as eagerly), and for all rows at once by :meth:`LazyFirstLayer.sync` (before
+  the target network is saved or read whole). The target network seen by every forward is
+  therefore the eager one, to float32 rounding.
+
+The compiled kernels work on the ``[R * D, H]`` views of the weights; ``sparse_adam_rows`` is
+the same lazy Adam in torch, on any device (the torchrl loop's, and the tests' reference).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import torch
+from numba import njit
+
+from neorl_torch.agent._ovf_kernels import _FAST
+
+#: Adam's defaults (``torch.optim.Adam`` and ``SparseAdam``), which the DQN baseline uses.
+BETAS = (0.9, 0.999)
+EPS = 1e-8
+
+
+@njit(cache=True, fastmath=_FAST, error_model="numpy")
+def lazy_adam_rows(weight, grad, exp_avg, exp_avg_sq, marked, target, synced, step, step_size,
+                   beta1, beta2, eps, tau):  # pragma: no cover - compiled
+    """One lazy Adam step of the ``marked`` rows, then their soft target update.
+
+    Per row: catch its target up to step ``step - 1`` (its online row has not changed since
+    ``synced``), SparseAdam's update with the row's gradient (``step_size`` = lr sqrt(1 -
+    beta2^step) / (1 - beta1^step)), the soft target update with ``tau`` (none if tau is 0: hard
+    target updates), then zero its gradient, unmark it and record ``synced = step``.
+
+    Args:
+        weight (float32 [R * D, H]): the online weights.
+        grad (float32 [R * D, H]): their gradient (zero outside the rows); zeroed in them.
+        exp_avg (float32 [R * D, H]): Adam's first moments.
+        exp_avg_sq (float32 [R * D, H]): Adam's second moments.
+        marked (bool [R * D], out): the rows the step's minibatch read; unmarked here.
+        target (float32 [R * D, H]): the target weights.
+        synced (int64 [R * D]): the step each target row is up to date at.
+        step (int): this gradient step, counted from 1.
+        step_size (float): lr sqrt(1 - beta2^step) / (1 - beta1^step).
+        beta1 (float): Adam's first-moment decay.
+        beta2 (float): Adam's second-moment decay.
+        eps (float): Adam's epsilon (added to the square root of the second moment).
+        tau (float): soft target update rate; 0: none (hard target updates).
+    """
+    H = weight.shape[1]
+    keep = 1.0 - tau
+    a1 = np.float32(1.0 - beta1)
+    a2 = np.float32(1.0 - beta2)
+    size = np.float32(step_size)
+    e = np.float32(eps)
+    t = np.float32(tau)
+    for r in range(marked.shape[0]):  # in memory order (the rows come in sample order)
+        if not marked[r]:
+            continue
+        w, g, m, v, tr = weight[r], grad[r], exp_avg[r], exp_avg_sq[r], target[r]
+        n = step - 1 - synced[r]
+        if tau > 0.0 and n > 0:
+            f = np.float32(keep**n)
+            for h in range(H):
+                tr[h] = w[h] + f * (tr[h] - w[h])
+        for h in range(H):
+            gh = g[h]
+            mh = m[h] + (gh - m[h]) * a1
+            vh = v[h] + (gh * gh - v[h]) * a2
+            m[h] = mh
+            v[h] = vh
+            w[h] = w[h] - size * (mh / (np.sqrt(vh) + e))
+            g[h] = np.float32(0.0)
+        if tau > 0.0:
+            for h in range(H):
+                tr[h] = tr[h] + t * (w[h] - tr[h])
+        marked[r] = False
+        synced[r] = step
+
+
+@njit(cache=True, fastmath=_FAST, error_model="numpy")
+def catch_up_rows(index, num_features, weight, target, synced, step, tau
+                  ):  # pragma: no cover - compiled
+    """Bring the target rows that inputs ``index`` [R, N, n] read up to step ``step``.
+
+    Row ``r * num_features + index[r, i, j]`` was last synced at ``synced`` and its online row has
+    not changed since: ``target = online + (1 - tau)^(step - synced) (target - online)``.
+    """
+    R, N, n = index.shape
+    H = weight.shape[1]
+    keep = 1.0 - tau
+    for r in range(R):
+        for i in range(N):
+            for j in range(n):
+                row = r * num_features + index[r, i, j]
+                gap = step - synced[row]
+                if gap > 0:
+                    f = np.float32(keep**gap)
+                    w, tr = weight[row], target[row]
+                    for h in range(H):
+                        tr[h] = w[h] + f * (tr[h] - w[h])
+                    synced[row] = step
+
+
+@njit(cache=True, fastmath=_FAST, error_model="numpy")
+def catch_up_all(weight, target, synced, step, tau):  # pragma: no cover - compiled
+    """Bring every target row up to step ``step`` (see :func:`catch_up_rows`)."""
+    H = weight.shape[1]
+    keep = 1.0 - tau
+    for row in range(weight.shape[0]):
+        gap = step - synced[row]
+        if gap > 0:
+            f = np.float32(keep**gap)
+            w, tr = weight[row], target[row]
+            for h in range(H):
+                tr[h] = w[h] + f * (tr[h] - w[h])
+            synced[row] = step
+
+
+class LazyFirstLayer:
+    """Lazy Adam and lazy soft target updates of a first layer's weight ``[R, D, H]``.
+
+    Args:
+        weight (Tensor [R, D, H]): the online weights (a CPU Parameter), updated in place.
+        target (Tensor [R, D, H]): the target network's copy, updated in place (lazily).
+        lr (float): Adam's learning rate.
+        tau (float | None): soft target update rate per step; None: hard target updates (the
+            caller copies the weights; :meth:`catch_up` and :meth:`sync` do nothing).
+
+    Attributes:
+        step (int): gradient steps done.
+        exp_avg, exp_avg_sq (Tensor [R, D, H]): lazy Adam's moments.
+    """
+
+    def __init__(self, weight: torch.Tensor, target: torch.Tensor, lr: float,
+                 tau: float | None) -> None:
+        R, D, H = weight.shape
+        self.weight, self.target, self.lr, self.tau = weight, target, lr, tau
+        self.num_features = D
+        self.step = 0
+        self.exp_avg = torch.zeros_like(weight)
+        self.exp_avg_sq = torch.zeros_like(weight)
+        self._synced = np.zeros(R * D, dtype=np.int64)
+        flat = (R * D, H)
+        self._views = tuple(t.detach().numpy().reshape(flat) for t in (
+            weight, self.exp_avg, self.exp_avg_sq, target))
+
+    def catch_up(self, index: torch.Tensor) -> None:
+        """Bring the target rows the inputs ``index`` [R, N, n] read up to date."""
+        if self.tau is None:
+            return
+        weight, _, _, target = self._views
+        catch_up_rows(index.numpy(), self.num_features, weight, target, self._synced,
+                      self.step, self.tau)
+
+    def apply(self, grad: torch.Tensor, marked: np.ndarray) -> None:
+        """One gradient step of the rows ``marked`` [R, D] flags, whose gradient ``grad`` holds.
+
+        ``grad`` [R, D, H] is zero outside those rows and is zeroed in them, and ``marked`` is
+        cleared (the buffers of :meth:`~neorl_torch.baselines.dqn.LeanQ.first_layer_backward`).
+        """
+        self.step += 1
+        beta1, beta2 = BETAS
+        step_size = self.lr * math.sqrt(1 - beta2**self.step) / (1 - beta1**self.step)
+        weight, exp_avg, exp_avg_sq, target = self._views
+        lazy_adam_rows(weight, grad.numpy().reshape(weight.shape), exp_avg,
+                       exp_avg_sq, marked.reshape(-1), target, self._synced, self.step,
+                       step_size, beta1, beta2, EPS, self.tau or 0.0)
+
+    def sync(self) -> None:
+        """Bring every target row up to date (before the target is saved or read whole)."""
+        if self.tau is None:
+            return
+        weight, _, _, target = self._views
+        catch_up_all(weight, target, self._synced, self.step, self.tau)
+
+    def hard_update(self) -> None:
+        """Hard target update: the target weights become the online ones."""
+        self.target.copy_(self.weight.detach())
+        self._synced[:] = self.step
+
+    def state_dict(self) -> dict[str, Any]:
+        """Lazy Adam's state as SparseAdam names it (``step``, ``exp_avg``, ``exp_avg_sq``)."""
+        return {"step": torch.tensor(float(self.step)), "exp_avg": self.exp_avg,
+                "exp_avg_sq": self.exp_avg_sq}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`; the target weights must be synced (as saved)."""
+        self.step = int(state["step"])
+        self.exp_avg.copy_(state["exp_avg"])
+        self.exp_avg_sq.copy_(state["exp_avg_sq"])
+        self._synced[:] = self.step
+
+
+def sparse_adam_rows(weight: torch.Tensor, grad: torch.Tensor, exp_avg: torch.Tensor,
+                     exp_avg_sq: torch.Tensor, rows: torch.Tensor, step: int, lr: float) -> None:
+    """``torch.optim.SparseAdam``'s update of the rows ``rows`` of 2-D ``weight``, in torch.
+
+    Args:
+        weight (Tensor [M, H]): the weights, updated in place.
+        grad (Tensor [M, H]): their gradient.
+        exp_avg (Tensor [M, H]): Adam's first moments, updated in place.
+        exp_avg_sq (Tensor [M, H]): Adam's second moments, updated in place.
+        rows (LongTensor [k]): distinct rows the step's minibatch read.
+        step (int): this gradient step, counted from 1.
+        lr (float): learning rate.
+    """
+    beta1, beta2 = BETAS
+    g = grad.index_select(0, rows)
+    m = exp_avg.index_select(0, rows).lerp_(g, 1 - beta1)
+    v = exp_avg_sq.index_select(0, rows).lerp_(g * g, 1 - beta2)
+    exp_avg.index_copy_(0, rows, m)
+    exp_avg_sq.index_copy_(0, rows, v)
+    step_size = lr * math.sqrt(1 - beta2**step) / (1 - beta1**step)
+    weight.index_add_(0, rows, m.div_(v.sqrt_().add_(EPS)), alpha=-step_size)
