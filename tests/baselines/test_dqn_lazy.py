@@ -1,0 +1,165 @@
+"""The DQN baseline's lazy first layer: lazy Adam is SparseAdam, lazy soft updates eager ones."""
+
+import io
+
+import numpy as np
+import pytest
+import torch
+
+from neorl_torch.baselines.dqn import LeanQ, QNetwork, run, validate_dqn
+from neorl_torch.baselines.dqn_lazy import LazyFirstLayer, sparse_adam_rows
+from neorl_torch.config import ConfigError
+from neorl_torch.envs import WaterWorldConfig
+from neorl_torch.train.chunks import ChunkRequest
+
+R, D, H = 3, 11, 8
+
+
+def _steps(seed, steps=40, rows_per_step=5):
+    """Random sparse gradients: per step the rows read ([k] of R * D) and their gradient [k, H].
+
+    Rows 0 and 1 are never read; one read row per step has a zero gradient (read, but no signal).
+    """
+    g = torch.Generator().manual_seed(seed)
+    out = []
+    for _ in range(steps):
+        rows = (2 + torch.randperm(R * D - 2, generator=g)[:rows_per_step]).sort().values
+        grad = torch.randn(rows_per_step, H, generator=g)
+        grad[0] = 0.0
+        out.append((rows, grad))
+    return out
+
+
+def _apply(lazy, rows, grad_rows):
+    """Hand LazyFirstLayer.apply its buffers as LeanQ.first_layer_backward leaves them."""
+    grad = torch.zeros(R, D, H)
+    grad.view(R * D, H)[rows] = grad_rows
+    marked = np.zeros((R, D), dtype=bool)
+    marked.reshape(-1)[rows.numpy()] = True
+    lazy.apply(grad, marked)
+    assert not marked.any() and not grad.any()  # the buffers are left clear
+
+
+def test_lazy_adam_is_sparse_adam_and_unread_rows_stay_put():
+    w0 = torch.randn(R, D, H, generator=torch.Generator().manual_seed(0))
+    reference = torch.nn.Parameter(w0.clone().view(R * D, H))
+    optimizer = torch.optim.SparseAdam([reference], lr=0.01)
+    weight = w0.clone()
+    lazy = LazyFirstLayer(weight, w0.clone(), lr=0.01, tau=0.1)
+    in_torch = w0.clone().view(R * D, H)
+    moments = torch.zeros(R * D, H), torch.zeros(R * D, H)
+    for step, (rows, grad) in enumerate(_steps(1), start=1):
+        reference.grad = torch.sparse_coo_tensor(rows.unsqueeze(0), grad, (R * D, H),
+                                                 check_invariants=True)
+        optimizer.step()
+        _apply(lazy, rows, grad)
+        dense_grad = torch.zeros(R * D, H).index_copy_(0, rows, grad)
+        sparse_adam_rows(in_torch, dense_grad, *moments, rows, step, lr=0.01)
+        torch.testing.assert_close(weight.view(R * D, H), reference.detach(), rtol=0, atol=1e-6)
+        torch.testing.assert_close(in_torch, reference.detach(), rtol=0, atol=1e-6)
+    state = optimizer.state[reference]
+    torch.testing.assert_close(lazy.exp_avg.view(R * D, H), state["exp_avg"], rtol=0, atol=1e-7)
+    torch.testing.assert_close(lazy.exp_avg_sq.view(R * D, H), state["exp_avg_sq"], rtol=0,
+                               atol=1e-7)
+    assert lazy.step == int(state["step"]) == 40
+    # Never read: weights exactly as they were, moments zero. Read with a zero gradient: moved.
+    assert torch.equal(weight.view(R * D, H)[:2], w0.view(R * D, H)[:2])
+    assert not lazy.exp_avg.view(R * D, H)[:2].any()
+    assert not torch.equal(weight, w0)
+
+
+def test_lazy_target_catch_up_equals_the_eager_polyak_update():
+    tau = 0.05
+    w0 = torch.randn(R, D, H, generator=torch.Generator().manual_seed(2))
+    weight, target = w0.clone(), w0.clone() + 0.3
+    eager = target.clone()
+    lazy = LazyFirstLayer(weight, target, lr=0.01, tau=tau)
+    g = torch.Generator().manual_seed(3)
+    for rows, grad in _steps(4, steps=60):
+        read = torch.randint(0, D, (R, 4, 3), generator=g)  # the next states' inputs
+        lazy.catch_up(read)
+        flat = (read + torch.arange(R).view(R, 1, 1) * D).flatten()
+        # What the target network's forward reads is the eager target, to float32 rounding.
+        torch.testing.assert_close(target.view(R * D, H)[flat], eager.view(R * D, H)[flat],
+                                   rtol=0, atol=1e-6)
+        _apply(lazy, rows, grad)
+        eager.lerp_(weight, tau)  # the eager soft update of every row
+    assert not torch.allclose(target, eager, atol=1e-3)  # some rows are behind until synced
+    lazy.sync()
+    torch.testing.assert_close(target, eager, rtol=0, atol=1e-6)
+
+
+def test_hard_target_updates_copy_and_soft_ones_stay_off():
+    weight = torch.randn(R, D, H)
+    target = torch.zeros(R, D, H)
+    lazy = LazyFirstLayer(weight, target, lr=0.01, tau=None)
+    rows, grad = _steps(5, steps=1)[0]
+    _apply(lazy, rows, grad)
+    lazy.catch_up(torch.zeros(R, 2, 2, dtype=torch.long))
+    lazy.sync()
+    assert not target.any()  # tau None: only hard updates move the target
+    lazy.hard_update()
+    assert torch.equal(target, weight)
+
+
+def test_lazy_state_saves_and_loads_with_weights_only():
+    steps = _steps(6, steps=30)
+    w0 = torch.randn(R, D, H, generator=torch.Generator().manual_seed(7))
+    straight = LazyFirstLayer(w0.clone(), w0.clone(), lr=0.01, tau=0.1)
+    for rows, grad in steps:
+        _apply(straight, rows, grad)
+    first = LazyFirstLayer(w0.clone(), w0.clone(), lr=0.01, tau=0.1)
+    for rows, grad in steps[:17]:
+        _apply(first, rows, grad)
+    first.sync()  # the target whole before it is saved
+    buffer = io.BytesIO()
+    torch.save({"weight": first.weight, "target": first.target, "state": first.state_dict()},
+               buffer)
+    buffer.seek(0)
+    saved = torch.load(buffer, weights_only=True)
+    resumed = LazyFirstLayer(saved["weight"].clone(), saved["target"].clone(), lr=0.01, tau=0.1)
+    resumed.load_state_dict(saved["state"])
+    for rows, grad in steps[17:]:
+        _apply(resumed, rows, grad)
+    straight.sync()
+    resumed.sync()
+    torch.testing.assert_close(resumed.weight, straight.weight, rtol=0, atol=1e-6)
+    torch.testing.assert_close(resumed.target, straight.target, rtol=0, atol=1e-6)
+    torch.testing.assert_close(resumed.exp_avg_sq, straight.exp_avg_sq, rtol=0, atol=1e-7)
+
+
+def test_lean_gradient_buffers_hand_over_to_lazy_adam():
+    # LeanQ.first_layer_backward marks the rows its inputs read; take_gradient hands them over,
+    # and after LazyFirstLayer.apply the next backward starts from clear buffers.
+    world = WaterWorldConfig()
+    net = QNetwork("nres", 8, 2, world, [0, 1], seed=2)
+    lean = LeanQ(net)
+    weight = lean.parameters()[0]
+    lazy = LazyFirstLayer(weight, weight.detach().clone(), lr=0.01, tau=0.1)
+    g = torch.Generator().manual_seed(8)
+    index = torch.randint(0, weight.shape[1], (2, 5, 24), generator=g)
+    value = torch.ones(2, 5, 24)
+    before = weight.detach().clone()
+    lean.first_layer_backward((index, value), torch.randn(2, 5, 8, generator=g))
+    lazy.apply(*lean.take_gradient())
+    assert not lean._grad.any() and not lean._marked.any()
+    moved = (weight.detach() != before).any(-1)  # [R, D]
+    read = torch.zeros(2, weight.shape[1], dtype=torch.bool)
+    read[torch.arange(2).view(2, 1, 1), index] = True
+    assert torch.equal(moved, read)
+
+
+@pytest.mark.parametrize("lean", [True, False])
+def test_lazy_loops_run_deterministically(lean):
+    request = dict(arm="DQN", kind="dqn", run_ids=[0, 1], seed=3, minutes=0.2,
+                   world=WaterWorldConfig(),
+                   params={"observation": "nres", "hidden": 16, "learning_starts": 200,
+                           "first_layer": "lazy"})
+    a = run(ChunkRequest(**request), lean=lean)
+    b = run(ChunkRequest(**request), lean=lean)
+    assert a.rewards.tobytes() == b.rewards.tobytes()
+
+
+def test_first_layer_is_checked():
+    with pytest.raises(ConfigError, match=r"DQN\.first_layer must be one of \['exact', 'lazy'\]"):
+        validate_dqn({"observation": "nres", "first_layer": "sparse"}, "DQN")
