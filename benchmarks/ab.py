@@ -10,6 +10,16 @@ several times, and prints each run, the medians and their ratio, with the load a
 
 ``--before`` and ``--after`` are source trees (folders holding ``neorl_torch/``); each child
 process puts its tree first on ``PYTHONPATH`` and sizes the numerical libraries to one thread.
+
+``--dqn`` measures a chunk of the DQN baseline instead (``--agents`` runs in one process per
+``--processes``, on the arm's ``params``: ``--before-params`` / ``--after-params``, JSON, e.g.
+``'{"observation": "nres"}'``), timed over ``--seconds`` game seconds of learning after a
+2-second warm-up from ``learning_starts``, the first-layer options of the two sides compared
+in the same tree as well as across trees:
+
+    python benchmarks/ab.py --dqn --before . --after-params '{"observation": "nres",
+        "first_layer": "lazy"}' --before-params '{"observation": "nres",
+        "first_layer": "exact"}' --agents 20 --processes 1 --seconds 20 --repeats 3
 """
 
 from __future__ import annotations
@@ -50,19 +60,77 @@ print(json.dumps({"rate": agents * (trainer.step - step0) / (end - t0), "rss_mib
                   "rewards": float(trainer.binner.bins.sum())}))
 """
 
+CHILD_DQN = r"""
+import importlib.util, json, sys, time
+from pathlib import Path
+tree, runs, seconds = Path(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
+seed, params = int(sys.argv[4]), json.loads(sys.argv[5])
+import torch
+torch.set_num_threads(1)
+import neorl_torch
+# An editable install maps neorl_torch.baselines to its own checkout: map it to the tree's.
+for name, folder in (("neorl_torch.baselines", "baselines"), ("neorl_torch.configs", "configs")):
+    if (tree / folder / "__init__.py").exists() and not (tree / "neorl_torch" / folder).exists():
+        spec = importlib.util.spec_from_file_location(
+            name, tree / folder / "__init__.py", submodule_search_locations=[str(tree / folder)])
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+try:
+    from neorl_torch.baselines import dqn
+except ImportError:  # the layout before the package moves: a top-level baselines package
+    from baselines import dqn
+from neorl_torch.envs.config import WaterWorldConfig
+world = WaterWorldConfig()
+T = round(0.2 * world.steps_per_second)
+warmup = 2.0
+start_batch = round((params.get("learning_starts", 1000) + warmup * world.steps_per_second) / T)
+marks = {"batches": 0}
+def counted(method):
+    def wrapper(self, *args, **kwargs):
+        marks["batches"] += 1
+        if marks["batches"] == start_batch:
+            marks["start"] = (time.perf_counter(), time.process_time())
+        return method(self, *args, **kwargs)
+    return wrapper
+for name in ("record", "record_outcome"):
+    if hasattr(dqn.Recorder, name):
+        setattr(dqn.Recorder, name, counted(getattr(dqn.Recorder, name)))
+minutes = (start_batch * T + seconds * world.steps_per_second) / world.steps_per_second / 60
+request = dqn.ChunkRequest(arm="DQN", kind="dqn", params=params, run_ids=list(range(runs)),
+                           seed=seed, minutes=minutes, world=world)
+result = dqn.run(request)
+end, cpu_end = time.perf_counter(), time.process_time()
+t0, cpu0 = marks["start"]
+steps = (marks["batches"] - start_batch) * T
+rss = [int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmRSS:")][0]
+print(json.dumps({"rate": runs * steps / (end - t0), "rss_mib": rss / 1024,
+                  "cpu_rate": runs * steps / (cpu_end - cpu0),
+                  "rewards": float(result.rewards.sum()), "source": dqn.__file__}))
+"""
 
-def run_tree(tree: Path, agents: int, processes: int, coupling: str, seconds: float) -> dict:
-    """Agent-steps/s of ``processes`` concurrent children of ``agents / processes`` runs each."""
+
+def run_tree(tree: Path, agents: int, processes: int, coupling: str, seconds: float,
+             dqn_params: dict | None = None) -> dict:
+    """Agent-steps/s of ``processes`` concurrent children of ``agents / processes`` runs each.
+
+    With ``dqn_params`` the children run DQN chunks on those arm parameters.
+    """
     env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1",
                MKL_NUM_THREADS="1")
+    if dqn_params is None:
+        commands = [[sys.executable, "-c", CHILD, str(agents // processes), coupling,
+                     str(seconds), str(seed)] for seed in range(processes)]
+    else:
+        commands = [[sys.executable, "-c", CHILD_DQN, str(tree), str(agents // processes),
+                     str(seconds), str(seed), json.dumps(dqn_params)] for seed in range(processes)]
     children = [
         subprocess.Popen(
-            [sys.executable, "-c", CHILD, str(agents // processes), coupling, str(seconds),
-             str(seed)],
+            command,
             # In the tree's folder: ``python -c`` puts the working folder first on sys.path.
             env=env, stdout=subprocess.PIPE, text=True, cwd=tree,
         )
-        for seed in range(processes)
+        for command in commands
     ]
     results = [json.loads(child.communicate()[0].strip().splitlines()[-1]) for child in children]
     return {
@@ -70,6 +138,7 @@ def run_tree(tree: Path, agents: int, processes: int, coupling: str, seconds: fl
         "cpu_rate": sum(r["cpu_rate"] for r in results) / len(results),
         "rss_mib": sum(r["rss_mib"] for r in results),
         "rewards": sum(r["rewards"] for r in results),
+        "source": results[0].get("source"),
     }
 
 
@@ -83,16 +152,28 @@ def main() -> None:
     parser.add_argument("--coupling", default="per-map")
     parser.add_argument("--seconds", type=float, default=10.0, help="game seconds measured")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--dqn", action="store_true",
+                        help="measure DQN chunks (learning phase) instead of neoRL agents")
+    parser.add_argument("--before-params", default='{"observation": "nres"}',
+                        help="--dqn: the before side's arm params (JSON)")
+    parser.add_argument("--after-params", default='{"observation": "nres"}',
+                        help="--dqn: the after side's arm params (JSON)")
     args = parser.parse_args()
+    params = {"before": json.loads(args.before_params), "after": json.loads(args.after_params)}
     trees = {"before": args.before.resolve(), "after": args.after.resolve()}
     rates: dict[str, list[float]] = {"before": [], "after": []}
     cpu_rates: dict[str, list[float]] = {"before": [], "after": []}
-    print(f"{args.coupling}, B = {args.agents} in {args.processes} process(es), "
-          f"{args.seconds:g} game s each; load {os.getloadavg()[0]:.1f}")
+    what = (f"DQN {params['before']} -> {params['after']}, R = {args.agents}" if args.dqn
+            else f"{args.coupling}, B = {args.agents}")
+    print(f"{what} in {args.processes} process(es), {args.seconds:g} game s each; "
+          f"load {os.getloadavg()[0]:.1f}")
     for repeat in range(args.repeats):
         order = ["before", "after"] if repeat % 2 == 0 else ["after", "before"]
         for name in order:
-            r = run_tree(trees[name], args.agents, args.processes, args.coupling, args.seconds)
+            r = run_tree(trees[name], args.agents, args.processes, args.coupling, args.seconds,
+                         params[name] if args.dqn else None)
+            if repeat == 0 and r["source"]:
+                print(f"  {name}: {r['source']}")
             rates[name].append(r["rate"])
             cpu_rates[name].append(r["cpu_rate"])
             print(f"  repeat {repeat} {name:6s} {r['rate']:10,.0f} agent-steps/s "
