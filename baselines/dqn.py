@@ -360,6 +360,302 @@ def linear_schedule(start: float, end: float, duration: float, t: float) -> floa
     return start + (end - start) * min(t / duration, 1.0)
 
 
+# ---------------------------------------------------------------------------- LEARNER
+class DQNLearner:
+    """The learning half of the Collector loop: the replay, ``DQNLoss``, target updates, Adam.
+
+    :meth:`learn` takes a collector batch [R, T] whose first step is a decision: it stores one
+    transition per decision and makes the gradient steps due. The Collector loop learns through
+    it, and so does a saved agent that keeps learning (:class:`SavedDQN`): its state (target
+    networks, Adam's moments, the counters and optionally the replay) is what an agent file
+    keeps (:meth:`saved_state`, :meth:`load_state`).
+
+    Args:
+        args (Args): the hyperparameters.
+        actor: the R Q-networks (:func:`make_q_network`), on ``device``; they learn in place.
+        capacity (int): replay items [R] kept (at most ``args.buffer_size``).
+        seed (int): the arm's seed (the replay's sampling stream).
+        maze (bool): the water maze's pixels (terminal reaches, images kept as uint8).
+        device (torch.device): where the loss and the replay live.
+        steps_per_second (int): game steps per second of the world (the hidden reward's clock).
+    """
+
+    def __init__(self, args: Args, actor: Any, capacity: int, seed: int, maze: bool,
+                 device: torch.device, steps_per_second: int) -> None:
+        from torchrl.data import LazyTensorStorage, ReplayBuffer
+        from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
+
+        self.args, self.maze, self.actor = args, maze, actor
+        self.steps_per_second = steps_per_second
+        self.obs_key = PIXELS if maze else keys.OBSERVATION
+        self.loss_module = DQNLoss(
+            actor,
+            action_space="categorical",
+            delay_value=True,
+            double_dqn=args.double_dqn,
+            loss_function="smooth_l1",  # Huber
+            reduction="none",  # [N, R]: reduced below so each run's gradient is its own
+        )
+        self.loss_module.make_value_estimator(gamma=args.gamma**args.action_repeat)  # per decision
+        if args.target_every > 0:
+            self.target_updater: Any = HardUpdate(
+                self.loss_module, value_network_update_interval=args.target_every
+            )
+        else:
+            self.target_updater = SoftUpdate(self.loss_module, tau=args.tau)
+        net = actor.module[0].module
+        self.lazy = args.observation == "nres" and args.first_layer == "lazy"
+        if self.lazy:  # lazy Adam (sparse_adam_rows) on the first weight; the target updates
+            # are eager
+            self.first, self.rows_shape = net.first.weight, first_rows_shape(net)
+            self.net = net
+            self.lazy_state = [torch.zeros(self.rows_shape, device=self.first.device)
+                               for _ in range(2)]  # m, v
+        dense = [p for p in self.loss_module.parameters()
+                 if not (self.lazy and p is net.first.weight)]
+        self.optimizer = torch.optim.Adam(dense, lr=args.lr, fused=True)  # element-wise
+        self.replay = ReplayBuffer(
+            # items are [R]: the storage is [N, R]
+            storage=LazyTensorStorage(capacity, device=device),
+            batch_size=args.batch_size,
+            generator=torch.Generator().manual_seed(torch_seed(seed, "dqn-replay")),
+        )
+        self.stored_keys = [self.obs_key, keys.ACTION, (keys.NEXT, self.obs_key),
+                            (keys.NEXT, keys.REWARD), (keys.NEXT, keys.DONE),
+                            (keys.NEXT, keys.TERMINATED)]
+        #: the keys of a collector batch :meth:`learn` reads
+        self.batch_keys = [*self.stored_keys, *(
+            [(keys.NEXT, REACHED), (keys.NEXT, keys.PRE_RESET, PIXELS)] if maze else [])]
+        self.updates_due, self.updates = 0.0, 0
+        #: game step at which the replay started filling: learning starts learning_starts
+        #: game steps later (0 in training; a loaded agent without its replay waits again)
+        self.replay_from = 0
+
+    def learn(self, batch: TensorDictBase, step: int
+              ) -> tuple[torch.Tensor, list[float], list[float]]:
+        """Store the batch [R, T] (game steps ``step`` to ``step + T``), then learn.
+
+        Returns:
+            (learner_reward [R, T, 1], td_loss, abs_td): the reward the learner saw, and the
+            loss and mean |TD error| of each gradient step.
+        """
+        args = self.args
+        T = batch.shape[1]
+        steps_per_minute = 60 * self.steps_per_second
+        # ALGO LOGIC: store the transitions; the learner's reward may be hidden
+        data = batch.select(*self.stored_keys)
+        if self.maze:
+            # A reach ends the trial: no bootstrap across the restart. A timeout does not
+            # (time is not in the state): bootstrap from where the agent was, before restart.
+            reached = batch.get((keys.NEXT, REACHED)).unsqueeze(-1)  # [R, T, 1]
+            data.set((keys.NEXT, keys.TERMINATED), reached)
+            data.set((keys.NEXT, keys.DONE), reached)
+            data.set((keys.NEXT, PIXELS), batch.get((keys.NEXT, keys.PRE_RESET, PIXELS)))
+        if args.reward_after_minutes is not None:
+            hidden_steps = args.reward_after_minutes * steps_per_minute - step  # of this batch
+            if hidden_steps > 0:
+                seen = (torch.arange(T) >= hidden_steps).to(torch.float32)  # [T]
+                reward = data.get((keys.NEXT, keys.REWARD))  # [R, T, 1]
+                data.set((keys.NEXT, keys.REWARD), reward * seen.view(1, T, 1))
+        learner_reward = data.get((keys.NEXT, keys.REWARD))
+        data = decisions(data, args.action_repeat, args.gamma)
+        if self.maze:  # images as uint8 in the replay (4 times less memory; 1/255 steps)
+            for key in (PIXELS, (keys.NEXT, PIXELS)):
+                data.set(key, (data.get(key) * 255).round_().to(torch.uint8))
+        self.replay.extend(data.transpose(0, 1))  # T / action_repeat items of [R]
+        step += T
+
+        # ALGO LOGIC: gradient steps, each on a minibatch [batch_size, R]
+        td_loss, abs_td = [], []
+        if step - self.replay_from >= args.learning_starts:
+            self.updates_due += T / args.train_every
+            while self.updates_due >= 1:
+                self.updates_due -= 1
+                sample = self.replay.sample()
+                loss = self.loss_module(sample)["loss"]  # [N, R]
+                self.optimizer.zero_grad()
+                if self.lazy:  # not the optimizer's: zeroed here
+                    self.first.grad = None
+                loss.mean(0).sum().backward()
+                self.optimizer.step()
+                if self.lazy:
+                    first = self.first
+                    index = self.net.input.sparse(sample.get(self.obs_key))[0]  # [N, R, n]
+                    runs = torch.arange(index.shape[1], device=index.device).view(1, -1, 1)
+                    rows = (index + runs * first.shape[1]).flatten().unique()
+                    with torch.no_grad():
+                        sparse_adam_rows(first.view(self.rows_shape),
+                                         first.grad.view(self.rows_shape), *self.lazy_state,
+                                         rows, self.updates + 1, args.lr)
+                self.target_updater.step()
+                self.updates += 1
+                td_loss.append(loss.detach().mean().item())
+                abs_td.append(sample.get("td_error").sqrt().mean().item())
+        return learner_reward, td_loss, abs_td
+
+    # ------------------------------------------------------------------ saved state
+    def saved_state(self, replay: bool) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        """What continued learning needs, runs first: (per run [R, ...], shared).
+
+        Per run: ``target.<name>`` (the target networks), ``adam.exp_avg.<name>`` and
+        ``adam.exp_avg_sq.<name>`` (Adam's moments) for every parameter ``<name>`` of the
+        actor and, with ``replay``, the replay's items oldest first (``replay.*``, see
+        :func:`replay_tensors`). Shared: ``adam.step``, ``updates``, ``updates_due``,
+        ``replay.generator`` (the sampling stream) and ``replay.from``.
+        """
+        targets = self.loss_module.target_value_network_params
+        named = dict(self.actor.named_parameters())
+        target = {name: targets.get(tuple(name.split("."))) for name in named}
+        moments = None
+        if self.lazy:
+            name = next(n for n, p in named.items() if p is self.first)
+            moments = {name: tuple(t.view(self.first.shape) for t in self.lazy_state)}
+        return learner_state(self.actor, target, self.optimizer, self.updates,
+                             self.updates_due, self.replay._rng, self.replay_from,
+                             self._replay_items() if replay else None, moments)
+
+    def _replay_items(self) -> dict[str, torch.Tensor]:
+        """The replay's items [R, n, ...], oldest first."""
+        n = len(self.replay)
+        if n == 0:
+            return {}
+        storage = self.replay.storage._storage
+        cursor = self.replay._writer._cursor
+        order = torch.arange(n) if n < self.replay.storage.max_size else \
+            torch.cat([torch.arange(cursor, n), torch.arange(cursor)])
+        return replay_tensors(storage[order.to(storage.device)], self.obs_key)
+
+    def load_state(self, state: dict[str, torch.Tensor], shared: dict[str, torch.Tensor],
+                   steps: int) -> None:
+        """Load :meth:`saved_state` (runs stacked); without a replay it starts empty again."""
+        targets = self.loss_module.target_value_network_params
+        named = dict(self.actor.named_parameters())
+        device = next(iter(named.values())).device
+        adam_step = shared["adam.step"]
+        with torch.no_grad():
+            for name, p in named.items():
+                targets.get(tuple(name.split("."))).copy_(state[f"target.{name}"])
+                if self.lazy and p is self.first:  # lazy Adam's moments (its step: updates)
+                    for moment, kind in zip(self.lazy_state, ("exp_avg", "exp_avg_sq"),
+                                            strict=True):
+                        moment.copy_(state[f"adam.{kind}.{name}"].reshape(moment.shape))
+                elif float(adam_step) > 0:
+                    self.optimizer.state[p] = {
+                        "step": adam_step.clone().to(device),
+                        "exp_avg": state[f"adam.exp_avg.{name}"].clone().to(device),
+                        "exp_avg_sq": state[f"adam.exp_avg_sq.{name}"].clone().to(device),
+                    }
+        self.updates = int(shared["updates"])
+        self.updates_due = float(shared["updates_due"])
+        self.replay._rng.set_state(shared["replay.generator"].clone())
+        if "replay.state" in state and state["replay.state"].shape[1] > 0:
+            items = replay_items(state, self.obs_key).transpose(0, 1)  # [n, R]
+            self.replay.extend(items[-self.replay.storage.max_size:].to(device))
+            self.replay_from = int(shared["replay.from"])
+        else:
+            self.replay_from = int(steps)
+        if self.args.target_every > 0:  # HardUpdate copies when its counter comes round
+            self.target_updater.counter = self.updates % self.args.target_every
+
+
+def learner_state(actor: Any, target: dict[str, torch.Tensor], optimizer: torch.optim.Adam,
+                  updates: int, updates_due: float, generator: torch.Generator,
+                  replay_from: int, replay: dict[str, torch.Tensor] | None,
+                  moments: dict[str, tuple[torch.Tensor, torch.Tensor]] | None = None,
+                  ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+    """A DQN learner's state as saved (:meth:`DQNLearner.saved_state`; the lean loop's too).
+
+    Args:
+        actor: the Q-networks; ``optimizer`` holds Adam's state of their parameters.
+        target (dict): the target networks' tensor of each parameter name of ``actor``.
+        optimizer: Adam over the actor's parameters.
+        updates (int): gradient steps made.
+        updates_due (float): the fraction of a gradient step due (``train_every``).
+        generator: the replay's sampling stream.
+        replay_from (int): the game step the replay started filling.
+        replay (dict, optional): :func:`replay_tensors` of the replay; None leaves it out.
+        moments (dict, optional): Adam's moments (exp_avg, exp_avg_sq) by parameter name, of
+            parameters that ``optimizer`` does not update (the lazy first layer's).
+    """
+    per_run: dict[str, torch.Tensor] = {}
+    adam_step = torch.zeros((), dtype=torch.float32)
+    for name, p in actor.named_parameters():
+        per_run[f"target.{name}"] = target[name].detach()
+        state = optimizer.state.get(p, {})
+        if moments is not None and name in moments:
+            state = {"exp_avg": moments[name][0], "exp_avg_sq": moments[name][1]}
+        for moment in ("exp_avg", "exp_avg_sq"):
+            per_run[f"adam.{moment}.{name}"] = state.get(moment, torch.zeros_like(p)).detach()
+        if "step" in state:
+            adam_step = state["step"].detach().cpu().to(torch.float32).reshape(())
+    shared = {"adam.step": adam_step,
+              "updates": torch.tensor(int(updates)),
+              "updates_due": torch.tensor(float(updates_due), dtype=torch.float64),
+              "replay.generator": generator.get_state(),
+              "replay.from": torch.tensor(int(replay_from))}
+    return {**per_run, **(replay or {})}, shared
+
+
+#: A saved replay's entries and the keys of a replay item they hold.
+REPLAY_ENTRIES = {"replay.state": None, "replay.action": (keys.ACTION,),
+                  "replay.next_state": None, "replay.reward": (keys.NEXT, keys.REWARD),
+                  "replay.done": (keys.NEXT, keys.DONE),
+                  "replay.terminated": (keys.NEXT, keys.TERMINATED)}
+
+
+def replay_tensors(items: TensorDictBase, obs_key: str) -> dict[str, torch.Tensor]:
+    """Replay items [n, R] as per-run tensors [R, n, ...] (the ``replay.*`` entries).
+
+    ``replay.state`` and ``replay.next_state`` are the observations the network reads (float32
+    vectors on WaterWorld, uint8 images on the water maze), ``replay.action`` the decision
+    (int64), ``replay.reward`` its discounted reward (float32), ``replay.done`` and
+    ``replay.terminated`` whether it ended a trial (bool).
+    """
+    out = {}
+    for name, key in REPLAY_ENTRIES.items():
+        if name == "replay.state":
+            key = (obs_key,)
+        elif name == "replay.next_state":
+            key = (keys.NEXT, obs_key)
+        value = items.get(key)
+        if name in ("replay.reward", "replay.done", "replay.terminated"):
+            value = value.squeeze(-1)
+        out[name] = value.transpose(0, 1).detach()
+    return out
+
+
+def replay_items(state: dict[str, torch.Tensor], obs_key: str) -> TensorDictBase:
+    """The inverse of :func:`replay_tensors`: items [R, n] from the ``replay.*`` entries."""
+    R, n = state["replay.action"].shape[:2]
+    return TensorDict({
+        obs_key: state["replay.state"], keys.ACTION: state["replay.action"],
+        keys.NEXT: {obs_key: state["replay.next_state"],
+                    keys.REWARD: state["replay.reward"].unsqueeze(-1),
+                    keys.DONE: state["replay.done"].unsqueeze(-1),
+                    keys.TERMINATED: state["replay.terminated"].unsqueeze(-1)},
+    }, batch_size=[R, n])
+
+
+def _check_replay(path: str, replay: dict[str, torch.Tensor], state: dict[str, torch.Tensor],
+                  args: Args) -> None:
+    """Refuse saved replay entries that are incomplete or do not agree in their item count."""
+    from neorl_torch.train.agent_file import AgentFileError
+
+    missing = sorted(set(REPLAY_ENTRIES) - set(replay))
+    extra = sorted(set(replay) - set(REPLAY_ENTRIES))
+    if missing or extra:
+        raise AgentFileError(
+            f"agent file {path!r} does not fit its config: its replay "
+            + (f"lacks {missing[0]!r}" if missing else f"has an unknown tensor {extra[0]!r}")
+        )
+    counts = {name: t.shape[1] for name, t in replay.items()}  # [R, n, ...] once stacked
+    if len(set(counts.values())) != 1:
+        raise AgentFileError(
+            f"agent file {path!r} is damaged: its replay entries hold different item counts "
+            f"{counts}"
+        )
+
+
 # ---------------------------------------------------------------------------- LOOP
 def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
     """Run a chunk of R = len(run_ids) independent DQN agents for ``request.minutes``.
@@ -369,8 +665,6 @@ def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
     runs the Collector, ``DQNLoss`` and ``ReplayBuffer`` pipeline below.
     """
     from torchrl.collectors import Collector
-    from torchrl.data import LazyTensorStorage, ReplayBuffer
-    from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
     validate_dqn(request.params, request.arm, request.task)
     args = args_from_request(Args, request)
@@ -378,7 +672,6 @@ def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
     if lean and _lean_supported(request, args) and (request.device or "cpu") == "cpu":
         return _run_lean(request, args)
     maze = request.task == "watermaze"
-    obs_key = PIXELS if maze else keys.OBSERVATION
     torch.set_num_threads(request.threads)
     world, R = request.world, len(request.run_ids)
     T = steps_per_batch(BATCH_SECONDS, world.steps_per_second)  # game steps per batch
@@ -399,35 +692,8 @@ def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
     torch.manual_seed(torch_seed(request.seed, "dqn"))
     explore = EpsilonGreedy(request.seed, request.run_ids)
     policy = ActionRepeat(TensorDictSequential(actor, explore), args.action_repeat)
-    loss_module = DQNLoss(
-        actor,
-        action_space="categorical",
-        delay_value=True,
-        double_dqn=args.double_dqn,
-        loss_function="smooth_l1",  # Huber
-        reduction="none",  # [N, R]: reduced below so each run's gradient is its own
-    )
-    loss_module.make_value_estimator(gamma=args.gamma**args.action_repeat)  # per decision
-    if args.target_every > 0:
-        target_updater = HardUpdate(loss_module, value_network_update_interval=args.target_every)
-    else:
-        target_updater = SoftUpdate(loss_module, tau=args.tau)
-    net = actor.module[0].module
-    lazy = args.observation == "nres" and args.first_layer == "lazy"
-    if lazy:  # lazy Adam (sparse_adam_rows) on the first weight; the target updates are eager
-        first, rows_shape = net.first.weight, first_rows_shape(net)
-        lazy_state = [torch.zeros(rows_shape, device=first.device) for _ in range(2)]  # m, v
-    dense = [p for p in loss_module.parameters() if not (lazy and p is net.first.weight)]
-    optimizer = torch.optim.Adam(dense, lr=args.lr, fused=True)  # element-wise
-    decisions_total = steps_total // args.action_repeat  # no more transitions are stored
-    replay = ReplayBuffer(
-        # items are [R]: the storage is [N, R]
-        storage=LazyTensorStorage(min(args.buffer_size, decisions_total), device=device),
-        batch_size=args.batch_size,
-        generator=torch.Generator().manual_seed(torch_seed(request.seed, "dqn-replay")),
-    )
-    stored_keys = [obs_key, keys.ACTION, (keys.NEXT, obs_key), (keys.NEXT, keys.REWARD),
-                   (keys.NEXT, keys.DONE), (keys.NEXT, keys.TERMINATED)]
+    learner = DQNLearner(args, actor, replay_capacity(args, request.minutes, world), request.seed,
+                         maze, device, world.steps_per_second)
     on_gpu = {} if device.type == "cpu" else {
         "policy_device": device, "env_device": "cpu", "storing_device": "cpu"}
     collector = Collector(
@@ -442,7 +708,7 @@ def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
     policy.restart()  # the collector's probe call was not a decision
     recorder = Recorder.for_chunk(request, {name: getattr(args, name) for name in PARAMS})
 
-    step, updates_due, updates = 0, 0.0, 0
+    step = 0
     recorder.start()
     try:
         batches = iter(collector)
@@ -451,54 +717,9 @@ def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
                 args.epsilon_start, args.epsilon_end, args.epsilon_minutes * steps_per_minute, step
             )
             batch = next(batches)  # [R, T], acting with the current networks
-
-            # ALGO LOGIC: store the transitions; the learner's reward may be hidden
-            data = batch.select(*stored_keys)
-            if maze:
-                # A reach ends the trial: no bootstrap across the restart. A timeout does not
-                # (time is not in the state): bootstrap from where the agent was, before restart.
-                reached = batch.get((keys.NEXT, REACHED)).unsqueeze(-1)  # [R, T, 1]
-                data.set((keys.NEXT, keys.TERMINATED), reached)
-                data.set((keys.NEXT, keys.DONE), reached)
-                data.set((keys.NEXT, PIXELS), batch.get((keys.NEXT, keys.PRE_RESET, PIXELS)))
-            if args.reward_after_minutes is not None:
-                hidden_steps = args.reward_after_minutes * steps_per_minute - step  # of this batch
-                if hidden_steps > 0:
-                    seen = (torch.arange(T) >= hidden_steps).to(torch.float32)  # [T]
-                    reward = data.get((keys.NEXT, keys.REWARD))  # [R, T, 1]
-                    data.set((keys.NEXT, keys.REWARD), reward * seen.view(1, T, 1))
-            learner_reward = data.get((keys.NEXT, keys.REWARD))
-            data = decisions(data, args.action_repeat, args.gamma)
-            if maze:  # images as uint8 in the replay (4 times less memory; 1/255 steps)
-                for key in (PIXELS, (keys.NEXT, PIXELS)):
-                    data.set(key, (data.get(key) * 255).round_().to(torch.uint8))
-            replay.extend(data.transpose(0, 1))  # T / action_repeat items of [R]
+            # ALGO LOGIC: store the transitions, then the gradient steps due (DQNLearner)
+            learner_reward, td_loss, abs_td = learner.learn(batch, step)
             step += T
-
-            # ALGO LOGIC: gradient steps, each on a minibatch [batch_size, R]
-            td_loss, abs_td = [], []
-            if step >= args.learning_starts:
-                updates_due += T / args.train_every
-                while updates_due >= 1:
-                    updates_due -= 1
-                    sample = replay.sample()
-                    loss = loss_module(sample)["loss"]  # [N, R]
-                    optimizer.zero_grad()
-                    if lazy:  # not the optimizer's: zeroed here
-                        first.grad = None
-                    loss.mean(0).sum().backward()
-                    optimizer.step()
-                    if lazy:
-                        index = net.input.sparse(sample.get(obs_key))[0]  # [N, R, n]
-                        runs = torch.arange(index.shape[1], device=index.device).view(1, -1, 1)
-                        rows = (index + runs * first.shape[1]).flatten().unique()
-                        with torch.no_grad():
-                            sparse_adam_rows(first.view(rows_shape), first.grad.view(rows_shape),
-                                             *lazy_state, rows, updates + 1, args.lr)
-                    target_updater.step()
-                    updates += 1
-                    td_loss.append(loss.detach().mean().item())
-                    abs_td.append(sample.get("td_error").sqrt().mean().item())
 
             # TRY NOT TO MODIFY: bins of the true game reward, progress, TensorBoard
             losses = {"q_values": batch.get("chosen_action_value").mean().item(),
@@ -511,7 +732,8 @@ def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
         collector.shutdown()
     saved = None
     if request.save_agents:
-        saved = dqn_payloads(policy, explore, saved_config(request), request.run_ids, step)
+        saved = dqn_payloads(policy, explore, saved_config(request), request.run_ids, step,
+                             learner.saved_state(request.save_replay))
     return recorder.result(saved)
 
 
@@ -519,6 +741,17 @@ def first_rows_shape(net: QNetwork) -> tuple[int, int]:
     """The 2-D shape [R * D, H] of an nres network's first weight [R, D, H]."""
     R, D, H = net.first.weight.shape
     return R * D, H
+
+
+def replay_capacity(args: Args, minutes: float, world: Any) -> int:
+    """Replay items a run keeps: ``buffer_size``, or fewer when its ``minutes`` decide less.
+
+    No run stores more items than it makes decisions; a saved agent that keeps learning keeps
+    as many as its run could (a ring: the oldest go first).
+    """
+    T = steps_per_batch(BATCH_SECONDS, world.steps_per_second)
+    decisions_total = total_steps(minutes, world.steps_per_second, T) // args.action_repeat
+    return max(1, min(args.buffer_size, decisions_total))
 
 
 def _device(name: str | None) -> torch.device:
@@ -827,7 +1060,26 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
     if request.save_agents:  # the policy the Collector loop would have: at a decision step
         policy = ActionRepeat(TensorDictSequential(actor, explore), repeat)
         policy.calls = step  # as the Collector loop's after restart(): the next step decides
-        saved = dqn_payloads(policy, explore, saved_config(request), request.run_ids, step)
+        named = dict(actor.named_parameters())
+        by_id = {id(p): t for p, t in zip(online, target, strict=True)}
+        replay = None
+        if request.save_replay and stored:
+            order = torch.arange(stored) if stored < capacity else \
+                torch.cat([torch.arange(cursor, stored), torch.arange(cursor)])
+            none = torch.zeros(R, stored, dtype=torch.bool)
+            replay = {"replay.state": obs_store[order].transpose(0, 1),
+                      "replay.action": action_store[order].T,
+                      "replay.next_state": next_store[order].transpose(0, 1),
+                      "replay.reward": reward_store[order].T,
+                      "replay.done": none, "replay.terminated": none}
+        moments = None
+        if lazy is not None:  # lazy Adam's moments of the first weight (its target is synced)
+            name = next(n for n, p in named.items() if p is online[0])
+            moments = {name: (lazy.exp_avg, lazy.exp_avg_sq)}
+        state = learner_state(actor, {n: by_id[id(p)] for n, p in named.items()}, optimizer,
+                              updates, updates_due, generator, 0, replay, moments)
+        saved = dqn_payloads(policy, explore, saved_config(request), request.run_ids, step,
+                             state)
     return recorder.result(saved)
 
 
@@ -842,10 +1094,20 @@ def saved_config(request: ChunkRequest) -> dict[str, Any]:
 
 
 def dqn_payloads(policy: ActionRepeat, explore: EpsilonGreedy, config: dict[str, Any],
-                 run_ids: list[int], steps: int) -> list[dict[str, Any]]:
-    """One saved-agent payload per run: its Q-network and where its exploration stands.
+                 run_ids: list[int], steps: int,
+                 learner: tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]] | None = None,
+                 ) -> list[dict[str, Any]]:
+    """One saved-agent payload per run: its Q-network, exploration and learner state.
 
-    The target network, the optimizer and the replay are not saved: a saved DQN agent acts.
+    Args:
+        policy (ActionRepeat): the acting policy (the Q-networks and the held decision).
+        explore (EpsilonGreedy): its exploration (epsilon and the draws made).
+        config (dict): the saved config (:func:`saved_config`).
+        run_ids (list[int]): the runs, in batch order.
+        steps (int): game steps learned.
+        learner: :meth:`DQNLearner.saved_state` (or the lean loop's the same): per-run tensors
+            [R, ...] (target networks, Adam's moments, optionally the replay) and the shared
+            counters; None saves an agent that acts only.
     """
     from neorl_torch.train.agent_file import make_payload
 
@@ -855,25 +1117,25 @@ def dqn_payloads(policy: ActionRepeat, explore: EpsilonGreedy, config: dict[str,
         f"held.{k}": policy._held.get(k) for k in (keys.ACTION, "action_value",
                                                    "chosen_action_value")
     }
+    per_run, learner_shared = learner if learner is not None else ({}, {})
     shared = {"epsilon": torch.tensor(float(explore.eps), dtype=torch.float64),
               "explore_calls": torch.tensor(explore.calls),
-              "repeat_calls": torch.tensor(policy.calls)}
-    return [
-        make_payload(config, run, steps,
-                     {**{k: v[r] for k, v in params.items()}, **{k: v[r] for k, v in held.items()}},
-                     shared)
-        for r, run in enumerate(run_ids)
-    ]
+              "repeat_calls": torch.tensor(policy.calls), **learner_shared}
+    per_run = {**params, **held, **per_run}
+    return [make_payload(config, run, steps, {k: v[r] for k, v in per_run.items()}, shared)
+            for r, run in enumerate(run_ids)]
 
 
 class SavedDQN(SavedAgent):
     """Saved DQN runs: their Q-networks, epsilon-greedy at the epsilon they ended with.
 
-    They act only (``can_learn`` is False): the replay, the target network and the
-    optimizer's state are not saved.
+    They keep learning (``can_learn``) when the file holds the learner's state (format
+    version 2: target networks, Adam's moments, counters, optionally the replay), as the
+    Collector loop does (:class:`DQNLearner`) with epsilon going on along its schedule; a
+    version-1 file holds the Q-networks only, and its agents act without learning.
+    Without a saved replay the learner fills a new one and waits ``learning_starts`` game
+    steps before its first gradient step, as at the start of training.
     """
-
-    can_learn = False
 
     def build(self, state: dict[str, torch.Tensor], shared: dict[str, torch.Tensor]) -> Any:
         """Q-networks of the saved config with the saved weights; exploration where it was."""
@@ -881,8 +1143,17 @@ class SavedDQN(SavedAgent):
         actor = make_q_network(args, self.world(), self.run_ids, self.config["seed"])
         params = dict(actor.named_parameters())
         held = {k: v for k, v in state.items() if k.startswith("held.")}
-        self.fit({k: p.detach() for k, p in params.items()},
-                 {k: v for k, v in state.items() if k not in held})
+        replay = {k: v for k, v in state.items() if k.startswith("replay.")}
+        expected = {k: p.detach() for k, p in params.items()}
+        self.can_learn = any(k.startswith("target.") for k in state)
+        if self.can_learn:
+            for name, p in params.items():
+                for prefix in ("target.", "adam.exp_avg.", "adam.exp_avg_sq."):
+                    expected[prefix + name] = p.detach()
+        self.fit(expected, {k: v for k, v in state.items() if k not in held and k not in replay})
+        self.has_replay = bool(replay)
+        if replay:
+            _check_replay(self.paths[0], replay, state, args)
         with torch.no_grad():
             for name, p in params.items():
                 p.copy_(state[name])
@@ -898,7 +1169,47 @@ class SavedDQN(SavedAgent):
             )
         self.network = actor.module[0].module
         self.observation_key = PIXELS if args.observation == "pixels" else keys.OBSERVATION
+        self.args, self.explore, self.learner = args, explore, None
+        self.learning = self.can_learn
+        self._step, self._pending = self.steps, None
+        if self.can_learn:
+            world = self.world()
+            self.learner = DQNLearner(
+                args, actor, replay_capacity(args, self.config["minutes"], world),
+                self.config["seed"], self.task == "watermaze", self.device,
+                world.steps_per_second,
+            )
+            self.learner.load_state({k: v.to(self.device) for k, v in state.items()}, shared,
+                                    self.steps)
         return policy
+
+    def learn(self, batch: TensorDictBase) -> None:
+        """Learn from steps [R, T] this policy acted (a collector batch, or fewer steps).
+
+        Whole decisions only: the steps before the batch's first decision step are left out
+        (after a collector's probe call) and those of an unfinished decision wait for the next
+        batch. Epsilon follows the run's schedule on from the saved game step.
+        """
+        if not self.learning or self.learner is None:
+            return
+        repeat = self.args.action_repeat
+        batch = batch.select(*self.learner.batch_keys)
+        if self._pending is None:  # the ActionRepeat call of the batch's first step
+            first_call = self.policy.calls - batch.shape[1]
+            batch = batch[:, (-first_call) % repeat:]
+        else:
+            batch = torch.cat([self._pending, batch], dim=1)
+        whole = batch.shape[1] // repeat * repeat
+        self._pending = batch[:, whole:] if whole < batch.shape[1] else None
+        if whole == 0:
+            return
+        self.learner.learn(batch[:, :whole], self._step)
+        self._step += whole
+        a = self.args
+        self.explore.eps = linear_schedule(
+            a.epsilon_start, a.epsilon_end,
+            a.epsilon_minutes * 60 * self.world().steps_per_second, self._step,
+        )
 
     @torch.no_grad()
     def values_at(self, run: int, states: TensorDictBase) -> torch.Tensor:

@@ -105,7 +105,8 @@ def evaluate(
         agent: from :func:`~neorl_torch.playback.load_agent`.
         minutes (float): game minutes per run (> 0).
         seed (int, optional): the eval worlds' seed (default :func:`eval_seed` of the arm's).
-        learning (bool): keep learning while evaluated (kinds that can learn: neoRL, linear Q).
+        learning (bool): keep learning while evaluated (kinds that can learn: neoRL, linear Q,
+            and DQN agents saved with their learner state).
         desire (pair of float, optional): neoRL only: desire (green, red) for the whole
             evaluation, set before the first step (re-valuation without relearning).
     """
@@ -161,8 +162,10 @@ def eval_command(path: str, minutes: float, seed: int | None, learning: bool,
             )
         agent = saved_agent_class(kind)(payloads, device=device)
         if learning and not agent.can_learn:
-            print(f"note: {kind} agents act without learning (their replay and optimizer state "
-                  f"are not saved)")
+            print(f"note: {payloads[0]['path']} holds a {kind} agent without its learner state "
+                  f"(target networks, optimizer; agent file version "
+                  f"{payloads[0]['version']}): it acts without learning; run its study again "
+                  f"with save_agents: true to save agents that keep learning")
         result = evaluate(agent, minutes, seed, learning, desire)
         print(result.summary())
         results.append(result)

@@ -48,8 +48,8 @@ from neorl_torch.studies.runs import (
     arm_fingerprint,
     expected_bins,
     read_run,
-    read_study_json,
     run_path,
+    stored_study,
     write_run,
 )
 from neorl_torch.studies.spec import ArmSpec, StudySpec, describe_changes, load_study
@@ -87,7 +87,7 @@ def auto_chunk_runs(runs: int, num_arms: int, workers: int) -> int:
 
 
 #: Study options that do not change any run's results: a study may be resumed with others.
-RUN_OPTIONS = ("save_agents", "logger")
+RUN_OPTIONS = ("save_agents", "save_replay", "logger")
 
 
 def plan_jobs(study: StudySpec, out: Path, workers: int, device: str | None = None
@@ -126,6 +126,7 @@ def plan_jobs(study: StudySpec, out: Path, workers: int, device: str | None = No
                 tb_dir=out / LOG_FOLDERS[study.logger] / arm.slug / name,
                 threads=1, task=study.task, logger=study.logger,
                 save_agents=expected is not None, device=device,
+                save_replay=study.save_replay and expected is not None,
             )
             jobs.append(_Job(arm, ids, request))
     # Longest first (estimated), so that the last chunks to start are short ones and the
@@ -307,7 +308,8 @@ def _check_or_store_config(study: StudySpec, out: Path) -> None:
     path = out / "study.json"
     resolved = study.resolved()
     if path.exists():
-        stored = read_study_json(path)
+        # With the defaults of fields newer than the stored study.json (checked like a config).
+        stored = json.loads(json.dumps(stored_study(out).resolved()))
         # Options that cannot change a run's results may differ from the stored ones.
         changes = describe_changes(
             {k: v for k, v in stored.items() if k not in RUN_OPTIONS},

@@ -165,11 +165,28 @@ def stored_study(out: Path) -> StudySpec:
     except (ConfigError, TypeError) as error:
         raise ConfigError(f"{path}: {error}") from None
     # Compared as JSON holds it (a tuple such as the maze's platform_position reads back a list).
+    # A study.json written before a field existed lacks it: it reads with the field's default.
     resolved = json.loads(json.dumps(study.resolved()))
+    data = with_defaults(data, resolved)
     if resolved != data:
         changes = describe_changes(data, resolved)
         raise ConfigError(f"{path} was edited: {'; '.join(changes)}")
     return study
+
+
+def with_defaults(stored: Any, resolved: Any) -> Any:
+    """``stored`` with the keys only ``resolved`` has, at any depth, taken from ``resolved``.
+
+    ``resolved`` is what ``stored`` resolves to (its defaults filled in), so a ``study.json``
+    written before newer study, world or arm fields existed compares equal to its resolution;
+    a value that was edited still differs.
+    """
+    if isinstance(stored, dict) and isinstance(resolved, dict):
+        return {**resolved, **{k: with_defaults(v, resolved[k]) if k in resolved else v
+                               for k, v in stored.items()}}
+    if isinstance(stored, list) and isinstance(resolved, list) and len(stored) == len(resolved):
+        return [with_defaults(a, b) for a, b in zip(stored, resolved, strict=True)]
+    return stored
 
 
 def unmatched_reason(study: StudySpec, out: Path, arm: ArmSpec) -> str:

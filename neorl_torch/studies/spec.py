@@ -79,6 +79,9 @@ class StudySpec:
     """what the study shows"""
     save_agents: bool = False
     """save every learning run's agent at its end, under agents/<arm>/ (docs/agent-files.md)"""
+    save_replay: bool = False
+    """with save_agents: DQN agents keep their replay too (continued learning exactly where
+    the run stopped; larger files, docs/agent-files.md)"""
     logger: str = "tensorboard"
     """torchrl logger of the chunks' logs: tensorboard, csv or wandb (offline)"""
 
@@ -194,6 +197,13 @@ def validate_study(study: StudySpec) -> None:
             raise ConfigError(f"{key} must be an integer >= {low}, got {key}={value!r}")
     if not isinstance(study.save_agents, bool):
         raise ConfigError(f"save_agents must be true or false, got {study.save_agents!r}")
+    if not isinstance(study.save_replay, bool):
+        raise ConfigError(f"save_replay must be true or false, got {study.save_replay!r}")
+    if study.save_replay and not study.save_agents:
+        raise ConfigError(
+            "save_replay: true keeps DQN replays in the saved agents and needs "
+            "save_agents: true, got save_agents=false"
+        )
     from neorl_torch.train.logs import check_logger
 
     check_logger(study.logger)

@@ -4,7 +4,8 @@ A saved agent is what a learning arm (neoRL, DQN, linear Q) knew at the end of o
 config that builds it. The file is a :func:`torch.save` of a plain dict that
 ``torch.load(path, weights_only=True)`` reads (no pickled classes):
 
-- ``format`` (str): ``"neorl-torch agent"``; ``version`` (int): :data:`VERSION`;
+- ``format`` (str): ``"neorl-torch agent"``; ``version`` (int): :data:`VERSION` (version 1
+  files, whose DQN agents lack the learner state, are read too);
 - ``config`` (dict, JSON-able): ``kind`` (``"neorl"``, ``"dqn"`` or ``"linear-q"``), ``arm``
   (its name), ``task`` (``"waterworld"`` or ``"watermaze"``), ``params`` (the arm's parameters
   as a study config gives them), ``world`` (every field of the world config), ``seed`` (the
@@ -34,8 +35,11 @@ import torch
 
 #: The ``format`` entry of every saved agent.
 FORMAT = "neorl-torch agent"
-#: The format version this code writes and reads.
-VERSION = 1
+#: The format version this code writes.
+VERSION = 2
+#: The format versions this code reads: version 1 is version 2 without a DQN agent's learner
+#: state (its target networks, Adam's moments, counters and replay): such agents act only.
+READ_VERSIONS = (1, 2)
 #: Arm kinds that save agents.
 KINDS = ("neorl", "dqn", "linear-q")
 #: File name of run r's agent in an ``agents/`` folder.
@@ -132,10 +136,10 @@ def read_agent_file(path: str | Path) -> dict[str, Any]:
         raise AgentFileError(
             f"{str(path)!r} is not a neorl-torch agent file (no format {FORMAT!r} entry)"
         )
-    if payload.get("version") != VERSION:
+    if payload.get("version") not in READ_VERSIONS:
         raise AgentFileError(
             f"agent file {str(path)!r} has format version {payload.get('version')!r}; this "
-            f"neorl-torch reads version {VERSION}"
+            f"neorl-torch reads versions {' and '.join(map(str, READ_VERSIONS))}"
         )
     missing = [k for k in ("config", "config_sha256", "run", "steps", "state", "shared",
                            "state_sha256") if k not in payload]

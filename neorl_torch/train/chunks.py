@@ -50,6 +50,8 @@ class ChunkRequest:
         keep_logs (bool): log into a :class:`~neorl_torch.train.logs.MemoryLogger` and hand the
             records back in ``ArmResult.logs`` (for a driver that writes them), not to tb_dir.
         save_agents (bool): hand back every run's learned state in ``ArmResult.agents``.
+        save_replay (bool): with ``save_agents``, DQN agents keep their replay too (for
+            continued learning exactly where the run stopped; docs/agent-files.md).
         device (str, optional): torch device of DQN and of neoRL's torch backend (None: the
             arm's own setting, the CPU by default).
     """
@@ -70,6 +72,7 @@ class ChunkRequest:
     keep_logs: bool = False
     save_agents: bool = False
     device: str | None = None
+    save_replay: bool = False
 
 
 @dataclass

@@ -78,7 +78,7 @@ def test_file_loads_with_weights_only_and_plain_config(trained_neorl):
 
     _, folder = trained_neorl
     payload = torch.load(folder / "run_0002.pt", weights_only=True)
-    assert payload["format"] == "neorl-torch agent" and payload["version"] == 1
+    assert payload["format"] == "neorl-torch agent" and payload["version"] == 2
     assert payload["run"] == 2 and json.loads(json.dumps(payload["config"])) == payload["config"]
     assert all(torch.is_tensor(t) for t in payload["state"].values())
 
@@ -212,7 +212,7 @@ def test_study_saves_agents_and_runs_stay_the_same(tmp_path):
     from neorl_torch.studies.spec import load_study
 
     path = tmp_path / "saving.yaml"
-    path.write_text(STUDY + "save_agents: true\n")
+    path.write_text(STUDY + "save_agents: true\nsave_replay: true\n")
     run_study(load_study(path), tmp_path / "with", workers=1, progress=False)
     path.write_text(STUDY)
     run_study(load_study(path), tmp_path / "without", workers=1, progress=False)
@@ -228,6 +228,7 @@ def test_study_saves_agents_and_runs_stay_the_same(tmp_path):
     for folder, kind in (("neoRL", "neorl"), ("linear-Q", "linear-q"), ("DQN", "dqn")):
         agent = load_agent(agents / folder)
         assert (agent.kind, agent.run_ids, agent.steps) == (kind, [0, 1], 300)
+    assert load_agent(agents / "DQN").has_replay  # save_replay: true
     # Resuming: nothing to do; a missing or damaged agent file sends its run back.
     path.write_text(STUDY + "save_agents: true\n")
     study = load_study(path)

@@ -60,6 +60,11 @@ BAD_STUDIES = {
     "env a list": (f"name: s\nenv: [1]\narms: [{ARM}]\n", "env must be a mapping"),
     "arms a string": ("name: s\narms: random\n", "arms must be a non-empty list of arms"),
     "study named ..": (f"name: '..'\narms: [{ARM}]\n", "name must be letters"),
+    "save_replay alone": (f"name: s\nsave_replay: true\narms: [{ARM}]\n",
+                          "save_replay: true keeps DQN replays in the saved agents and needs "
+                          "save_agents: true"),
+    "save_replay 1": (f"name: s\nsave_agents: true\nsave_replay: 1\narms: [{ARM}]\n",
+                      "save_replay must be true or false, got 1"),
 }
 
 
@@ -155,3 +160,23 @@ def test_write_run_leaves_no_tmp_when_it_fails(tmp_path):
         run_files.write_run(target, [0.0], {"version": 1})
     assert caught.value.filename == str(target)
     assert [p.name for p in tmp_path.iterdir()] == ["run_0000.npz"]
+
+
+def test_a_study_json_older_than_newer_fields_reads_with_their_defaults(done, capsys):
+    """A study.json written before fields existed (study, world and arm fields left out) is
+    plotted and resumed with their defaults; an edited value in it is still refused."""
+    config, out = done
+    data = json.loads((out / "study.json").read_text())
+    old = {k: v for k, v in data.items() if k not in ("save_agents", "save_replay", "logger")}
+    old["env"] = {k: v for k, v in data["env"].items() if k != sorted(data["env"])[-1]}
+    old["arms"] = [{k: v for k, v in arm.items() if k not in ("grid_of", "grid_point")}
+                   for arm in data["arms"]]
+    assert len(json.dumps(old)) < len(json.dumps(data))
+    (out / "study.json").write_text(json.dumps(old))
+    _cli(capsys, ["plot", str(out)], 0)
+    _cli(capsys, ["study", str(config), "--out", str(out), "--workers", "1", "--no-progress"], 0)
+    assert json.loads((out / "study.json").read_text()) == old  # kept as it was written
+    old["arms"][0]["runs"] = 0  # resolves to the study's runs: an edit, not a default
+    (out / "study.json").write_text(json.dumps(old))
+    err = _cli(capsys, ["plot", str(out)])
+    assert "was edited" in err and "runs: 0 -> 1" in err
