@@ -171,7 +171,7 @@ class PixelEncoder(nn.Module):
     def __init__(self, image_size: int = 32, latent_dim: int = 4,
                  channels: tuple[int, ...] = (16, 16)) -> None:
         super().__init__()
-        self.image_size, self.latent_dim = image_size, latent_dim
+        self.image_size, self.latent_dim, self.channels = image_size, latent_dim, tuple(channels)
         layers: list[nn.Module] = []
         previous = 1
         for i, c in enumerate(channels):
