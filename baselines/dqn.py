@@ -848,7 +848,7 @@ class LeanQ:
         out = nn.functional.embedding_bag(
             flat, weight.view(R * D, H), per_sample_weights=value.reshape(flat.shape), mode="sum"
         )
-        return out.view(R, -1, H) + bias.unsqueeze(1)
+        return out.view(R, -1, H).add_(bias.unsqueeze(1))  # in place: a fresh tensor
 
     def forward(self, params: list[torch.Tensor], x: Any, first: torch.Tensor | None = None
                 ) -> torch.Tensor:
@@ -859,14 +859,16 @@ class LeanQ:
         """
         i = 0
         if self.first is not None:
-            x = torch.relu(first if first is not None else self.first_layer(*params[:2], x))
+            # In place where the input is a fresh tensor no backward reads (not the caller's).
+            x = torch.relu(first) if first is not None else torch.relu_(
+                self.first_layer(*params[:2], x))
             i = 2
         layers = len(self.layers)
         for n in range(layers):
             weight, bias = params[i + 2 * n], params[i + 2 * n + 1]
             x = torch.baddbmm(bias.unsqueeze(1), x, weight.transpose(1, 2))
             if n < layers - 1:
-                x = torch.relu(x)
+                x = torch.relu_(x)
         return x
 
 
