@@ -71,11 +71,13 @@ def test_lean_first_layer_gradient_equals_autograd():
         assert int((lean._grad != 0).any(-1).sum()) <= x[0].numel()
 
 
-def test_lean_and_torchrl_loops_learn_alike():
+@pytest.mark.parametrize("first_layer", ["exact", "lazy"])
+def test_lean_and_torchrl_loops_learn_alike(first_layer):
     # Same algorithm, same random streams: over a short chunk with learning the two loops take
     # mostly the same actions (float32 rounding of different kernels lets them drift apart).
     request = dict(arm="DQN", kind="dqn", run_ids=[0, 1], seed=3, minutes=0.3, world=WORLD,
-                   params={"observation": "nres", "hidden": 16, "learning_starts": 200})
+                   params={"observation": "nres", "hidden": 16, "learning_starts": 200,
+                           "first_layer": first_layer})
     lean = run(ChunkRequest(**request))
     reference = run(ChunkRequest(**request), lean=False)
     assert lean.rewards.shape == reference.rewards.shape
