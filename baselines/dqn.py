@@ -36,7 +36,13 @@ linear 1.0 -> 0.05 over 3 game minutes, and each decision held for 5 game steps 
 steps/s one action changes the velocity by 62.5 px/s, a small part of typical speeds of a few
 hundred px/s, so per-step action values hardly differ (the action-gap problem that frame skip
 answers in Atari DQN). The learner sees one transition per decision, with the reward discounted
-over its 5 steps and gamma^5 between decisions.
+over its 5 steps and gamma^5 between decisions. On nres the first layer (1508 x 128 weights per
+run, about 37 % of its rows read by a minibatch) learns lazily (``first_layer: lazy``,
+:mod:`~neorl_torch.baselines.dqn_lazy`): lazy Adam, the update of ``torch.optim.SparseAdam``, moves
+only the rows the minibatch reads, and their soft target updates are caught up in closed form
+when the rows are read; ``first_layer: exact`` runs dense Adam over every row. On 2 x 20 runs of
+10 game minutes the two gave the same final R/s and curves within their intervals; the lazy one
+learns 1.2 times faster per CPU-second (``docs/dqn-tuning.md``).
 
 How the defaults were chosen (tuning runs, speed, results with the defaults, on WaterWorld and
 on the water maze): ``docs/dqn-tuning.md``.
@@ -164,11 +170,11 @@ class Args:
     """game minutes of linear annealing from epsilon_start to epsilon_end"""
     reward_after_minutes: float | None = None
     """the learner sees reward 0 before this game minute (latent learning); none: always"""
-    first_layer: str = "exact"
-    """nres: how the first layer's weights learn: exact (dense Adam and soft target updates over
-    every row) or lazy (lazy Adam, torch.optim.SparseAdam's update: only the rows a minibatch
-    reads move; their soft target updates are caught up in closed form when read;
-    docs/dqn-tuning.md)"""
+    first_layer: str = "lazy"
+    """nres: how the first layer's weights learn: lazy (lazy Adam, torch.optim.SparseAdam's
+    update: only the rows a minibatch reads move; their soft target updates are caught up in
+    closed form when read; docs/dqn-tuning.md) or exact (dense Adam and soft target updates over
+    every row)"""
 
 
 PARAMS = algorithm_fields(Args)

@@ -5,7 +5,8 @@
 
 One chunk of the DQN NRES arm (the defaults of ``configs/quickstart.yaml``'s arm; learning from
 game step 1000, one gradient step every 4 game steps), one thread, after a short chunk that
-compiles the kernels. Each phase sums the functions it names (own time, ``tottime``; the engine's
+compiles the kernels, timed in CPU seconds of the process (what other jobs on the machine take
+is left out). Each phase sums the functions it names (own time, ``tottime``; the engine's
 step with what it calls); "the rest" is the loop's Python and the small torch calls (replay
 indexing, the loss, the gathers). Figures are milliseconds per gradient step (the whole chunk's
 time, acting included, divided by its gradient steps) and shares of the chunk.
@@ -21,9 +22,11 @@ import time
 #: phase -> the functions (name as cProfile shows it) whose own time it sums.
 PHASES = {
     "first layer forward (embedding_bag)": ("<built-in method torch.embedding_bag>",
-                                            "first_layer", "embedding_bag"),
+                                            "first_layer", "embedding_bag",
+                                            "<method 'add_' of 'torch._C.TensorBase' objects>"),
     "hidden layers forward (baddbmm, relu)": ("<built-in method torch.baddbmm>",
-                                              "<built-in method torch.relu>", "forward"),
+                                              "<built-in method torch.relu>",
+                                              "<built-in method torch.relu_>", "forward"),
     "backward (autograd, hidden layers)": ("<method 'run_backward' of 'torch._C._EngineBase' "
                                            "objects>",),
     "first-layer gradient rows (sparse kernels)": ("sparse_rows_backward", "zero_rows",
@@ -44,6 +47,7 @@ def main() -> None:
     parser.add_argument("--minutes", type=float, default=1.0, help="game minutes")
     parser.add_argument("--first-layer", default="exact", help="exact or lazy")
     parser.add_argument("--seed", type=int, default=123)
+    parser.add_argument("--top", type=int, default=0, help="list the rest's largest functions")
     args = parser.parse_args()
 
     import torch
@@ -59,7 +63,7 @@ def main() -> None:
                          world=world, params={**params, "learning_starts": 50}))
     request = ChunkRequest(arm="DQN NRES", kind="dqn", run_ids=list(range(args.runs)),
                            seed=args.seed, minutes=args.minutes, world=world, params=params)
-    profile = cProfile.Profile()
+    profile = cProfile.Profile(time.process_time)  # CPU time: other jobs' share left out
     wall, cpu = time.perf_counter(), time.process_time()
     profile.enable()
     dqn.run(request)
@@ -88,6 +92,13 @@ def main() -> None:
             print(f"{phase:<44} {1e3 * seconds / max(updates, 1):>12.2f} "
                   f"{seconds / profiled:>7.1%}")
     rest = profiled - accounted
+    named = {n for names in (*PHASES.values(), *CUMULATIVE.values()) for n in names}
+    others = sorted(((t, n) for n, t in own.items() if n not in named), reverse=True)
+    if args.top:
+        print(f"the rest's largest ({args.top}):")
+        for seconds, name in others[: args.top]:
+            print(f"  {name[:60]:<60} {1e3 * seconds / max(updates, 1):>8.2f} ms per step "
+                  f"({calls[name]} calls)")
     print(f"{'the rest (loop, replay, loss, small calls)':<44} "
           f"{1e3 * rest / max(updates, 1):>12.2f} {rest / profiled:>7.1%}")
     print(f"{'all':<44} {1e3 * profiled / max(updates, 1):>12.2f} {1:>7.1%}")
