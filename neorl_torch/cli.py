@@ -149,6 +149,8 @@ def main(argv: list[str] | None = None) -> int:
     study.add_argument("--retries", type=int, default=3,
                        help="with --backend ray: retries of a chunk that fails (default 3)")
     study.add_argument("--device", help=_DEVICE_HELP)
+    study.add_argument("--keep-work", action="store_true",
+                       help="keep work/ (the chunk checkpoints) when every run is written")
     study.set_defaults(func=_study)
 
     plot = sub.add_parser("plot", help="redraw a study's figure and table from its saved runs")

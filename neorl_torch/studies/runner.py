@@ -9,7 +9,8 @@ together). Everything lands under one output folder:
 - ``runs/<arm>/run_0007.npz``: one file per finished run (reward per 0.2 s bin, catches, meta),
   written atomically as its chunk ends. A rerun skips the runs that are done; a corrupt or partial
   file is detected and its run is done again. Ctrl-C leaves every finished run intact.
-- ``work/<arm>/<chunk>/``: checkpoints of chunks in progress (neoRL arms resume from them).
+- ``work/<arm>/<chunk>/``: checkpoints of chunks in progress (neoRL arms resume from them);
+  removed once every run of the study is written (``--keep-work`` keeps them).
 - ``tb/<arm>/<chunk>/``: TensorBoard logs per arm (``csv_logs/`` or ``wandb/`` with
   ``logger: csv`` or ``wandb``).
 - ``agents/<arm>/run_0007.pt``: with ``save_agents: true``, what each run of a learning arm
@@ -138,7 +139,7 @@ def plan_jobs(study: StudySpec, out: Path, workers: int, device: str | None = No
 
 def run_study(
     study: StudySpec, out: Path, workers: int | None = None, progress: bool = True,
-    ray: Any = None, device: str | None = None,
+    ray: Any = None, device: str | None = None, keep_work: bool = False,
 ) -> list[dict[str, Any]]:
     """Run every unfinished run of every arm, then write the tables and the figure.
 
@@ -151,6 +152,8 @@ def run_study(
         ray (RayOptions, optional): run the chunks as Ray tasks
             (:mod:`neorl_torch.studies.ray_backend`) instead of in local worker processes.
         device (str, optional): torch device of the DQN and neoRL torch-backend chunks.
+        keep_work (bool): keep ``work/`` (the chunk checkpoints) when every run is written; by
+            default it is removed then, as nothing reads it again.
 
     Returns:
         The summary rows (one per arm).
@@ -183,6 +186,8 @@ def run_study(
         print(f"study {study.name}: {len(study.arms)} arms, {total_runs} runs, {done} done, "
               f"{len(jobs)} chunks to run on {where} -> {out}")
         failures = _execute(jobs, out, study, workers, progress, total, finished, cluster, ray)
+    if not failures and not keep_work:
+        _remove_work(study, out, workers, device)
     rows = write_summary(study, out)
     print_outputs(study, out, rows)
     if failures:
@@ -190,6 +195,35 @@ def run_study(
             print(f"chunk {key} failed: {error}", file=sys.stderr)
         raise RuntimeError(f"{len(failures)} chunk(s) failed; rerun the command to retry them")
     return rows
+
+
+def _remove_work(study: StudySpec, out: Path, workers: int, device: str | None) -> None:
+    """Remove ``out/work`` once every run of the study is written.
+
+    Every run means its run file and, with ``save_agents``, its agent file, sound and of this
+    config (:func:`plan_jobs` has nothing left to run). The chunk checkpoints in ``work/`` are
+    read only to resume a chunk, so none is needed then; while any run is missing or damaged
+    they are kept. Damaged checkpoints set aside (``checkpoint.pt.damaged``) stay, for people.
+    """
+    work = out / "work"
+    if not work.is_dir() or plan_jobs(study, out, workers, device)[0]:
+        return
+    size, kept = 0, 0
+    for path in sorted(work.rglob("*"), key=lambda p: len(p.parts), reverse=True):
+        if path.is_dir() and not path.is_symlink():
+            with contextlib.suppress(OSError):  # not empty: it holds a damaged checkpoint
+                path.rmdir()
+        elif path.name.endswith(".damaged"):
+            kept += 1
+        else:
+            size += path.stat().st_size if path.is_file() else 0
+            path.unlink()
+    with contextlib.suppress(OSError):
+        work.rmdir()
+    aside = f"; kept {kept} damaged checkpoint(s) set aside there" if kept else ""
+    print(f"removed the chunk checkpoints in {work} ({size / 1e6:.1f} MB), not needed once "
+          f"every run is written (--keep-work keeps them; save_agents: true saves the "
+          f"agents){aside}")
 
 
 def _execute(jobs: list[_Job], out: Path, study: StudySpec, workers: int, progress: bool,
@@ -344,5 +378,5 @@ def run_study_command(args: argparse.Namespace) -> int:
     elif getattr(args, "address", None) or getattr(args, "chunk_cpus", None):
         raise ConfigError("--address and --chunk-cpus need --backend ray")
     run_study(study, out, workers=args.workers, progress=not args.no_progress, ray=ray,
-              device=getattr(args, "device", None))
+              device=getattr(args, "device", None), keep_work=getattr(args, "keep_work", False))
     return 0

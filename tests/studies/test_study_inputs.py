@@ -180,3 +180,34 @@ def test_a_study_json_older_than_newer_fields_reads_with_their_defaults(done, ca
     (out / "study.json").write_text(json.dumps(old))
     err = _cli(capsys, ["plot", str(out)])
     assert "was edited" in err and "runs: 0 -> 1" in err
+
+
+WORK_STUDY = ("name: w\nruns: 2\nminutes: 0.05\nchunk_runs: 1\n"
+              "arms:\n  - {name: A, kind: neorl, params: {agent: {resolutions: [1, 3]}}}\n")
+
+
+def test_work_is_removed_once_every_run_is_written_unless_kept(tmp_path, capsys):
+    import numpy as np
+
+    config = tmp_path / "w.yaml"
+    config.write_text(WORK_STUDY)
+    out = tmp_path / "out"
+    argv = ["study", str(config), "--out", str(out), "--workers", "1", "--no-progress"]
+    _cli(capsys, [*argv, "--keep-work"], 0)
+    checkpoints = sorted(p.relative_to(out).as_posix() for p in out.rglob("checkpoint.pt"))
+    assert checkpoints == ["work/A/0000-0000/checkpoint.pt", "work/A/0001-0001/checkpoint.pt"]
+    first = np.load(out / "runs" / "A" / "run_0001.npz")["rewards"]
+    # A run missing: kept while it is (the chunk resumes from its checkpoint), removed after.
+    (out / "runs" / "A" / "run_0001.npz").unlink()
+    study = study_module.load_study(config)
+    study_module._remove_work(study, out, 1, None)
+    assert (out / "work" / "A" / "0001-0001" / "checkpoint.pt").is_file()
+    (out / "work" / "A" / "0000-0000" / "checkpoint.pt.damaged").write_bytes(b"set aside")
+    capsys.readouterr()
+    assert main(argv) == 0
+    said = capsys.readouterr().out
+    assert "removed the chunk checkpoints" in said and "kept 1 damaged" in said
+    assert np.array_equal(np.load(out / "runs" / "A" / "run_0001.npz")["rewards"], first)
+    assert [p.name for p in (out / "work").rglob("*") if p.is_file()] == [
+        "checkpoint.pt.damaged"]
+    assert main(argv) == 0 and not list((out / "work").rglob("checkpoint.pt"))

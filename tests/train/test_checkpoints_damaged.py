@@ -86,7 +86,7 @@ def test_a_study_sets_a_damaged_chunk_checkpoint_aside_and_redoes_its_runs(tmp_p
     config.write_text(STUDY)
     clean, damaged = tmp_path / "clean", tmp_path / "damaged"
     assert main(["study", str(config), "--out", str(clean), "--workers", "1",
-                 "--no-progress"]) == 0
+                 "--no-progress", "--keep-work"]) == 0
     # A chunk checkpoint left half-written (or overwritten) by a crash: the study must not fail
     # on it at every rerun.
     chunk = damaged / "work" / "A" / "0000-0001"
