@@ -5,11 +5,13 @@
 machine, ``ray start --address HEAD:6379`` on the others, then the study command on the head).
 
 Every chunk is one Ray task with one CPU (``--chunk-cpus KIND=N`` gives an arm kind more; the
-chunk then also gets N threads). Workers need no shared filesystem: a task runs its chunk in a
-scratch folder of its own machine and hands back the chunk's result (reward bins, catches,
-metrics, speed) together with its TensorBoard event files (scalars, images, hyperparameters) as
-bytes. The driver writes the TensorBoard files under ``tb/<arm>/<chunk>/`` and the run files
-under ``runs/<arm>/``, exactly as the local backend does, so resume works the same.
+chunk then also gets N threads). Workers need no shared filesystem: a task runs its chunk and
+hands back the chunk's result (reward bins, catches, metrics, speed) with its logs kept in
+memory (:class:`~neorl_torch.train.logs.MemoryLogger` records: scalars, images,
+hyperparameters; the chunk writes no file on its machine). The driver replays the logs into the
+study's logger (TensorBoard, CSV or W&B) under ``tb/<arm>/<chunk>/`` (``csv_logs/``,
+``wandb/``) and writes the run files under ``runs/<arm>/``, exactly as the local backend does,
+so resume works the same.
 
 Faults: a task whose worker process (or machine) dies, or that raises, is retried by Ray
 (``--retries``, default 3) from the start of its chunk; its runs are the same whichever machine
@@ -30,7 +32,6 @@ import dataclasses
 import os
 import shutil
 import sys
-import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -159,22 +160,19 @@ class _Progress:
         return dict(self.minutes)
 
 
-def run_chunk_task(payload: bytes, threads: int, key: str, progress: Any) -> tuple[Any, dict]:
-    """Run one chunk in a Ray worker; return its ArmResult and its TensorBoard files.
+def run_chunk_task(payload: bytes, threads: int, key: str, progress: Any) -> Any:
+    """Run one chunk in a Ray worker; return its ArmResult, its logs in ``ArmResult.logs``.
 
     Args:
         payload (bytes): the pickled (ChunkRequest, runner) pair, the runner being the arm
             kind's run function from the driver's registry. The driver pickles it and this
             function unpickles it after sizing the thread pools, since unpickling imports the
-            runner's module and with it numba. The request's folders are the driver's; they are
-            replaced by a scratch folder on this machine (TensorBoard only: a retried chunk
-            starts over, so it keeps no checkpoints).
+            runner's module and with it numba. The request's folders are the driver's: the
+            chunk writes none of them (no checkpoints: a retried chunk starts over; its logs
+            kept in memory when the study logs, for the driver to write).
         threads (int): threads of the chunk (its CPUs).
         key (str): the chunk's name, for progress reports.
         progress (ActorHandle, optional): where to report game minutes done.
-
-    Returns:
-        (ArmResult, {relative path: bytes} of the chunk's TensorBoard folder).
     """
     if "numba" not in sys.modules:
         # A new worker: size the pools before numba, OpenMP and MKL start them (they read these
@@ -185,34 +183,32 @@ def run_chunk_task(payload: bytes, threads: int, key: str, progress: Any) -> tup
     import pickle
 
     request, runner = pickle.loads(payload)
-    scratch = Path(tempfile.mkdtemp(prefix="neorl-torch-chunk-"))
-    try:
-        tb = scratch / "tb" if request.tb_dir is not None else None
-        report = None
-        if progress is not None:
-            def report(minutes: float) -> None:
-                progress.report.remote(key, minutes)
-        request = dataclasses.replace(request, work_dir=None, tb_dir=tb, progress=report)
-        result = runner(request)
-        files = {}
-        if tb is not None and tb.exists():
-            files = {str(p.relative_to(tb)): p.read_bytes() for p in sorted(tb.rglob("*"))
-                     if p.is_file()}
-        return result, files
-    finally:
-        shutil.rmtree(scratch, ignore_errors=True)
+    report = None
+    if progress is not None:
+        def report(minutes: float) -> None:
+            progress.report.remote(key, minutes)
+    request = dataclasses.replace(request, work_dir=None, keep_logs=request.tb_dir is not None,
+                                  progress=report)
+    return runner(request)
 
 
-def write_tb_files(folder: Path, files: dict[str, bytes]) -> None:
-    """Replace a chunk's TensorBoard folder with the files a task handed back (each atomically)."""
+def write_chunk_logs(folder: Path, logger: str, records: list[Any]) -> None:
+    """Write a chunk's in-memory logs with the study's ``logger`` into its log folder.
+
+    A folder already there (a chunk retried after a crash of the driver) is replaced, so its
+    curves do not fold back.
+    """
+    from neorl_torch.train.logs import MemoryLogger, RunLogger
+
     if folder.exists():
         shutil.rmtree(folder)
-    for relative, data in files.items():
-        path = folder / relative
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
+    target = RunLogger(logger, folder)
+    memory = MemoryLogger()
+    memory.records = records
+    try:
+        memory.replay(target)
+    finally:
+        target.close()
 
 
 def describe_failure(error: BaseException) -> str:
@@ -231,7 +227,7 @@ def execute(
     runners: dict[str, Callable[[Any], Any]],
     minutes: dict[str, float],
     refresh: Callable[[], None],
-    store: Callable[[Any, Any, dict[str, bytes]], None],
+    store: Callable[[Any, Any], None],
 ) -> list[tuple[str, str]]:
     """Run the jobs as Ray tasks; store each chunk as it ends; return the failed ones.
 
@@ -242,7 +238,7 @@ def execute(
         runners: arm kind -> its run function (the driver's registry, which the tasks follow).
         minutes: chunk key -> game minutes done, updated here for the progress bar.
         refresh: redraws the progress bar from ``minutes``.
-        store: ``store(job, result, tb_files)`` writes a finished chunk.
+        store: ``store(job, result)`` writes a finished chunk (its logs in ``result.logs``).
 
     Returns:
         (chunk key, error) of every chunk that failed all its retries.
@@ -284,13 +280,13 @@ def execute(
             for ref in ready:
                 job = pending.pop(ref)
                 try:
-                    result, tb_files = ray.get(ref)
+                    result = ray.get(ref)
                 except Exception as error:  # RayTaskError, WorkerCrashedError, ...
                     failures.append((job.key, f"after {options.retries + 1} attempts: "
                                      f"{describe_failure(error)}"))
                     continue
                 minutes[job.key] = job.request.minutes
-                store(job, result, tb_files)
+                store(job, result)
             refresh()
     except KeyboardInterrupt:
         for ref in pending:

@@ -246,11 +246,11 @@ def _execute(jobs: list[_Job], out: Path, study: StudySpec, workers: int, progre
 
     if cluster is not None:
         from neorl_torch.studies.arms import ARM_KINDS
-        from neorl_torch.studies.ray_backend import execute, write_tb_files
+        from neorl_torch.studies.ray_backend import execute, write_chunk_logs
 
-        def store(job: _Job, result: ArmResult, tb_files: dict[str, bytes]) -> None:
-            if job.request.tb_dir is not None:
-                write_tb_files(job.request.tb_dir, tb_files)
+        def store(job: _Job, result: ArmResult) -> None:
+            if job.request.tb_dir is not None and result.logs is not None:
+                write_chunk_logs(job.request.tb_dir, study.logger, result.logs)
             _store_chunk(job, result, out, study)
 
         runners = {kind: entry.run for kind, entry in ARM_KINDS.items()}

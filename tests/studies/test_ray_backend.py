@@ -27,11 +27,11 @@ ARMS = {
 }
 
 
-def _config(tmp_path: Path, names, minutes=0.2, extra_arms=()):
+def _config(tmp_path: Path, names, minutes=0.2, extra_arms=(), logger="tensorboard"):
     path = tmp_path / f"s{len(list(tmp_path.iterdir()))}.yaml"
     lines = [ARMS[name] for name in names] + list(extra_arms)
-    path.write_text(f"name: s\nruns: 2\nminutes: {minutes}\nseed: 3\nchunk_runs: 2\narms:\n"
-                    + "".join(f"  - {line}\n" for line in lines))
+    path.write_text(f"name: s\nruns: 2\nminutes: {minutes}\nseed: 3\nchunk_runs: 2\n"
+                    f"logger: {logger}\narms:\n" + "".join(f"  - {line}\n" for line in lines))
     return load_study(path)
 
 
@@ -64,13 +64,18 @@ def _same_runs(study, out, ref_study, ref_out, names):
                     np.testing.assert_array_equal(got[key], want[key], err_msg=f"{name} {key}")
 
 
-def _scalars(folder: Path) -> dict[str, list[tuple[int, float]]]:
+def _events(folder: Path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     files = list(folder.glob("events.out.tfevents.*"))
     assert len(files) == 1, files
     events = EventAccumulator(str(files[0]))
     events.Reload()
+    return events
+
+
+def _scalars(folder: Path) -> dict[str, list[tuple[int, float]]]:
+    events = _events(folder)
     return {tag: [(e.step, e.value) for e in events.Scalars(tag)]
             for tag in events.Tags()["scalars"] if not tag.startswith("time/")}
 
@@ -87,7 +92,25 @@ def test_ray_study_writes_the_local_backends_run_files_and_logs(cluster, referen
         want = _scalars(ref_out / "tb" / arm.slug / "0000-0001")
         assert "charts/proficiency" in got
         assert got == want, arm.name
+        hparams = _events(tmp_path / "out" / "tb" / arm.slug / "0000-0001")
+        assert "_hparams_/session_start_info" in hparams.PluginTagToContent("hparams")
     assert not (tmp_path / "out" / "work").exists()  # no checkpoints on the driver's disk
+
+
+def test_ray_chunks_log_with_the_studys_logger_on_the_driver(cluster, reference, tmp_path):
+    """The workers keep their logs in memory; the driver writes them with the study's logger
+    (here CSV): the same scalars as the local backend's TensorBoard logs."""
+    from neorl_torch.train.logs import read_csv_scalars
+
+    _, ref_out = reference
+    study = _config(tmp_path, ["linear Q"], logger="csv")
+    run_study(study, tmp_path / "out", progress=False, ray=RayOptions())
+    got = read_csv_scalars(tmp_path / "out" / "csv_logs" / "linear-Q" / "0000-0001")
+    want = _scalars(ref_out / "tb" / "linear-Q" / "0000-0001")
+    assert {tag: [(s, round(v, 5)) for s, v in values] for tag, values in got.items()
+            if not tag.startswith("time/")} == {
+        tag: [(s, round(v, 5)) for s, v in values] for tag, values in want.items()}
+    assert not (tmp_path / "out" / "tb").exists()
 
 
 def _descendants(pid: int) -> list[int]:
