@@ -152,3 +152,26 @@ def test_a_version_1_file_loads_and_acts_without_learning(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "note:" in out and "version 1" in out and "without learning" in out
     assert "not learning" in out
+
+
+def test_a_saved_maze_agent_keeps_learning_in_eval_and_watch(tmp_path):
+    """The water maze's pixels agent (the Collector loop, terminal reaches, uint8 images)."""
+    from neorl_torch.envs.watermaze import WaterMazeConfig
+    from neorl_torch.playback.watch import watch
+
+    params = {"observation": "pixels", "learning_starts": 50, "batch_size": 8,
+              "train_every": 2}
+    request = ChunkRequest(arm="DQN pixels", kind="dqn", params=params, run_ids=[0, 1],
+                           seed=3, minutes=0.05, world=WaterMazeConfig(), task="watermaze",
+                           save_agents=True, save_replay=True)
+    folder = _save(dqn.run(request).agents, tmp_path / "agents")
+    state = torch.load(folder / "run_0001.pt", weights_only=True)["state"]
+    assert state["replay.state"].dtype == torch.uint8 and state["replay.state"].shape == (
+        30, 1, 32, 32)
+    agent = load_agent(folder)
+    before = {n: p.detach().clone() for n, p in agent.network.named_parameters()}
+    evaluate(agent, minutes=0.02, seed=5, learning=True)
+    assert any(not torch.equal(p, before[n]) for n, p in agent.network.named_parameters())
+    updates = agent.learner.updates
+    assert watch(agent, tmp_path / "maze.gif", seconds=0.4, fps=5, grid=6) == 2
+    assert agent.learner.updates == updates + 20 // params["train_every"]
