@@ -54,6 +54,7 @@ def main() -> None:
 
     torch.set_num_threads(1)
     from neorl_torch.baselines import dqn
+    from neorl_torch.baselines.nres_features import NRESFeatures
     from neorl_torch.envs import WaterWorldConfig
     from neorl_torch.train.chunks import ChunkRequest
 
@@ -63,6 +64,14 @@ def main() -> None:
                          world=world, params={**params, "learning_starts": 50}))
     request = ChunkRequest(arm="DQN NRES", kind="dqn", run_ids=list(range(args.runs)),
                            seed=args.seed, minutes=args.minutes, world=world, params=params)
+    rows: list[int] = []  # first-layer rows each gradient step reads (holds gradient in)
+    backward = dqn.LeanQ.first_layer_backward
+
+    def counting(self, x, grad):
+        backward(self, x, grad)
+        rows.append(int(self._marked.sum()))
+
+    dqn.LeanQ.first_layer_backward = counting
     profile = cProfile.Profile(time.process_time)  # CPU time: other jobs' share left out
     wall, cpu = time.perf_counter(), time.process_time()
     profile.enable()
@@ -82,11 +91,15 @@ def main() -> None:
     print(f"DQN NRES, R = {args.runs}, {args.minutes:g} game min, first_layer {args.first_layer}: "
           f"wall {wall:.2f} s, CPU {cpu:.2f} s, {args.runs * args.minutes * 3000 / cpu:,.0f} "
           f"agent-steps per CPU-second (under cProfile), {updates} gradient steps")
+    features = NRESFeatures(world, share_ovc=False).num_features
+    print(f"first-layer rows a gradient step reads: {sum(rows) / max(len(rows), 1):,.0f} of "
+          f"{args.runs * features:,} on average")
     print(f"{'phase':<44} {'ms per step':>12} {'share':>7}")
     accounted = 0.0
-    rows = [(phase, sum(own.get(n, 0.0) for n in names)) for phase, names in PHASES.items()]
-    rows += [(phase, sum(total.get(n, 0.0) for n in names)) for phase, names in CUMULATIVE.items()]
-    for phase, seconds in rows:
+    table = [(phase, sum(own.get(n, 0.0) for n in names)) for phase, names in PHASES.items()]
+    table += [(phase, sum(total.get(n, 0.0) for n in names))
+              for phase, names in CUMULATIVE.items()]
+    for phase, seconds in table:
         accounted += seconds
         if seconds > 0:
             print(f"{phase:<44} {1e3 * seconds / max(updates, 1):>12.2f} "
