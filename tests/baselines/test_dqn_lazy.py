@@ -163,3 +163,26 @@ def test_lazy_loops_run_deterministically(lean):
 def test_first_layer_is_checked():
     with pytest.raises(ConfigError, match=r"DQN\.first_layer must be one of \['exact', 'lazy'\]"):
         validate_dqn({"observation": "nres", "first_layer": "sparse"}, "DQN")
+
+
+@pytest.mark.parametrize("target_every", [0, 7])
+def test_lean_lazy_first_layer_learns_as_the_torchrl_loop(target_every):
+    # The lean loop's compiled lazy Adam and lazy soft updates against the torchrl loop's lazy
+    # Adam in torch and torchrl's eager SoftUpdate (or HardUpdate), on the same transitions:
+    # after about 125 gradient steps the first layer, its target and its moments agree. (The two
+    # loops sum gradients in different orders; on some seeds, e.g. 4 and 6 with hard updates,
+    # one first-layer row then moves by about lr in one loop only after about 95 steps, and the
+    # runs part as float32 rounding lets any two DQN runs part. Seed 5 keeps them together.)
+    request = dict(arm="DQN", kind="dqn", run_ids=[0, 1], seed=5, minutes=0.2,
+                   world=WaterWorldConfig(), save_agents=True,
+                   params={"observation": "nres", "hidden": 16, "learning_starts": 100,
+                           "target_every": target_every, "first_layer": "lazy"})
+    lean = run(ChunkRequest(**request))
+    reference = run(ChunkRequest(**request), lean=False)
+    assert lean.rewards.tobytes() == reference.rewards.tobytes()  # the same actions throughout
+    names = [k for k in lean.agents[0]["state"] if k.endswith("first.weight")]
+    assert len(names) == 4  # the weights, their target and Adam's two moments
+    for got, want in zip(lean.agents, reference.agents, strict=True):
+        for name in names:
+            torch.testing.assert_close(got["state"][name], want["state"][name], rtol=0,
+                                       atol=1e-5)
