@@ -831,16 +831,6 @@ class LeanQ:
         weight.grad = self._grad
         bias.grad = grad.sum(1)
 
-    def take_gradient(self) -> tuple[torch.Tensor, np.ndarray]:
-        """Hand the first layer's gradient over to a caller that zeroes and unmarks its rows.
-
-        Returns the gradient buffer [R, D, H] and the flags [R, D] of the rows it holds, for
-        :meth:`~neorl_torch.baselines.dqn_lazy.LazyFirstLayer.apply`; the next
-        :meth:`first_layer_backward` then has no rows of its own to zero.
-        """
-        self._count = 0
-        return self._grad, self._marked
-
     def parameters(self) -> list[torch.Tensor]:
         """The tensors the networks are made of, in a fixed order."""
         flat = [t for layer in self.layers for t in layer]
@@ -1037,11 +1027,12 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
                 loss = nn.functional.smooth_l1_loss(predicted, y, reduction="none")  # [R, N]
                 optimizer.zero_grad()
                 loss.mean(1).sum().backward()
-                if first is not None:
+                if lazy is not None:  # the first weight's gradient, lazy Adam, soft updates
+                    lazy.backward_apply(now, first.grad)
+                    online[1].grad = first.grad.sum(1)
+                elif first is not None:
                     lean.first_layer_backward(now, first.grad)
                 optimizer.step()
-                if lazy is not None:  # lazy Adam and soft updates of the rows it read
-                    lazy.apply(*lean.take_gradient())
                 updates += 1
                 with torch.no_grad():
                     if args.target_every <= 0:

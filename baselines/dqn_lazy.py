@@ -94,6 +94,78 @@ def lazy_adam_rows(weight, grad, exp_avg, exp_avg_sq, marked, target, synced, st
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
+def backward_lazy_adam(index, value, grad_out, scratch, marked, weight, exp_avg, exp_avg_sq,
+                       target, synced, step, step_size, beta1, beta2, eps, tau
+                       ):  # pragma: no cover - compiled
+    """The first layer's gradient and one lazy Adam step of its rows, run by run.
+
+    Per run r: the gradient of the rows its inputs read, ``sum_i value[r, i, j] grad_out[r, i]``
+    added in sample order into ``scratch`` [D, H] (one run's rows, small enough to stay in
+    cache), then :func:`lazy_adam_rows`' update of each row read, in memory order, leaving
+    ``scratch`` zero and ``marked`` clear.
+
+    Args:
+        index (int64 [R, N, n]): active inputs of the minibatch's states.
+        value (float32 [R, N, n]): their values.
+        grad_out (float32 [R, N, H]): gradient of the first layer's outputs.
+        scratch (float32 [D, H]): zero; left zero.
+        marked (bool [D]): clear; left clear.
+        weight (float32 [R * D, H]): the online weights.
+        exp_avg (float32 [R * D, H]): Adam's first moments.
+        exp_avg_sq (float32 [R * D, H]): Adam's second moments.
+        target (float32 [R * D, H]): the target weights.
+        synced (int64 [R * D]): the step each target row is up to date at.
+        step (int): this gradient step, counted from 1.
+        step_size (float): lr sqrt(1 - beta2^step) / (1 - beta1^step).
+        beta1 (float): Adam's first-moment decay.
+        beta2 (float): Adam's second-moment decay.
+        eps (float): Adam's epsilon.
+        tau (float): soft target update rate; 0: none (hard target updates).
+    """
+    R, N, n = index.shape
+    D, H = scratch.shape
+    keep = 1.0 - tau
+    a1 = np.float32(1.0 - beta1)
+    a2 = np.float32(1.0 - beta2)
+    size = np.float32(step_size)
+    e = np.float32(eps)
+    t = np.float32(tau)
+    for r in range(R):
+        for i in range(N):
+            go = grad_out[r, i]
+            for j in range(n):
+                d = index[r, i, j]
+                marked[d] = True
+                v = value[r, i, j]
+                row = scratch[d]
+                for h in range(H):
+                    row[h] += v * go[h]
+        for d in range(D):
+            if not marked[d]:
+                continue
+            k = r * D + d
+            w, g, m, vv, tr = weight[k], scratch[d], exp_avg[k], exp_avg_sq[k], target[k]
+            gap = step - 1 - synced[k]
+            if tau > 0.0 and gap > 0:
+                f = np.float32(keep**gap)
+                for h in range(H):
+                    tr[h] = w[h] + f * (tr[h] - w[h])
+            for h in range(H):
+                gh = g[h]
+                mh = m[h] + (gh - m[h]) * a1
+                vh = vv[h] + (gh * gh - vv[h]) * a2
+                m[h] = mh
+                vv[h] = vh
+                w[h] = w[h] - size * (mh / (np.sqrt(vh) + e))
+                g[h] = np.float32(0.0)
+            if tau > 0.0:
+                for h in range(H):
+                    tr[h] = tr[h] + t * (w[h] - tr[h])
+            marked[d] = False
+            synced[k] = step
+
+
+@njit(cache=True, fastmath=_FAST, error_model="numpy")
 def catch_up_rows(index, num_features, weight, target, synced, step, tau
                   ):  # pragma: no cover - compiled
     """Bring the target rows that inputs ``index`` [R, N, n] read up to step ``step``.
@@ -172,7 +244,8 @@ class LazyFirstLayer:
         """One gradient step of the rows ``marked`` [R, D] flags, whose gradient ``grad`` holds.
 
         ``grad`` [R, D, H] is zero outside those rows and is zeroed in them, and ``marked`` is
-        cleared (the buffers of :meth:`~neorl_torch.baselines.dqn.LeanQ.first_layer_backward`).
+        cleared (the buffers :meth:`~neorl_torch.baselines.dqn.LeanQ.first_layer_backward`
+        fills; the lean loop uses :meth:`backward_apply`, which does both in one pass).
         """
         self.step += 1
         beta1, beta2 = BETAS
@@ -181,6 +254,25 @@ class LazyFirstLayer:
         lazy_adam_rows(weight, grad.numpy().reshape(weight.shape), exp_avg,
                        exp_avg_sq, marked.reshape(-1), target, self._synced, self.step,
                        step_size, beta1, beta2, EPS, self.tau or 0.0)
+
+    def backward_apply(self, x: tuple[torch.Tensor, torch.Tensor], grad: torch.Tensor) -> None:
+        """The gradient of the weight from that of the layer's outputs [R, N, H], and a step.
+
+        The same as :meth:`~neorl_torch.baselines.dqn.LeanQ.first_layer_backward` then
+        :meth:`apply`, run by run, without a gradient buffer of the whole layer.
+        """
+        if not hasattr(self, "_scratch"):
+            self._scratch = np.zeros(self.weight.shape[1:], dtype=np.float32)
+            self._marked = np.zeros(self.weight.shape[1], dtype=bool)
+        self.step += 1
+        beta1, beta2 = BETAS
+        step_size = self.lr * math.sqrt(1 - beta2**self.step) / (1 - beta1**self.step)
+        index, value = (t.contiguous() for t in x)
+        weight, exp_avg, exp_avg_sq, target = self._views
+        backward_lazy_adam(index.numpy(), value.numpy(), grad.contiguous().numpy(),
+                           self._scratch, self._marked, weight, exp_avg, exp_avg_sq, target,
+                           self._synced, self.step, step_size, beta1, beta2, EPS,
+                           self.tau or 0.0)
 
     def sync(self) -> None:
         """Bring every target row up to date (before the target is saved or read whole)."""

@@ -34,6 +34,7 @@ PHASES = {
     "Adam, dense (fused)": ("<built-in method torch._fused_adam_>",),
     "soft target update, dense (lerp)": ("<built-in method torch._foreach_lerp_>",),
     "lazy Adam + target rows (kernel)": ("lazy_adam_rows", "apply"),
+    "lazy: gradient rows + Adam + target rows": ("backward_lazy_adam", "backward_apply"),
     "lazy target catch-up of read rows": ("catch_up_rows", "catch_up"),
     "NRES inputs (nres_sparse)": ("nres_sparse", "inputs"),
 }

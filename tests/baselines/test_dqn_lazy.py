@@ -128,25 +128,36 @@ def test_lazy_state_saves_and_loads_with_weights_only():
     torch.testing.assert_close(resumed.exp_avg_sq, straight.exp_avg_sq, rtol=0, atol=1e-7)
 
 
-def test_lean_gradient_buffers_hand_over_to_lazy_adam():
-    # LeanQ.first_layer_backward marks the rows its inputs read; take_gradient hands them over,
-    # and after LazyFirstLayer.apply the next backward starts from clear buffers.
+def test_fused_backward_and_step_equal_the_gradient_buffer_then_apply():
+    # LazyFirstLayer.backward_apply (the lean loop's: gradient rows and lazy Adam run by run)
+    # against LeanQ.first_layer_backward's buffers handed to apply: the same bits, and no row
+    # the inputs do not read moves.
     world = WaterWorldConfig()
     net = QNetwork("nres", 8, 2, world, [0, 1], seed=2)
     lean = LeanQ(net)
     weight = lean.parameters()[0]
-    lazy = LazyFirstLayer(weight, weight.detach().clone(), lr=0.01, tau=0.1)
+    w0 = weight.detach().clone()
+    buffered = LazyFirstLayer(weight, w0.clone() + 0.1, lr=0.01, tau=0.1)
+    fused = LazyFirstLayer(w0.clone(), w0.clone() + 0.1, lr=0.01, tau=0.1)
     g = torch.Generator().manual_seed(8)
-    index = torch.randint(0, weight.shape[1], (2, 5, 24), generator=g)
-    value = torch.ones(2, 5, 24)
-    before = weight.detach().clone()
-    lean.first_layer_backward((index, value), torch.randn(2, 5, 8, generator=g))
-    lazy.apply(*lean.take_gradient())
-    assert not lean._grad.any() and not lean._marked.any()
-    moved = (weight.detach() != before).any(-1)  # [R, D]
-    read = torch.zeros(2, weight.shape[1], dtype=torch.bool)
-    read[torch.arange(2).view(2, 1, 1), index] = True
-    assert torch.equal(moved, read)
+    for step in range(3):
+        index = torch.randint(0, weight.shape[1], (2, 5, 24), generator=g)
+        value = torch.where(torch.rand(2, 5, 24, generator=g) < 0.5, 1.0, -1.0)
+        grad = torch.randn(2, 5, 8, generator=g)
+        before = fused.weight.clone()
+        lean.first_layer_backward((index, value), grad)
+        buffered.apply(lean._grad, lean._marked)
+        lean._count = 0  # apply zeroed and unmarked the rows
+        fused.backward_apply((index, value), grad)
+        for a, b in ((buffered.weight, fused.weight), (buffered.target, fused.target),
+                     (buffered.exp_avg, fused.exp_avg), (buffered.exp_avg_sq, fused.exp_avg_sq)):
+            assert torch.equal(a.detach(), b)
+        moved = (fused.weight != before).any(-1)  # [R, D]
+        read = torch.zeros(2, weight.shape[1], dtype=torch.bool)
+        read[torch.arange(2).view(2, 1, 1), index] = True
+        assert not (moved & ~read).any()  # rows not read stay put
+        if step == 0:  # from fresh moments every row read takes a step of about lr
+            assert torch.equal(moved, read)
 
 
 @pytest.mark.parametrize("lean", [True, False])
