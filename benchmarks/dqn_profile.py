@@ -65,7 +65,7 @@ def main() -> None:
                          world=world, params={**params, "learning_starts": 50}))
     request = ChunkRequest(arm="DQN NRES", kind="dqn", run_ids=list(range(args.runs)),
                            seed=args.seed, minutes=args.minutes, world=world, params=params)
-    rows: list[int] = []  # first-layer rows each gradient step reads (holds gradient in)
+    rows: list[int] = []  # first-layer rows each gradient step reads (exact path)
     backward = dqn.LeanQ.first_layer_backward
 
     def counting(self, x, grad):
@@ -93,8 +93,9 @@ def main() -> None:
           f"wall {wall:.2f} s, CPU {cpu:.2f} s, {args.runs * args.minutes * 3000 / cpu:,.0f} "
           f"agent-steps per CPU-second (under cProfile), {updates} gradient steps")
     features = NRESFeatures(world, share_ovc=False).num_features
-    print(f"first-layer rows a gradient step reads: {sum(rows) / max(len(rows), 1):,.0f} of "
-          f"{args.runs * features:,} on average")
+    if rows:  # the exact path's gradient buffer marks them (the lazy one has no such buffer)
+        print(f"first-layer rows a gradient step reads: {sum(rows) / len(rows):,.0f} of "
+              f"{args.runs * features:,} on average")
     print(f"{'phase':<44} {'ms per step':>12} {'share':>7}")
     accounted = 0.0
     table = [(phase, sum(own.get(n, 0.0) for n in names)) for phase, names in PHASES.items()]
