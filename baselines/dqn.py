@@ -42,7 +42,7 @@ run, about 37 % of its rows read by a minibatch) learns lazily (``first_layer: l
 only the rows the minibatch reads, and their soft target updates are caught up in closed form
 when the rows are read; ``first_layer: exact`` runs dense Adam over every row. On 2 x 20 runs of
 10 game minutes the two gave the same final R/s and curves within their intervals; the lazy one
-learns 1.2-1.3 times faster per CPU-second (``docs/dqn-tuning.md``).
+learns 1.4 times faster per CPU-second (``docs/dqn-tuning.md``).
 
 How the defaults were chosen (tuning runs, speed, results with the defaults, on WaterWorld and
 on the water maze): ``docs/dqn-tuning.md``.
