@@ -26,7 +26,7 @@ from tensordict import TensorDict
 
 from neorl_torch import keys
 from neorl_torch.envs.watermaze import REACHED, WaterMazeConfig
-from neorl_torch.studies.neorl_arm import _maze_parts, _record_escapes, validate_neorl
+from neorl_torch.studies.neorl_arm import _maze_parts, validate_neorl
 from neorl_torch.train.chunks import ChunkRequest
 from neorl_torch.train.config import TrainConfig
 from neorl_torch.train.trainer import NeoRLTrainer
@@ -43,10 +43,11 @@ def main() -> None:
     world = WaterMazeConfig()
     request = ChunkRequest(arm="probe", kind="neorl", params=params, run_ids=list(range(R)),
                            seed=seed, minutes=minutes, world=world, task="watermaze")
-    agent_config = validate_neorl(params, "probe", "watermaze")
+    arm = validate_neorl(params, "probe", "watermaze")
     config = TrainConfig(name="probe", runs=R, minutes=minutes, seed=seed, env={},
-                         agent=agent_config, value_map_every_minutes=0.0)
-    env, agents = _maze_parts(request, agent_config, seed)
+                         agent=arm.agent, batch_seconds=arm.batch_seconds,
+                         value_map_every_minutes=0.0)
+    env, agents = _maze_parts(request, arm, seed)
     after = params.get("desire_after_minutes")
     steps_per_minute = 60 * world.steps_per_second
     record: dict[str, list[np.ndarray]] = {"pos": [], "vel": [], "reach": []}
@@ -56,7 +57,6 @@ def main() -> None:
             trainer.agent.set_desire([0.0, 0.0] if step < after * steps_per_minute else [1.0, 0.0])
 
     def on_batch(trainer: NeoRLTrainer, batch: TensorDict) -> None:
-        _record_escapes(trainer, batch)
         nxt = batch.get("next")
         record["pos"].append(nxt.get(keys.AGENT_POSITION).numpy())
         record["vel"].append(nxt.get(keys.AGENT_VELOCITY).numpy())

@@ -73,6 +73,10 @@ class AgentConfig:
     step_size: str = "constant"
     """option: "constant" (alpha) or "count" (a (feature, action) row's n-th TD update steps by
     max(alpha, 1/n): sample averages while a tile is new, then alpha)"""
+    exploration_bonus: float = 0.0
+    """option: count-based exploration, adds this times 1 / sqrt(1 + n) to each action's
+    desire-weighted value, n the TD updates so far of the state's (feature, action) rows
+    (averaged over them); needs step_size "count"; 0: off"""
 
     def validate(self, where: str = "agent") -> None:
         """Raise :class:`ConfigError` for a bad value."""
@@ -120,6 +124,13 @@ class AgentConfig:
         if self.velocity_tiles is not None:
             require_integer(f"{where}.velocity_tiles", self.velocity_tiles, 1)
         require_choice(f"{where}.step_size", self.step_size, STEP_SIZES)
+        require_range(f"{where}.exploration_bonus", self.exploration_bonus, 0, math.inf,
+                      high_open=True)
+        if self.exploration_bonus and self.step_size != "count":
+            raise ConfigError(
+                f"{where}.exploration_bonus={self.exploration_bonus!r} reads the update counts "
+                f"that {where}.step_size 'count' keeps, got step_size={self.step_size!r}"
+            )
         if len(self.desire) != 2 or not all(is_number(d) for d in self.desire):
             raise ConfigError(
                 f"{where}.desire must be two numbers (green, red), got {self.desire!r}"
@@ -132,15 +143,19 @@ def _check_resolutions(name: str, values: list[int]) -> None:
         raise ConfigError(f"{name} must be distinct positive integers, got {values!r}")
 
 
-def build_modalities(agent: AgentConfig, world: WaterWorldConfig) -> list[Modality]:
-    """The modalities an agent config names, sized for the world."""
-    common = {
-        "world_size": world.world_size,
-        "resolutions": agent.resolutions,
+def self_motion(agent: AgentConfig) -> dict[str, object]:
+    """The agent config's velocity-map options, as keyword arguments of a modality."""
+    return {
         "velocity_resolutions": agent.velocity_resolutions,
         "velocity_range": agent.velocity_range,
         "velocity_tiles": agent.velocity_tiles,
     }
+
+
+def build_modalities(agent: AgentConfig, world: WaterWorldConfig) -> list[Modality]:
+    """The modalities an agent config names, sized for the world."""
+    common = {"world_size": world.world_size, "resolutions": agent.resolutions,
+              **self_motion(agent)}
     made = []
     for name in agent.modalities:
         if name == "pc":
@@ -191,6 +206,7 @@ def build_agent(
         anticipation=agent.anticipation,
         device=agent.device,
         step_size=agent.step_size,
+        exploration_bonus=agent.exploration_bonus,
     )
 
 

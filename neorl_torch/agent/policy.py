@@ -91,6 +91,10 @@ class NeoRLAgent(TensorDictModuleBase):
         step_size (str): option, ``"constant"`` (alpha) or ``"count"``: a (feature, action)
             row's n-th TD update steps by ``max(alpha, 1 / n)``, so a tile seen a few times
             already holds the mean of its targets instead of alpha of them.
+        exploration_bonus (float): option, b >= 0: act greedily on the desire-weighted values
+            plus ``b / sqrt(1 + n)`` per action, n the TD updates so far of the state's
+            (feature, action) rows (averaged over them; needs ``step_size="count"``, which
+            keeps the counts); 0 (the paper's agent) adds nothing.
 
     Reads the world-state keys its modalities need and writes ``"action"`` (LongTensor [R]),
     ``"action_value"`` ([R, A]) and ``("features", <modality>)`` ([R, S, n]).
@@ -116,6 +120,7 @@ class NeoRLAgent(TensorDictModuleBase):
         aversion_balance: bool = False,
         device: str = "cpu",
         step_size: str = "constant",
+        exploration_bonus: float = 0.0,
     ) -> None:
         super().__init__()
         if not modalities:
@@ -154,6 +159,18 @@ class NeoRLAgent(TensorDictModuleBase):
                 f"replay_batches must be an integer >= 0, got replay_batches={replay_batches!r}"
             )
         self.replay_batches = replay_batches
+        if isinstance(exploration_bonus, bool) or not isinstance(exploration_bonus, (int, float)) \
+                or not 0 <= exploration_bonus < float("inf"):
+            raise ValueError(
+                f"exploration_bonus must be a number >= 0, got "
+                f"exploration_bonus={exploration_bonus!r}"
+            )
+        if exploration_bonus and step_size != "count":
+            raise ValueError(
+                f"exploration_bonus={exploration_bonus!r} reads the update counts that "
+                f"step_size='count' keeps; got step_size={step_size!r}"
+            )
+        self.exploration_bonus = float(exploration_bonus)
         #: The last batches' transitions per modality, for replay (saved with the state dict).
         self._history: list[dict[str, tuple[torch.Tensor, ...]]] = []
         self.layers = nn.ModuleDict(
@@ -294,7 +311,14 @@ class NeoRLAgent(TensorDictModuleBase):
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Choose an action per run: greedy on the desire-weighted OVFs, ties at random."""
+        """Choose an action per run: greedy on the desire-weighted OVFs, ties at random.
+
+        With ``exploration_bonus`` b > 0 the greedy choice is on the values plus b times each
+        action's novelty here (:meth:`_novelty`), a count-based bonus in the spirit of UCB and
+        MBIE-EB: an action that keeps the agent where it is (pushing into a wall) is counted up
+        at every step, so the untried ones win within a few steps instead of waiting for its
+        value to decay.
+        """
         if tensordict.batch_size[:1] != torch.Size([self.num_runs]) or tensordict.batch_dims != 1:
             raise ValueError(
                 f"the agent holds R={self.num_runs} runs and acts on world states [R], got "
@@ -302,10 +326,13 @@ class NeoRLAgent(TensorDictModuleBase):
             )
         features: dict[str, torch.Tensor] = {}
         q = self.action_values(tensordict, features)
+        # The greedy choice may add an exploration bonus; the logged action values never do.
+        choice = q + self.exploration_bonus * self._novelty(features) \
+            if self.exploration_bonus else q
         u = counter_random.uniform(self._keys, int(self._steps_taken), self.num_actions + 2)
         self._steps_taken += 1
         A = self.num_actions
-        best = q == q.amax(dim=-1, keepdim=True)
+        best = choice == choice.amax(dim=-1, keepdim=True)
         greedy = torch.argmax(best * (1.0 + u[:, :A]), dim=-1)
         explore = u[:, A] < self.epsilon
         random_action = (u[:, A + 1] * A).long().clamp_max(A - 1)
@@ -317,6 +344,21 @@ class NeoRLAgent(TensorDictModuleBase):
         for name, phi in features.items():
             tensordict.set((FEATURES, name), phi)
         return tensordict
+
+    def _novelty(self, features: dict[str, torch.Tensor]) -> torch.Tensor:
+        """How untried each action is here, [R, A] in (0, 1].
+
+        The mean over modalities, streams and feature blocks of ``1 / sqrt(1 + n)``, n the TD
+        updates so far of the (active feature, action) row: 1 for an action never tried here.
+        """
+        total = torch.zeros(self.num_runs, self.num_actions)
+        A = self.num_actions
+        for name, phi in features.items():
+            counts = self.layers[name].update_counts  # [R, F * A]
+            rows = (phi.unsqueeze(-1) * A + torch.arange(A)).reshape(self.num_runs, -1)
+            n = torch.gather(counts, 1, rows).reshape(*phi.shape, A)  # [R, S, n, A]
+            total += (1.0 + n).rsqrt().mean(dim=(1, 2))
+        return total / len(features)
 
     # ------------------------------------------------------------------ learning
     @torch.no_grad()

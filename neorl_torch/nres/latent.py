@@ -28,11 +28,11 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from neorl_torch import keys
-from neorl_torch.nres.modalities import Modality, _check_desire_source
+from neorl_torch.nres.modalities import Modality, _check_desire_source, _SelfMotion
 from neorl_torch.nres.tile_map import PAPER_RESOLUTIONS, MultiResolutionMap
 
 
-class LatentModality(Modality):
+class LatentModality(_SelfMotion, Modality):
     """One pair of an encoder's latent dimensions as an NRES modality (one stream).
 
     Args:
@@ -52,6 +52,11 @@ class LatentModality(Modality):
         name (str, optional): modality name (default ``latent_<i>_<j>``).
         cache (dict, optional): encodings shared by modalities on the same encoder (see
             :func:`latent_modalities`), so one observation is encoded once, not once per pair.
+        velocity_resolutions, velocity_range, velocity_tiles: the agent's own velocity
+            (``"agent_velocity"``, px/s) as extra maps, as for
+            :class:`~neorl_torch.nres.modalities.PlaceCells`: self-motion is not in one frame,
+            so an inertial agent needs it beside the latent point; ``velocity_tiles`` crosses
+            the latent tiles with V x V velocity tiles (built once the bounds are fixed).
     """
 
     def __init__(
@@ -69,6 +74,9 @@ class LatentModality(Modality):
         latent_width: int | None = None,
         name: str | None = None,
         cache: dict | None = None,
+        velocity_resolutions: Sequence[int] | None = None,
+        velocity_range: float = 1000.0,
+        velocity_tiles: int | None = None,
     ) -> None:
         if not isinstance(encoder, nn.Module):
             raise ValueError(f"encoder must be a torch.nn.Module, got {type(encoder).__name__}")
@@ -102,10 +110,18 @@ class LatentModality(Modality):
         self.latent_width = latent_width
         self.name = name or f"latent_{dims[0]}_{dims[1]}"
         self._cache = {} if cache is None else cache
+        self._velocity = (velocity_resolutions, velocity_range, velocity_tiles)
         self.navigation_map: MultiResolutionMap | None = None  # type: ignore[assignment]
+        self.extra_maps = ()
         if bounds is not None:
             lo, hi = bounds
-            self.navigation_map = MultiResolutionMap(self.resolutions, lo, hi)
+            self.set_bounds(lo, hi)
+
+    def set_bounds(self, lo: Sequence[float], hi: Sequence[float]) -> MultiResolutionMap:
+        """Fix the tile bounds (and build the velocity maps, which cross the tiles)."""
+        self.navigation_map = MultiResolutionMap(self.resolutions, lo, hi)
+        self._init_velocity(*self._velocity)
+        return self.navigation_map
 
     # ------------------------------------------------------------------ encoding
     @property
@@ -182,10 +198,9 @@ class LatentModality(Modality):
                 f"{self.name}: calibration gave an empty range lo={lo.tolist()} hi={hi.tolist()}"
             )
         span = hi - lo
-        self.navigation_map = MultiResolutionMap(
-            self.resolutions, (lo - self.margin * span).tolist(), (hi + self.margin * span).tolist()
+        return self.set_bounds(
+            (lo - self.margin * span).tolist(), (hi + self.margin * span).tolist()
         )
-        return self.navigation_map
 
     def _require_map(self) -> None:
         if self.navigation_map is None:
@@ -199,13 +214,14 @@ class LatentModality(Modality):
 
     @property
     def in_keys(self) -> tuple[str, ...]:
-        """The observation, board resets, and element observations for element desire."""
+        """The observation, board resets, velocity (for velocity maps), element observations."""
         extra = (
             (self.element_key, self.element_reward_key)
             if self.desire_source == "elements"
             else ()
         )
-        return (self.observation_key, keys.BOARD_RESET, *extra)
+        motion = (keys.AGENT_VELOCITY,) if any(v is not None for v in self._velocity[::2]) else ()
+        return (self.observation_key, keys.BOARD_RESET, *motion, *extra)
 
     def navigation_points(self, state: TensorDictBase) -> torch.Tensor:
         """The latent pair of the observation, [B*, 1, 2]."""

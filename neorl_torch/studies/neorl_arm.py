@@ -221,7 +221,7 @@ def _maze_parts(request: ChunkRequest, arm: NeoRLArmParams, seed: int) -> tuple[
     """The water mazes and the neoRL agents (PC or latent, anticipated-reward desire)."""
     import torch
 
-    from neorl_torch.agent.config import build_agent
+    from neorl_torch.agent.config import build_agent, self_motion
     from neorl_torch.envs.maze_encoder import collect_frames, load_encoder
     from neorl_torch.envs.watermaze import PIXELS, WaterMazeTorchEnv
     from neorl_torch.nres.latent import latent_modalities
@@ -231,18 +231,15 @@ def _maze_parts(request: ChunkRequest, arm: NeoRLArmParams, seed: int) -> tuple[
     env = WaterMazeTorchEnv(len(request.run_ids), maze, seed=seed, world_ids=request.run_ids)
     if arm.modality == "pc":
         modalities = [
-            PlaceCells(
-                maze.world_size, agent_config.resolutions, desire_source="anticipated",
-                velocity_resolutions=agent_config.velocity_resolutions,
-                velocity_range=agent_config.velocity_range,
-                velocity_tiles=agent_config.velocity_tiles,
-            )
+            PlaceCells(maze.world_size, agent_config.resolutions, desire_source="anticipated",
+                       **self_motion(agent_config))
         ]
     else:
         encoder, _ = load_encoder(ensure_encoder(arm.encoder, maze))
         modalities = latent_modalities(
             encoder, arm.pairs, observation_key=PIXELS,
             resolutions=agent_config.resolutions, desire_source="anticipated",
+            **self_motion(agent_config),
         )
         # Calibrate the tiles on frames of random exploration in mazes of their own seed, with
         # actions of their own seed too: torchrl's random actions (a rollout without a policy)

@@ -30,12 +30,14 @@ def lean_supported(env: Any, agent: Any) -> bool:
     """Whether :class:`LeanLoop` can stand in for the Collector loop with these parts.
 
     It needs the WaterWorld torchrl env on the CPU and a neoRL agent whose modalities are place
-    cells and/or object vector cells with element desire and no extra feature maps, on the
-    numba backend.
+    cells and/or object vector cells with element desire, no extra feature maps and no
+    exploration bonus, on the numba backend.
     """
     if type(env) is not WaterWorldTorchEnv or env.device.type != "cpu":
         return False
     if type(agent) is not NeoRLAgent or env.engine.physics != "numba":
+        return False
+    if agent.exploration_bonus:  # the fused action kernel knows no exploration bonus
         return False
     kinds = [type(m) for m in agent.modalities]
     if len(kinds) > 2 or len(set(kinds)) != len(kinds):

@@ -71,7 +71,7 @@ def build_neorl(config: dict[str, Any], run_ids: Sequence[int],
 
     They compute on ``device``, whatever device they learned on.
     """
-    from neorl_torch.agent.config import AgentConfig, build_agent
+    from neorl_torch.agent.config import AgentConfig, build_agent, self_motion
     from neorl_torch.config import from_dict
 
     params, task = config["params"], config["task"]
@@ -88,7 +88,8 @@ def build_neorl(config: dict[str, Any], run_ids: Sequence[int],
         from neorl_torch.nres.modalities import PlaceCells
 
         modalities = [
-            PlaceCells(world.world_size, agent_config.resolutions, desire_source="anticipated")
+            PlaceCells(world.world_size, agent_config.resolutions, desire_source="anticipated",
+                       **self_motion(agent_config))
         ]
     return build_agent(agent_config, list(run_ids), config["seed"], modalities=modalities)
 
@@ -98,10 +99,10 @@ def _saved_modalities(config: dict[str, Any], params: dict[str, Any], agent_conf
     """Latent modalities from the saved encoder and tile bounds (None for PC)."""
     if params.get("modality", "pc") != "latent":
         return None
+    from neorl_torch.agent.config import self_motion
     from neorl_torch.envs.maze_encoder import PixelEncoder
     from neorl_torch.envs.watermaze import PIXELS
     from neorl_torch.nres.latent import latent_modalities
-    from neorl_torch.nres.tile_map import MultiResolutionMap
 
     shape = config.get("encoder")
     if shape is None:
@@ -112,10 +113,10 @@ def _saved_modalities(config: dict[str, Any], params: dict[str, Any], agent_conf
     modalities = latent_modalities(
         encoder.eval(), params.get("pairs", [[0, 1]]), observation_key=PIXELS,
         resolutions=agent_config.resolutions, desire_source="anticipated",
+        **self_motion(agent_config),
     )
     for m in modalities:
-        lo, hi = shared[f"bounds.{m.name}"].tolist()
-        m.navigation_map = MultiResolutionMap(m.resolutions, lo, hi)
+        m.set_bounds(*shared[f"bounds.{m.name}"].tolist())
     return modalities
 
 

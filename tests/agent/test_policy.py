@@ -626,3 +626,62 @@ def test_a_state_dict_from_before_replay_still_loads():
     agent = NeoRLAgent(pc_ovc(), 2)
     old = {k: v for k, v in agent.state_dict().items() if k != "_extra_state"}
     NeoRLAgent(pc_ovc(), 2).load_state_dict(old)  # no "Missing key(s)" error
+
+
+# ---------------------------------------------------------------------------------------------
+# Option: a count-based exploration bonus
+# ---------------------------------------------------------------------------------------------
+
+
+def bonus_agent(q, num_runs: int, bonus: float) -> NeoRLAgent:
+    """one_ovf_agent's 2 x 2 PC agent with count steps and an exploration bonus."""
+    agent = NeoRLAgent([PlaceCells(WORLD, resolutions=(2,))], num_runs, epsilon=0.0,
+                       step_size="count", exploration_bonus=bonus)
+    agent.layers["pc"].block_weights(0)[:, 0, :, 1] = torch.tensor(q)
+    return agent
+
+
+def test_exploration_bonus_prefers_the_untried_action_over_a_slightly_better_tried_one():
+    # S is worth 0.02 more than the others but was tried 99 times in tile 0: novelty 0.1
+    # against 1 for the untried N, E and W, so a bonus of 0.1 picks one of them (0.1 > 0.02 + 0.01).
+    state = hand_state([[60.0, 60.0]] * 8, [[[190.0, 60.0]]] * 8, [[KIND_GREEN]] * 8)
+    q = [0.50, 0.52, 0.50, 0.50]
+    plain, bonus = bonus_agent(q, 8, 0.0), bonus_agent(q, 8, 0.1)
+    for agent in (plain, bonus):
+        agent.layers["pc"].update_counts[:, 0 * 4 + S] = 99.0  # feature 0, action S
+    assert (action_counts(plain, state, 10)[:, S] == 10).all()
+    counts = action_counts(bonus, state, 10)
+    assert (counts[:, S] == 0).all() and counts[:, [N, E, W]].sum() == 80
+    # The logged action values stay the desire-weighted OVFs, without the bonus.
+    torch.testing.assert_close(bonus(state.clone())[ACTION_VALUE], torch.tensor([q] * 8))
+
+
+def test_exploration_bonus_fades_as_an_action_is_learned_from():
+    state = hand_state([[60.0, 60.0]] * 2, [[[190.0, 60.0]]] * 2, [[KIND_GREEN]] * 2)
+    agent = bonus_agent([0.0] * 4, 2, 0.1)
+    features = {"pc": agent.modalities[0].features(state)}
+    torch.testing.assert_close(agent._novelty(features), torch.ones(2, 4))
+    # Three TD updates of action E from tile 0 (a step that stays in tile 0).
+    phi = features["pc"].unsqueeze(1).expand(2, 3, 1, 1)
+    agent.layers["pc"].td_update(phi, torch.full((2, 3), E), phi, torch.ones(2, 3, 1, dtype=bool),
+                                 0.05, 0.99)
+    novelty = agent._novelty(features)
+    torch.testing.assert_close(novelty[:, E], torch.full((2,), 0.5))  # 1 / sqrt(1 + 3)
+    torch.testing.assert_close(novelty[:, [N, S, W]], torch.ones(2, 3))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"exploration_bonus": -0.1, "step_size": "count"},
+         "exploration_bonus must be a number >= 0, got exploration_bonus=-0.1"),
+        ({"exploration_bonus": True, "step_size": "count"},
+         "exploration_bonus must be a number >= 0, got exploration_bonus=True"),
+        ({"exploration_bonus": 0.1},
+         "exploration_bonus=0.1 reads the update counts that step_size='count' keeps; got "
+         "step_size='constant'"),
+    ],
+)
+def test_bad_exploration_bonus_raises_naming_it(kwargs, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        NeoRLAgent(pc_ovc(), num_runs=2, **kwargs)

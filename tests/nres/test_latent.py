@@ -68,6 +68,23 @@ def test_identity_encoder_on_world_coordinates_reproduces_place_cell_features():
     assert torch.equal(lat_next, pc_next) and torch.equal(lat_valid, pc_valid)
 
 
+def test_identity_encoder_with_velocity_tiles_reproduces_place_cells_with_them():
+    env = WaterWorldTorchEnv(3, seed=5)
+    rollout = env.rollout(60, break_when_any_done=False)
+    uncalibrated = LatentModality(CoordinateEncoder(), observation_key=keys.AGENT_POSITION,
+                                  velocity_tiles=3)
+    assert uncalibrated.extra_maps == () and keys.AGENT_VELOCITY in uncalibrated.in_keys
+    uncalibrated.calibrate(torch.tensor([[0.0, 0.0], [250.0, 250.0]]))
+    assert len(uncalibrated.extra_maps) == 1  # crossed with the tiles once their bounds are fixed
+    latent = LatentModality(CoordinateEncoder(), observation_key=keys.AGENT_POSITION,
+                            bounds=((0.0, 0.0), (250.0, 250.0)), velocity_tiles=3)
+    place = PlaceCells(velocity_tiles=3)
+    assert torch.equal(latent.features(rollout), place.features(rollout))
+    lat_next, lat_valid = latent.next_features(rollout, rollout.get("next"))
+    pc_next, pc_valid = place.next_features(rollout, rollout.get("next"))
+    assert torch.equal(lat_next, pc_next) and torch.equal(lat_valid, pc_valid)
+
+
 class _Recorder(nn.Module):
     """Records the device and grad mode of its inputs; a linear map with trainable weights."""
 

@@ -1,4 +1,6 @@
-"""Saved latent neoRL agents on the water maze: the encoder and tile bounds travel in the file."""
+"""Saved neoRL agents on the water maze: for latent agents the encoder and tile bounds travel in
+the file; the recommended agent's options (count steps, exploration bonus, position x velocity
+tiles) survive the round trip on both navigation spaces."""
 
 import re
 
@@ -13,6 +15,10 @@ from neorl_torch.studies.neorl_arm import _maze_parts, validate_neorl
 from neorl_torch.train.agent_file import write_agent_file
 from neorl_torch.train.chunks import ChunkRequest
 from neorl_torch.train.neorl_saved import neorl_payloads, saved_config
+
+#: The recommended maze agent's options (configs/watermaze-recommended.yaml), velocity tiles
+#: fewer so that the test stays small.
+RECOMMENDED = {"step_size": "count", "gamma": 0.95, "exploration_bonus": 0.1, "velocity_tiles": 3}
 
 #: A tiny encoder (about a second to train), as tests/envs/test_maze_encoder.py makes.
 TINY = {"num_worlds": 2, "steps_per_world": 300, "frame_stride": 2, "eval_worlds": 1,
@@ -37,20 +43,14 @@ def _one_torch_thread():
     torch.set_num_threads(threads)
 
 
-@pytest.fixture(scope="module")
-def trained_latent(tmp_path_factory):
-    """2 latent neoRL runs that learned 4 game seconds in the maze, saved; the live agents,
-    their env; the encoder file is gone before anything loads (the agent file carries it)."""
-    folder = tmp_path_factory.mktemp("latent")
-    encoder = folder / "encoder.pt"
-    train_encoder(EncoderConfig(epochs=1, **TINY), encoder)
-    params = {"modality": "latent", "encoder": str(encoder), "pairs": [[0, 1], [2, 3]],
-              "calibration_steps": 100}
-    request = ChunkRequest(arm="neoRL latent", kind="neorl", params=params, run_ids=RUN_IDS,
+def train_and_save(folder, name: str, params: dict):
+    """2 neoRL maze runs that learned 4 game seconds (20 batches of 10 steps, learning as in
+    training), saved under ``folder / "agents"``; returns the live agents, their env, the state."""
+    request = ChunkRequest(arm=name, kind="neorl", params=params, run_ids=RUN_IDS,
                            seed=7, minutes=0.2, world=MAZE, task="watermaze")
     env, agent = _maze_parts(request, validate_neorl(params, "L", "watermaze"), 7)
     td, steps = env.reset(), 0
-    for _ in range(20):  # 20 batches of 10 steps, learning as in training
+    for _ in range(20):
         transitions = []
         for _ in range(10):
             td = env.step(agent(td))
@@ -58,12 +58,49 @@ def trained_latent(tmp_path_factory):
             td = td.get("next").clone()
         agent.learn(_stack(transitions))
         steps += 10
-    config = saved_config("neoRL latent", "watermaze", params, MAZE, 7, 0.2, agent)
+    config = saved_config(name, "watermaze", params, MAZE, 7, 0.2, agent)
     agents = folder / "agents"
     for p in neorl_payloads(agent, config, RUN_IDS, steps):
         write_agent_file(agents / f"run_{p['run']:04d}.pt", p)
-    encoder.unlink()
     return agent, env, td, agents
+
+
+@pytest.fixture(scope="module")
+def trained_latent(tmp_path_factory):
+    """The recommended latent agent, trained and saved; the encoder file is gone before
+    anything loads (the agent file carries it)."""
+    folder = tmp_path_factory.mktemp("latent")
+    encoder = folder / "encoder.pt"
+    train_encoder(EncoderConfig(epochs=1, **TINY), encoder)
+    params = {"modality": "latent", "encoder": str(encoder), "pairs": [[0, 1], [2, 3]],
+              "calibration_steps": 100, "agent": RECOMMENDED}
+    saved = train_and_save(folder, "neoRL latent", params)
+    encoder.unlink()
+    return saved
+
+
+def assert_acts_alike(live, loaded, env, td, steps: int = 15) -> None:
+    """The same actions on the same states (the maze driven by the live agent), and the same
+    features of them."""
+    for t in range(steps):
+        a = live(td.clone()).get("action")
+        b = loaded(td.clone()).get("action")
+        assert torch.equal(a, b), f"step {t}: live {a.tolist()} loaded {b.tolist()}"
+        for mine, theirs in zip(live.modalities, loaded.policy.modalities, strict=True):
+            assert torch.equal(mine.features(td), theirs.features(td))
+        td = env.step(td.set("action", a)).get("next").clone()
+
+
+def test_pc_maze_agent_with_velocity_tiles_saves_and_loads(tmp_path):
+    live, env, td, folder = train_and_save(tmp_path, "neoRL PC", {"modality": "pc",
+                                                                  "agent": RECOMMENDED})
+    loaded = load_agent(folder)
+    assert [len(m.extra_maps) for m in loaded.policy.modalities] == [1]
+    assert loaded.policy.exploration_bonus == 0.1
+    for name, value in live.state_dict().items():
+        if name != "_extra_state":
+            assert torch.equal(loaded.policy.state_dict()[name], value), name
+    assert_acts_alike(live, loaded, env, td)
 
 
 def test_latent_save_load_acts_as_the_live_agent(trained_latent):
@@ -79,15 +116,8 @@ def test_latent_save_load_acts_as_the_live_agent(trained_latent):
         for a, b in zip(mine.encoder.state_dict().values(),
                         theirs.encoder.state_dict().values(), strict=True):
             assert torch.equal(a, b)
-    # The same actions on the same states (the maze driven by the live agent), and the same
-    # latent features of its pixels.
-    for t in range(15):
-        a = live(td.clone()).get("action")
-        b = loaded(td.clone()).get("action")
-        assert torch.equal(a, b), f"step {t}: live {a.tolist()} loaded {b.tolist()}"
-        for mine, theirs in zip(live.modalities, loaded.policy.modalities, strict=True):
-            assert torch.equal(mine.features(td), theirs.features(td))
-        td = env.step(td.set("action", a)).get("next").clone()
+    assert [len(m.extra_maps) for m in loaded.policy.modalities] == [1, 1]
+    assert_acts_alike(live, loaded, env, td)
 
 
 def test_eval_and_watch_run_a_saved_latent_agent(trained_latent, tmp_path, capsys):

@@ -99,6 +99,9 @@ def test_lean_loop_is_used_only_where_it_applies():
     speed = _config(AgentConfig(modalities=["pc"], resolutions=[2, 3], velocity_resolutions=[2, 3]))
     trainer = NeoRLTrainer(speed, None, tensorboard=False, progress=False)
     assert not lean_supported(trainer.env, trainer.agent)  # extra maps: the Collector loop
+    bonus = _config(AgentConfig(modalities=["pc"], step_size="count", exploration_bonus=0.1))
+    trainer = NeoRLTrainer(bonus, None, tensorboard=False, progress=False)
+    assert not lean_supported(trainer.env, trainer.agent)  # the fused action knows no bonus
     torch_backend = _config(AgentConfig(modalities=["pc"], backend="torch"))
     trainer = NeoRLTrainer(torch_backend, None, tensorboard=False, progress=False)
     assert not lean_supported(trainer.env, trainer.agent)
