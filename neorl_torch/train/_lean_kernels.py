@@ -73,6 +73,52 @@ def _add_values(w, phi, k, v, f0, width, k0, offset, tile_blocks, A, out):
 
 
 @njit(inline="always")
+def _extra_features(phi, M, vx, vy, nav_offsets, ex_int, ex_float):  # pragma: no cover
+    """phi[M + e] for each extra map block e, from the stream's velocity (vx, vy) (float64).
+
+    ``ex_int[e]`` is (kind, V or N, position resolution, first feature of the block) and
+    ``ex_float[e]`` (N, lo_x, lo_y, span_x, span_y) of the velocity tiles: kind 0 is a velocity
+    map (:class:`~neorl_torch.nres.tile_map.MultiResolutionMap`), kind 1 a
+    :class:`~neorl_torch.nres.tile_map.ConjunctiveMap`, whose position tile is the navigation
+    map's tile ``phi[i]`` of its resolution i.
+    """
+    for e in range(ex_int.shape[0]):
+        n = ex_float[e, 0]
+        ux = (vx - ex_float[e, 1]) / ex_float[e, 3] * n
+        uy = (vy - ex_float[e, 2]) / ex_float[e, 4] * n
+        ix = min(max(np.floor(ux), 0.0), n - 1.0)
+        iy = min(max(np.floor(uy), 0.0), n - 1.0)
+        stride = ex_int[e, 1]
+        v = np.int64(ix) + np.int64(iy) * stride
+        if ex_int[e, 0] == 0:
+            phi[M + e] = v + ex_int[e, 3]
+        else:
+            i = ex_int[e, 2]
+            phi[M + e] = (phi[i] - nav_offsets[i]) * (stride * stride) + v + ex_int[e, 3]
+
+
+@njit(inline="always")
+def _novelty_sum(counts, phis, a, A):  # pragma: no cover - compiled
+    """Sum over a modality's streams and blocks of ``1 / sqrt(1 + n)`` for action a (float32).
+
+    The order of torch's CPU sum over those dims (``NeoRLAgent._novelty``): sequential, with
+    every full run of 16 terms moved to a second accumulator (its cascade sum below 256 terms).
+    """
+    one = np.float32(1.0)
+    acc0 = np.float32(0.0)
+    acc1 = np.float32(0.0)
+    i = 0
+    for s in range(phis.shape[0]):
+        for j in range(phis.shape[1]):
+            acc0 = acc0 + one / np.sqrt(one + counts[phis[s, j] * A + a])
+            i += 1
+            if i % 16 == 0:
+                acc1 = acc1 + acc0
+                acc0 = np.float32(0.0)
+    return acc0 + acc1
+
+
+@njit(inline="always")
 def _far(cx, cy, ax, ay, radius2):  # pragma: no cover - compiled
     """Whether creep (cx, cy) is farther than sqrt(radius2) from the agent (float32 maths)."""
     dx = np.float32(cx - ax)
@@ -131,7 +177,8 @@ def act(
     ovc_w, ovc_lo, ovc_span, ovc_n, ovc_stride, ovc_offsets, ovc_f0, ovc_width, ovc_k0,
     ovc_offset, ovc_blocks, ovc_tiles, ovc_shares,
     t, actions, pc_phi, ovc_phi, pc_res_weight, ovc_res_weight, ovc_tile_res, aversion_radius2,
-    aversion_balance,
+    aversion_balance, pc_ex_int, pc_ex_float, ovc_ex_int, ovc_ex_float, bonus, pc_counts,
+    ovc_counts,
 ):  # pragma: no cover - compiled
     """Every run's action for the worlds' current state, and the features of that state.
 
@@ -183,6 +230,14 @@ def act(
             negative desire farther than that from the agent counts nothing (inf: always counts).
         aversion_balance (bool): scale negative desires so that together they weigh no more
             than the positive ones (the agent's ``aversion_balance``).
+        pc_ex_int (int64 [E, 4]): the PC modality's extra map blocks (see
+            :func:`_extra_features`; E = 0 without extra maps).
+        pc_ex_float (float64 [E, 5]): as pc_ex_int.
+        ovc_ex_int (int64 [E, 4]): as pc_ex_int, for OVC.
+        ovc_ex_float (float64 [E, 5]): as pc_ex_float, for OVC.
+        bonus (float): the agent's ``exploration_bonus`` b (0: none).
+        pc_counts (float32 [R, F * A]): the PC layer's update counts (read when b > 0).
+        ovc_counts (float32 [R, F * A]): as pc_counts, for OVC.
     """
     R = bodies.shape[0]
     C = bodies.shape[1] - 1
@@ -190,11 +245,14 @@ def act(
     M_pc = pc_n.shape[0]
     M_ovc = ovc_n.shape[0]
     step_mix = _mix32((np.uint64(counter) * np.uint64(0x9E3779B9) + np.uint64(0x632BE5AB)) & _M32)
+    b32 = np.float32(bonus)
     for r in prange(R):
         total = np.zeros(A, dtype=np.float32)
         q = np.empty(A, dtype=np.float32)
         ax = np.float32(bodies[r, 0, 0] - origin[r, 0])
         ay = np.float32(bodies[r, 0, 1] - origin[r, 1])
+        vx = np.float64(np.float32(bodies[r, 0, 2]))
+        vy = np.float64(np.float32(bodies[r, 0, 3]))
         scale = _aversion_scale(bodies, origin, creep_kind, desire_by_kind, r, ax, ay,
                                 aversion_radius2, aversion_balance)
         for slot in range(2):
@@ -208,6 +266,7 @@ def act(
                 for i in range(M_pc):
                     phi[i] = _tile(np.float64(ax), np.float64(ay), pc_lo, pc_span, pc_n[i],
                                    pc_n[i] - 1.0, pc_stride[i], pc_offsets[i])
+                _extra_features(phi, M_pc, vx, vy, pc_offsets, pc_ex_int, pc_ex_float)
                 for c in range(C):
                     value = desire_by_kind[r, creep_kind[r, c]]
                     cx32 = np.float32(bodies[r, 1 + c, 0] - origin[r, 0])
@@ -257,6 +316,7 @@ def act(
                     for i in range(M_ovc):
                         phi[i] = _tile(px, py, ovc_lo, ovc_span, ovc_n[i], ovc_n[i] - 1.0,
                                        ovc_stride[i], ovc_offsets[i])
+                    _extra_features(phi, M_ovc, vx, vy, ovc_offsets, ovc_ex_int, ovc_ex_float)
                     value = desire_by_kind[r, creep_kind[r, c]]
                     if value < 0.0:
                         if _far(cx, cy, ax, ay, aversion_radius2):
@@ -271,6 +331,22 @@ def act(
                                     ovc_offset, ovc_blocks, A, q)
             for a in range(A):
                 total[a] += q[a]
+        if b32 != 0.0:
+            # The greedy choice adds b times the mean novelty of the modalities (_novelty).
+            novelty = np.zeros(A, dtype=np.float32)
+            modalities = 0
+            for slot in range(2):
+                code = order[slot]
+                if code < 0:
+                    continue
+                modalities += 1
+                phis = pc_phi[r, t] if code == 0 else ovc_phi[r, t]
+                counts = pc_counts[r] if code == 0 else ovc_counts[r]
+                size = np.float32(phis.shape[0] * phis.shape[1])
+                for a in range(A):
+                    novelty[a] += _novelty_sum(counts, phis, a, A) / size
+            for a in range(A):
+                total[a] = total[a] + b32 * (novelty[a] / np.float32(modalities))
         # Greedy on the total, ties broken by 1 + u; epsilon-random otherwise.
         best = total[0]
         for a in range(1, A):
@@ -294,6 +370,7 @@ def arrived(
     pc_lo, pc_span, pc_n, pc_stride, pc_offsets,
     ovc_lo, ovc_span, ovc_n, ovc_stride, ovc_offsets,
     t, pc_next, ovc_next, pc_valid, ovc_valid, rewards, green, red,
+    pc_ex_int, pc_ex_float, ovc_ex_int, ovc_ex_float,
 ):  # pragma: no cover - compiled
     """Features of the states a step arrived in, and the step's outcome, into column t.
 
@@ -327,17 +404,26 @@ def arrived(
         rewards (float64 [R, T], out): the reward as the env reports it (float32).
         green (int64 [R, T], out): green catches.
         red (int64 [R, T], out): red catches.
+        pc_ex_int (int64 [E, 4]): as in :func:`act`.
+        pc_ex_float (float64 [E, 5]): as in :func:`act`.
+        ovc_ex_int (int64 [E, 4]): as in :func:`act`.
+        ovc_ex_float (float64 [E, 5]): as in :func:`act`.
     """
     R = bodies.shape[0]
     C = bodies.shape[1] - 1
+    M_pc = pc_n.shape[0]
+    M_ovc = ovc_n.shape[0]
     for r in range(R):
         ax = np.float32(bodies[r, 0, 0] - origin[r, 0])
         ay = np.float32(bodies[r, 0, 1] - origin[r, 1])
+        vx = np.float64(np.float32(bodies[r, 0, 2]))
+        vy = np.float64(np.float32(bodies[r, 0, 3]))
         valid = not board_reset[r]
-        for i in range(pc_n.shape[0]):
+        for i in range(M_pc):
             pc_next[r, t, 0, i] = _tile(np.float64(ax), np.float64(ay), pc_lo, pc_span, pc_n[i],
                                         pc_n[i] - 1.0, pc_stride[i], pc_offsets[i])
-        if pc_n.shape[0]:
+        if M_pc:
+            _extra_features(pc_next[r, t, 0], M_pc, vx, vy, pc_offsets, pc_ex_int, pc_ex_float)
             pc_valid[r, t, 0] = valid
         n_green = 0
         n_red = 0
@@ -355,9 +441,11 @@ def arrived(
             if ovc_n.shape[0]:
                 px = np.float64(np.float32(ax - cx))
                 py = np.float64(np.float32(ay - cy))
-                for i in range(ovc_n.shape[0]):
+                for i in range(M_ovc):
                     ovc_next[r, t, c, i] = _tile(px, py, ovc_lo, ovc_span, ovc_n[i],
                                                  ovc_n[i] - 1.0, ovc_stride[i], ovc_offsets[i])
+                _extra_features(ovc_next[r, t, c], M_ovc, vx, vy, ovc_offsets, ovc_ex_int,
+                                ovc_ex_float)
                 ovc_valid[r, t, c] = valid
         rewards[r, t] = np.float64(np.float32(reward[r]))
         green[r, t] = n_green

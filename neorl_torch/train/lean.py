@@ -21,6 +21,7 @@ from tensordict import TensorDict, TensorDictBase
 from neorl_torch.agent.policy import LearnStats, NeoRLAgent
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
 from neorl_torch.nres.modalities import ObjectVectorCells, PlaceCells
+from neorl_torch.nres.tile_map import ConjunctiveMap, MultiResolutionMap
 from neorl_torch.train import _lean_kernels as kernels
 
 _PC, _OVC = 0, 1
@@ -30,24 +31,51 @@ def lean_supported(env: Any, agent: Any) -> bool:
     """Whether :class:`LeanLoop` can stand in for the Collector loop with these parts.
 
     It needs the WaterWorld torchrl env on the CPU and a neoRL agent whose modalities are place
-    cells and/or object vector cells with element desire, no extra feature maps and no
-    exploration bonus, on the numba backend.
+    cells and/or object vector cells with element desire on the numba backend; their extra
+    feature maps, if any, are the velocity maps of ``velocity_resolutions`` and
+    ``velocity_tiles``. An exploration bonus is supported.
     """
     if type(env) is not WaterWorldTorchEnv or env.device.type != "cpu":
         return False
     if type(agent) is not NeoRLAgent or env.engine.physics != "numba":
         return False
-    if agent.exploration_bonus:  # the fused action kernel knows no exploration bonus
-        return False
     kinds = [type(m) for m in agent.modalities]
     if len(kinds) > 2 or len(set(kinds)) != len(kinds):
         return False
     for m in agent.modalities:
-        if type(m) not in (PlaceCells, ObjectVectorCells) or m.extra_maps:
+        if type(m) not in (PlaceCells, ObjectVectorCells):
             return False
+        if any(not _velocity_map(x, m) for x in m.extra_maps):
+            return False
+        streams = 1 if type(m) is PlaceCells else m.num_streams
+        if agent.exploration_bonus and streams * agent.layers[m.name].num_slots >= 256:
+            return False  # the kernel sums novelties in torch's order only below 256 terms
         if m.desire_source != "elements" or agent.layers[m.name].backend != "numba":
             return False
     return True
+
+
+def _velocity_map(extra: Any, modality: Any) -> bool:
+    """Whether an extra map is one of the velocity maps of ``_SelfMotion`` (the kernels know)."""
+    if type(extra) is MultiResolutionMap:
+        return True
+    return type(extra) is ConjunctiveMap and extra.position is modality.navigation_map
+
+
+def _extra_tables(modality: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The extra map blocks of a modality for ``_lean_kernels._extra_features``: [E, 4], [E, 5]."""
+    rows_int, rows_float = [], []
+    start = modality.navigation_map.num_features
+    for m in modality.extra_maps:
+        tiles = m.velocity if isinstance(m, ConjunctiveMap) else m
+        kind = 1 if isinstance(m, ConjunctiveMap) else 0
+        for i in range(m.num_resolutions):
+            n = tiles.resolutions[0] if kind else tiles.resolutions[i]
+            rows_int.append([kind, n, i, start + int(m.offsets[i])])
+            rows_float.append([float(n), *tiles.lo.tolist(), *tiles._span.tolist()])
+        start += m.num_features
+    return (np.array(rows_int, dtype=np.int64).reshape(-1, 4),
+            np.array(rows_float, dtype=np.float64).reshape(-1, 5))
 
 
 def _map_tables(modality: Any) -> tuple[np.ndarray, ...]:
@@ -96,12 +124,15 @@ class LeanLoop:
         for slot, m in enumerate(agent.modalities):
             code = _PC if isinstance(m, PlaceCells) else _OVC
             self.order[slot] = code
-            M = m.navigation_map.num_resolutions
+            M = agent.layers[m.name].num_slots  # resolutions of all the modality's maps
             S = 1 if code == _PC else C
             parts = {
                 "modality": m,
                 "layer": agent.layers[m.name],
                 "map": _map_tables(m),
+                "extra": _extra_tables(m),
+                "counts": (agent.layers[m.name].update_counts.numpy()
+                           if agent.exploration_bonus else np.zeros((R, 0), dtype=np.float32)),
                 "phi": torch.zeros(R, T, S, M, dtype=torch.long),
                 "next_phi": torch.zeros(R, T, S, M, dtype=torch.long),
                 "valid": torch.zeros(R, T, S, dtype=torch.bool),
@@ -117,6 +148,12 @@ class LeanLoop:
         blank_valid = np.zeros((R, T, 0), dtype=bool)
         self._pc_map = self.pc["map"] if self.pc else blank_map
         self._ovc_map = self.ovc["map"] if self.ovc else blank_map
+        blank_extra = (np.zeros((0, 4), dtype=np.int64), np.zeros((0, 5)))
+        self._pc_extra = self.pc["extra"] if self.pc else blank_extra
+        self._ovc_extra = self.ovc["extra"] if self.ovc else blank_extra
+        blank_counts = np.zeros((R, 0), dtype=np.float32)
+        self._pc_counts = self.pc["counts"] if self.pc else blank_counts
+        self._ovc_counts = self.ovc["counts"] if self.ovc else blank_counts
         self._pc_layer = _layer_tables(self.pc["layer"]) if self.pc else blank_layer
         self._ovc_layer = _layer_tables(self.ovc["layer"]) if self.ovc else blank_layer
         if self.ovc:
@@ -179,7 +216,8 @@ class LeanLoop:
                 self._ovc_layer[0], *ovc_map, *self._ovc_layer[1:], *self._ovc_origin,
                 t, actions, o["pc_phi"], o["ovc_phi"], self._res_weight["pc"],
                 self._res_weight["ovc"], self._ovc_tile_res, self._aversion_radius2,
-                agent.aversion_balance,
+                agent.aversion_balance, *self._pc_extra, *self._ovc_extra,
+                agent.exploration_bonus, self._pc_counts, self._ovc_counts,
             )
             counter += 1
             events = engine._step_compiled(actions[:, t])
@@ -187,7 +225,8 @@ class LeanLoop:
                 engine._bodies, engine._origin, events.caught, events.contact_position,
                 events.contact_kind, events.reward, events.board_reset,
                 *pc_map, *ovc_map, t, o["pc_next_phi"], o["ovc_next_phi"], o["pc_valid"],
-                o["ovc_valid"], self.rewards, self.green, self.red,
+                o["ovc_valid"], self.rewards, self.green, self.red, *self._pc_extra,
+                *self._ovc_extra,
             )
             self._last_events = events
         agent._steps_taken.fill_(counter)
