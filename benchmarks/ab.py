@@ -8,6 +8,14 @@ several times, and prints each run, the medians and their ratio, with the load a
 
     python benchmarks/ab.py --before ../main-old --agents 100 --processes 2 --repeats 3
 
+``--agent-params`` (JSON) sets options of the neoRL agent on both sides, and ``--before-loop`` /
+``--after-loop`` pick the trainer's loop (``lean`` or ``collector``), so one tree's two loops can
+be compared, e.g. the recommended agent's:
+
+    python benchmarks/ab.py --before . --before-loop collector --agents 25 --processes 1 \
+        --agent-params '{"resolutions": [5, 7, 11, 13], "aversion_balance": true,
+        "step_size": "count", "gamma": 0.95, "exploration_bonus": 0.1, "velocity_tiles": 5}'
+
 ``--before`` and ``--after`` are source trees (folders holding ``neorl_torch/``); each child
 process puts its tree first on ``PYTHONPATH`` and sizes the numerical libraries to one thread.
 
@@ -36,6 +44,8 @@ CHILD = r"""
 import json, sys, time
 agents, coupling = int(sys.argv[1]), sys.argv[2]
 seconds, seed = float(sys.argv[3]), int(sys.argv[4])
+options = json.loads(sys.argv[5]) if len(sys.argv) > 5 else {}
+lean = len(sys.argv) <= 6 or sys.argv[6] == "lean"
 import torch
 torch.set_num_threads(1)
 from neorl_torch.agent.config import AgentConfig
@@ -43,9 +53,12 @@ from neorl_torch.train.config import TrainConfig
 from neorl_torch.train.trainer import NeoRLTrainer
 warmup = 2.0
 config = TrainConfig(name="ab", runs=agents, minutes=(seconds + warmup) / 60, seed=seed,
-                     agent=AgentConfig(modalities=["pc", "ovc"], coupling=coupling), threads=1,
+                     agent=AgentConfig(**{"modalities": ["pc", "ovc"], "coupling": coupling,
+                                          **options}), threads=1,
                      value_map_every_minutes=0, checkpoint_every_seconds=1e9)
-trainer = NeoRLTrainer(config, None, tensorboard=False, progress=False)
+# Only a Collector loop is asked for by name (a tree from before the lean loop knows no lean).
+trainer = NeoRLTrainer(config, None, tensorboard=False, progress=False,
+                       **({} if lean else {"lean": False}))
 marks = {}
 def mark(trainer, step):
     if step >= warmup * trainer.steps_per_second and "start" not in marks:
@@ -57,7 +70,7 @@ t0, step0, cpu0 = marks["start"]
 rss = [int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmRSS:")][0]
 print(json.dumps({"rate": agents * (trainer.step - step0) / (end - t0), "rss_mib": rss / 1024,
                   "cpu_rate": agents * (trainer.step - step0) / (cpu_end - cpu0),
-                  "rewards": float(trainer.binner.bins.sum())}))
+                  "rewards": float(getattr(trainer, "recorder", trainer).binner.bins.sum())}))
 """
 
 CHILD_DQN = r"""
@@ -111,16 +124,19 @@ print(json.dumps({"rate": runs * steps / (end - t0), "rss_mib": rss / 1024,
 
 
 def run_tree(tree: Path, agents: int, processes: int, coupling: str, seconds: float,
-             dqn_params: dict | None = None) -> dict:
+             dqn_params: dict | None = None, agent_params: dict | None = None,
+             loop: str = "lean") -> dict:
     """Agent-steps/s of ``processes`` concurrent children of ``agents / processes`` runs each.
 
-    With ``dqn_params`` the children run DQN chunks on those arm parameters.
+    With ``dqn_params`` the children run DQN chunks on those arm parameters; otherwise neoRL
+    agents with ``agent_params`` on the trainer's ``loop``.
     """
     env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1",
                MKL_NUM_THREADS="1")
     if dqn_params is None:
+        extra = [json.dumps(agent_params), loop] if agent_params or loop != "lean" else []
         commands = [[sys.executable, "-c", CHILD, str(agents // processes), coupling,
-                     str(seconds), str(seed)] for seed in range(processes)]
+                     str(seconds), str(seed), *extra] for seed in range(processes)]
     else:
         commands = [[sys.executable, "-c", CHILD_DQN, str(tree), str(agents // processes),
                      str(seconds), str(seed), json.dumps(dqn_params)] for seed in range(processes)]
@@ -158,20 +174,30 @@ def main() -> None:
                         help="--dqn: the before side's arm params (JSON)")
     parser.add_argument("--after-params", default='{"observation": "nres"}',
                         help="--dqn: the after side's arm params (JSON)")
+    parser.add_argument("--agent-params", default="{}",
+                        help="neoRL: options of the agent on both sides (JSON, AgentConfig fields)")
+    for side in ("before", "after"):
+        parser.add_argument(f"--{side}-loop", choices=("lean", "collector"), default="lean",
+                            help=f"neoRL: the trainer's loop on the {side} side")
     args = parser.parse_args()
+    agent_params = json.loads(args.agent_params)
+    if not isinstance(agent_params, dict):
+        parser.error(f"--agent-params must be a JSON object, got {args.agent_params!r}")
+    loops = {"before": args.before_loop, "after": args.after_loop}
     params = {"before": json.loads(args.before_params), "after": json.loads(args.after_params)}
     trees = {"before": args.before.resolve(), "after": args.after.resolve()}
     rates: dict[str, list[float]] = {"before": [], "after": []}
     cpu_rates: dict[str, list[float]] = {"before": [], "after": []}
     what = (f"DQN {params['before']} -> {params['after']}, R = {args.agents}" if args.dqn
-            else f"{args.coupling}, B = {args.agents}")
+            else f"{args.coupling} {agent_params or ''}, B = {args.agents}, loops "
+                 f"{loops['before']} -> {loops['after']}")
     print(f"{what} in {args.processes} process(es), {args.seconds:g} game s each; "
           f"load {os.getloadavg()[0]:.1f}")
     for repeat in range(args.repeats):
         order = ["before", "after"] if repeat % 2 == 0 else ["after", "before"]
         for name in order:
             r = run_tree(trees[name], args.agents, args.processes, args.coupling, args.seconds,
-                         params[name] if args.dqn else None)
+                         params[name] if args.dqn else None, agent_params, loops[name])
             if repeat == 0 and r["source"]:
                 print(f"  {name}: {r['source']}")
             rates[name].append(r["rate"])
