@@ -5,7 +5,8 @@
 name: quickstart
 description: >
   A small real study: the neoRL PC+OVC agent learning from scratch (as in the paper, and the
-  recommended agent: aversion balance, resolutions N5-N13), side by side with DQN and
+  recommended agent: aversion balance, resolutions N5-N13, count steps, gamma 0.95, exploration
+  bonus, velocity tiles), side by side with DQN and
   linear Q-learning on the NRES features, uniform random actions (the floor) and a scripted
   chase-the-nearest-green controller (the ceiling). 8 runs per arm, 10 game minutes each.
 runs: 8
@@ -20,7 +21,8 @@ arms:
   - name: neoRL recommended
     kind: neorl
     params:
-      agent: {modalities: [pc, ovc], resolutions: [5, 7, 11, 13], aversion_balance: true}
+      agent: {modalities: [pc, ovc], resolutions: [5, 7, 11, 13], aversion_balance: true,
+              step_size: count, gamma: 0.95, exploration_bonus: 0.1, velocity_tiles: 5}
   - name: DQN NRES
     kind: dqn
     params: {observation: nres}

@@ -345,12 +345,14 @@ def train_on_lattice(agent: NeoRLAgent) -> None:
         )
 
 
-@pytest.fixture(scope="module", params=["paper", "recommended"])
+@pytest.fixture(scope="module", params=["paper", "recommended", "recommended-counts"])
 def lattice_agent(request) -> NeoRLAgent:
     """Two runs of a PC + OVC agent (2 creeps) whose OVFs learned the arena from the lattice.
 
-    Both the paper's agent and the recommended one (configs/neorl-recommended.yaml: N5-N13,
-    aversion balance): the desire switch must act at once in each.
+    The paper's agent, the recommended one's first two options (N5-N13, aversion balance) and
+    those with its learning and exploration options (count steps, gamma 0.95, exploration bonus
+    0.1; configs/neorl-recommended.yaml also has velocity tiles, which the lattice's position-only
+    transitions cannot teach): the desire switch must act at once in each.
     """
     if request.param == "paper":
         agent = NeoRLAgent(pc_ovc(num_creeps=2), num_runs=2, epsilon=0.0, seed=0)
@@ -358,7 +360,10 @@ def lattice_agent(request) -> NeoRLAgent:
         fine = (5, 7, 11, 13)
         modalities = [PlaceCells(WORLD, resolutions=fine),
                       ObjectVectorCells(WORLD, 2, resolutions=fine)]
-        agent = NeoRLAgent(modalities, num_runs=2, epsilon=0.0, seed=0, aversion_balance=True)
+        counts = {"step_size": "count", "gamma": 0.95, "exploration_bonus": 0.1} \
+            if request.param == "recommended-counts" else {}
+        agent = NeoRLAgent(modalities, num_runs=2, epsilon=0.0, seed=0, aversion_balance=True,
+                           **counts)
     train_on_lattice(agent)
     return agent
 

@@ -138,7 +138,10 @@ def test_recommended_config_is_the_quickstart_and_ablation_arm():
 
     agent = load_train_config("configs/neorl-recommended.yaml").agent
     assert agent.aversion_balance and agent.resolutions == [5, 7, 11, 13]
-    for study, arm in (("quickstart", "neoRL recommended"), ("decline-ablation", "recommended"),
+    assert (agent.step_size, agent.gamma, agent.exploration_bonus, agent.velocity_tiles) == (
+        "count", 0.95, 0.1, 5)
+    for study, arm in (("quickstart", "neoRL recommended"),
+                       ("recommended-options", "neoRL recommended + maze options"),
                        ("paper-scale-recommended", "recommended")):
         spec = next(a for a in load_study(f"configs/{study}.yaml").arms if a.name == arm)
         assert from_dict(AgentConfig, spec.params["agent"], "agent") == agent, study
