@@ -37,6 +37,32 @@ BETAS = (0.9, 0.999)
 EPS = 1e-8
 
 
+@njit(inline="always", fastmath=_FAST, error_model="numpy")
+def _lazy_row_step(w, g, m, v, tr, gap, keep, a1, a2, size, e, t, tau
+                   ):  # pragma: no cover - compiled
+    """One row's lazy step, in place: target catch-up, Adam step, soft target update.
+
+    The target row first catches up over the ``gap`` steps the row was not read, then ``w``
+    takes one Adam step with gradient ``g`` (left zero), then this step's soft update.
+    """
+    H = w.shape[0]
+    if tau > 0.0 and gap > 0:
+        f = np.float32(keep**gap)
+        for h in range(H):
+            tr[h] = w[h] + f * (tr[h] - w[h])
+    for h in range(H):
+        gh = g[h]
+        mh = m[h] + (gh - m[h]) * a1
+        vh = v[h] + (gh * gh - v[h]) * a2
+        m[h] = mh
+        v[h] = vh
+        w[h] = w[h] - size * (mh / (np.sqrt(vh) + e))
+        g[h] = np.float32(0.0)
+    if tau > 0.0:
+        for h in range(H):
+            tr[h] = tr[h] + t * (w[h] - tr[h])
+
+
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
 def lazy_adam_rows(weight, grad, exp_avg, exp_avg_sq, marked, target, synced, step, step_size,
                    beta1, beta2, eps, tau):  # pragma: no cover - compiled
@@ -62,7 +88,6 @@ def lazy_adam_rows(weight, grad, exp_avg, exp_avg_sq, marked, target, synced, st
         eps (float): Adam's epsilon (added to the square root of the second moment).
         tau (float): soft target update rate; 0: none (hard target updates).
     """
-    H = weight.shape[1]
     keep = 1.0 - tau
     a1 = np.float32(1.0 - beta1)
     a2 = np.float32(1.0 - beta2)
@@ -72,23 +97,8 @@ def lazy_adam_rows(weight, grad, exp_avg, exp_avg_sq, marked, target, synced, st
     for r in range(marked.shape[0]):  # in memory order (the rows come in sample order)
         if not marked[r]:
             continue
-        w, g, m, v, tr = weight[r], grad[r], exp_avg[r], exp_avg_sq[r], target[r]
-        n = step - 1 - synced[r]
-        if tau > 0.0 and n > 0:
-            f = np.float32(keep**n)
-            for h in range(H):
-                tr[h] = w[h] + f * (tr[h] - w[h])
-        for h in range(H):
-            gh = g[h]
-            mh = m[h] + (gh - m[h]) * a1
-            vh = v[h] + (gh * gh - v[h]) * a2
-            m[h] = mh
-            v[h] = vh
-            w[h] = w[h] - size * (mh / (np.sqrt(vh) + e))
-            g[h] = np.float32(0.0)
-        if tau > 0.0:
-            for h in range(H):
-                tr[h] = tr[h] + t * (w[h] - tr[h])
+        _lazy_row_step(weight[r], grad[r], exp_avg[r], exp_avg_sq[r], target[r],
+                       step - 1 - synced[r], keep, a1, a2, size, e, t, tau)
         marked[r] = False
         synced[r] = step
 
@@ -144,23 +154,8 @@ def backward_lazy_adam(index, value, grad_out, scratch, marked, weight, exp_avg,
             if not marked[d]:
                 continue
             k = r * D + d
-            w, g, m, vv, tr = weight[k], scratch[d], exp_avg[k], exp_avg_sq[k], target[k]
-            gap = step - 1 - synced[k]
-            if tau > 0.0 and gap > 0:
-                f = np.float32(keep**gap)
-                for h in range(H):
-                    tr[h] = w[h] + f * (tr[h] - w[h])
-            for h in range(H):
-                gh = g[h]
-                mh = m[h] + (gh - m[h]) * a1
-                vh = vv[h] + (gh * gh - vv[h]) * a2
-                m[h] = mh
-                vv[h] = vh
-                w[h] = w[h] - size * (mh / (np.sqrt(vh) + e))
-                g[h] = np.float32(0.0)
-            if tau > 0.0:
-                for h in range(H):
-                    tr[h] = tr[h] + t * (w[h] - tr[h])
+            _lazy_row_step(weight[k], scratch[d], exp_avg[k], exp_avg_sq[k], target[k],
+                           step - 1 - synced[k], keep, a1, a2, size, e, t, tau)
             marked[d] = False
             synced[k] = step
 
