@@ -221,13 +221,19 @@ class LinearQ(TensorDictModuleBase):
 
 
 # ---------------------------------------------------------------------------- LOOP
-def run(request: ChunkRequest) -> ArmResult:
-    """Run a chunk of R = len(run_ids) independent linear Q-learners for ``request.minutes``."""
+def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
+    """Run a chunk of R = len(run_ids) independent linear Q-learners for ``request.minutes``.
+
+    On the CPU the chunk runs in :func:`_run_lean`, the same numbers without the torchrl
+    plumbing; ``lean=False`` (and any other device) runs the Collector loop below.
+    """
     from torchrl.collectors import Collector
 
     validate_linear_q(request.params, request.arm, request.task)
     args = args_from_request(Args, request)
     torch.set_num_threads(request.threads)
+    if lean and (request.device or "cpu") == "cpu":
+        return _run_lean(request, args)
     world, R = request.world, len(request.run_ids)
     T = steps_per_batch(BATCH_SECONDS, world.steps_per_second)  # game steps per batch
     steps_total = total_steps(request.minutes, world.steps_per_second, T)
@@ -273,6 +279,100 @@ def run(request: ChunkRequest) -> ArmResult:
             )
     finally:
         collector.shutdown()
+    saved = None
+    if request.save_agents:
+        saved = linear_q_payloads(agent, saved_config(request), request.run_ids, step)
+    return recorder.result(saved)
+
+
+def feature_tables(features: NRESFeatures) -> tuple[Any, ...]:
+    """The feature map's boxes, resolutions and block offsets for the compiled kernels."""
+    import numpy as np
+
+    pc, ovc = features.pc.navigation_map, features.ovc.navigation_map
+    assert pc.resolutions == ovc.resolutions
+    return (pc.lo.numpy(), pc._span.numpy(), ovc.lo.numpy(), ovc._span.numpy(),
+            np.array(pc.resolutions, dtype=np.float64), np.array(pc.resolutions, dtype=np.int64),
+            pc.offsets.numpy().astype(np.int64), features.offsets.reshape(-1).numpy().copy())
+
+
+def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
+    """:func:`run` straight on the WaterWorld engine: the same numbers, to the bit.
+
+    The Collector loop's steps without TensorDicts: per step one compiled call chooses every
+    run's action from the features of its state (:func:`~._lean_arm_kernels.linear_q_act`), the
+    engine steps, and one call computes the features of the states arrived in; per batch one
+    call makes the T updates of every run in time order (:func:`~._lean_arm_kernels.
+    linear_q_learn`). The same env, world resets, random counter and float32 arithmetic as the
+    Collector loop (``tests/baselines/test_lean_arms.py`` runs both).
+    """
+    import numpy as np
+
+    from neorl_torch.baselines import _lean_arm_kernels as kernels
+    from neorl_torch.envs.engine import KIND_GREEN
+
+    world, R = request.world, len(request.run_ids)
+    T = steps_per_batch(BATCH_SECONDS, world.steps_per_second)
+    steps_total = total_steps(request.minutes, world.steps_per_second, T)
+    steps_per_minute = 60 * world.steps_per_second
+    env = make_env(request)
+    engine = env.engine
+    features = NRESFeatures(world, args.share_ovc)
+    agent = LinearQ(features, R, args.alpha, args.gamma, args.epsilon, request.seed,
+                    request.run_ids)
+    recorder = Recorder.for_chunk(request, {name: getattr(args, name) for name in PARAMS})
+    tables = feature_tables(features)
+    n = (1 + world.num_creeps) * len(features.pc.navigation_map.resolutions)
+    A = agent.num_actions
+    W = agent.W.numpy()
+    keys_np = agent.keys.numpy()
+    epsilon, gamma = np.float32(args.epsilon), np.float32(args.gamma)
+    step_size = np.float32(args.alpha / n)
+    index = np.zeros((R, T + 1, n), dtype=np.int64)  # column t: step t's state; T: the next
+    value = np.zeros((R, T + 1, n), dtype=np.float32)
+    actions = np.zeros((R, T), dtype=np.int64)
+    q_values = np.zeros((R, T, A), dtype=np.float32)
+    deltas = np.zeros((R, T), dtype=np.float32)
+    rewards = np.zeros((R, T))
+    rewards32 = np.zeros((R, T), dtype=np.float32)
+    green = np.zeros((R, T), dtype=np.int64)
+    red = np.zeros((R, T), dtype=np.int64)
+
+    def state_features(t: int) -> None:
+        kernels.nres_features(engine._bodies, engine._origin, engine._creep_kind, KIND_GREEN,
+                              *tables, t, index, value)
+
+    engine.reset()  # the Collector's reset
+    agent.calls = 1  # the Collector's probe call of the policy
+    state_features(0)
+    step = 0
+    recorder.start()
+    while step < steps_total:
+        for t in range(T):
+            kernels.linear_q_act(W, index, value, keys_np, agent.calls, epsilon, t, actions,
+                                 q_values)
+            agent.calls += 1
+            events = engine._step_compiled(actions[:, t])
+            kernels.outcome(events.reward, events.caught, events.contact_kind, KIND_GREEN, t,
+                            rewards, rewards32, green, red)
+            state_features(t + 1)
+
+        # ALGO LOGIC: learn from the batch, with the reward the learner may see
+        reward = torch.from_numpy(rewards32)
+        if args.reward_after_minutes is not None:
+            hidden_steps = args.reward_after_minutes * steps_per_minute - step
+            reward = reward * (torch.arange(T) >= hidden_steps).to(reward.dtype)
+        kernels.linear_q_learn(W, index, value, actions, reward.numpy(), gamma, step_size, deltas)
+        index[:, 0], value[:, 0] = index[:, T], value[:, T]
+        step += T
+
+        # TRY NOT TO MODIFY: bins of the true game reward, progress, TensorBoard
+        recorder.record_outcome(
+            rewards, green, red,
+            losses={"abs_td_error": torch.from_numpy(deltas).abs().mean().item(),
+                    "q_values": torch.from_numpy(q_values).max(-1).values.mean().item()},
+            learner_reward=reward,
+        )
     saved = None
     if request.save_agents:
         saved = linear_q_payloads(agent, saved_config(request), request.run_ids, step)

@@ -53,11 +53,13 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 
 from neorl_torch import keys
 from neorl_torch.agent.random import run_keys, uniform
+from neorl_torch.baselines import _lean_arm_kernels as kernels
 from neorl_torch.baselines.common import (
     algorithm_fields,
     args_from_request,
@@ -151,6 +153,11 @@ class RandomPolicy:
         self.steps += 1
         return (u * len(ACTION_DIRECTIONS)).long().clamp_(max=len(ACTION_DIRECTIONS) - 1)
 
+    def act_on_engine(self, engine: Any, out: Any) -> None:
+        """The same actions into int64 array ``out`` [R], in one compiled call (lean loop)."""
+        kernels.random_actions(self.keys.numpy(), self.steps, len(ACTION_DIRECTIONS), out)
+        self.steps += 1
+
 
 class ChasePolicy:
     """Steer toward the nearest green creep, or the water maze's platform (module docstring)."""
@@ -159,6 +166,18 @@ class ChasePolicy:
         self.args = args
         self.accel = world.agent_acceleration
         self.directions = torch.as_tensor(ACTION_DIRECTIONS, dtype=torch.float32)  # [A, 2]
+
+    def act_on_engine(self, engine: Any, out: Any) -> None:
+        """The same actions on WaterWorld into int64 array ``out`` [R], in one compiled call.
+
+        Python floats meet the float32 state as torch rounds them: once, to float32.
+        """
+        a, f32 = self.args, np.float32
+        kernels.chase_actions(
+            engine._bodies, engine._origin, engine._creep_kind, KIND_GREEN, KIND_RED,
+            self.directions.numpy(), f32(self.accel), f32(a.speed), f32(a.gain), f32(a.lead),
+            a.avoid > 0, f32(a.avoid * a.speed), f32(a.avoid_radius), out,
+        )
 
     def __call__(self, td: TensorDictBase) -> torch.Tensor:
         """Actions [R] for states [R]."""
@@ -222,18 +241,67 @@ def _run(request: ChunkRequest, policy: Any, hyperparameters: dict[str, Any]) ->
     return recorder.result()
 
 
-def run_random(request: ChunkRequest) -> ArmResult:
-    """Run a chunk of the uniform random controller (WaterWorld or the water maze)."""
+def _run_lean(request: ChunkRequest, policy: Any, hyperparameters: dict[str, Any]) -> ArmResult:
+    """:func:`_run` on WaterWorld straight on the engine: the same numbers, to the bit.
+
+    Per step one compiled call chooses every run's action from the engine's bodies
+    (``policy.act_on_engine``), the engine steps (its compiled step) and one call notes the
+    reward and catches; no TensorDicts. The same world reset, draws and float32 arithmetic as
+    the env loop (``tests/baselines/test_lean_arms.py`` runs both).
+    """
+    torch.set_num_threads(request.threads)
+    env = make_env(request)
+    engine = env.engine
+    R = len(request.run_ids)
+    batch_steps = steps_per_batch(BATCH_SECONDS, request.world.steps_per_second)
+    steps = total_steps(request.minutes, request.world.steps_per_second, batch_steps)
+    recorder = Recorder.for_chunk(request, hyperparameters)
+    actions = np.zeros(R, dtype=np.int64)
+    rewards = np.zeros((R, batch_steps))
+    rewards32 = np.zeros((R, batch_steps), dtype=np.float32)
+    green = np.zeros((R, batch_steps), dtype=np.int64)
+    red = np.zeros((R, batch_steps), dtype=np.int64)
+    engine.reset()  # env.reset()
+    recorder.start()
+    for _ in range(steps // batch_steps):
+        for t in range(batch_steps):
+            policy.act_on_engine(engine, actions)
+            events = engine._step_compiled(actions)
+            kernels.outcome(events.reward, events.caught, events.contact_kind, KIND_GREEN, t,
+                            rewards, rewards32, green, red)
+        recorder.record_outcome(rewards, green, red)
+    return recorder.result()
+
+
+def _lean_supported(request: ChunkRequest) -> bool:
+    """The lean loop covers WaterWorld on the CPU (the maze runs the env loop)."""
+    return request.task == "waterworld" and (request.device or "cpu") == "cpu"
+
+
+def run_random(request: ChunkRequest, lean: bool = True) -> ArmResult:
+    """Run a chunk of the uniform random controller (WaterWorld or the water maze).
+
+    On WaterWorld the chunk runs in :func:`_run_lean` (``lean=False``: the env loop).
+    """
     validate_random(request.params, request.arm, request.task)
-    return _run(request, RandomPolicy(request.seed, request.run_ids), {})
+    policy = RandomPolicy(request.seed, request.run_ids)
+    if lean and _lean_supported(request):
+        return _run_lean(request, policy, {})
+    return _run(request, policy, {})
 
 
-def run_chase(request: ChunkRequest) -> ArmResult:
-    """Run a chunk of the chase controller (nearest green creep; the maze's platform)."""
+def run_chase(request: ChunkRequest, lean: bool = True) -> ArmResult:
+    """Run a chunk of the chase controller (nearest green creep; the maze's platform).
+
+    On WaterWorld the chunk runs in :func:`_run_lean` (``lean=False``: the env loop).
+    """
     validate_chase(request.params, request.arm, request.task)
     args = args_from_request(Args, request)
     params = {name: getattr(args, name) for name in CHASE_PARAMS}
-    return _run(request, ChasePolicy(args, request.world), params)
+    policy = ChasePolicy(args, request.world)
+    if lean and _lean_supported(request):
+        return _run_lean(request, policy, params)
+    return _run(request, policy, params)
 
 
 def main(argv: list[str] | None = None) -> ArmResult:
