@@ -850,8 +850,9 @@ class LeanQ:
                 ) -> torch.Tensor:
         """Action values [R, N, A]; x is (index, value) [R, N, n] (nres) or inputs [R, N, D].
 
-        ``first`` (nres) stands in for the first layer's pre-activations, when the caller wants
-        their gradient (:meth:`first_layer_backward`).
+        ``first`` (nres) stands in for the first layer's pre-activations (then ``x`` is not
+        read), when the caller wants their gradient (:meth:`first_layer_backward`) or computed
+        them already (:meth:`~neorl_torch.baselines.dqn_lazy.LazyFirstLayer.forward`).
         """
         i = 0
         if self.first is not None:
@@ -957,7 +958,9 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
                 d = t // repeat
                 decision_obs[d] = obs
                 with torch.no_grad():
-                    q = lean.forward(online, inputs(obs.unsqueeze(1))).squeeze(1)  # [R, A]
+                    x = inputs(obs.unsqueeze(1))
+                    first = lazy.rows_forward(x, online[1]) if lazy is not None else None
+                    q = lean.forward(online, x, first).squeeze(1)  # [R, A]
                 value, greedy = q.max(dim=-1)
                 chosen.append(value)
                 u = uniform(explore.keys, explore.calls, 2).to(torch.float32)
@@ -1007,19 +1010,23 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
                 else:
                     now, next_states = states[:, :N], states[:, N:]
                 actions = action_store[index].T  # [R, N]
-                if lazy is not None:  # the target rows the next states read, up to date
-                    lazy.catch_up(next_states[0])
-                first = None
-                if args.observation == "nres":  # its gradient is set by first_layer_backward
+                first = next_online = next_target = None
+                if lazy is not None:  # one pass: the target rows the next states read caught
+                    # up, the first layer of the states and (online, target) of the next states
+                    first, next_online, next_target = lazy.forward(states, N, online[1],
+                                                                   target[1])
+                    first.requires_grad_()
+                elif args.observation == "nres":  # its gradient is set by first_layer_backward
                     with torch.no_grad():
                         first = lean.first_layer(*online[:2], now)
                     first.requires_grad_()
                 q_now = lean.forward(online, now, first)  # [R, N, A]
                 predicted = q_now.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
                 with torch.no_grad():
-                    q_target = lean.forward(target, next_states)
+                    q_target = lean.forward(target, next_states, next_target)
                     if args.double_dqn:  # the online networks choose, the targets value
-                        next_action = lean.forward(online, next_states).argmax(-1, keepdim=True)
+                        next_action = lean.forward(online, next_states, next_online).argmax(
+                            -1, keepdim=True)
                         next_value = q_target.gather(-1, next_action).squeeze(-1)
                     else:
                         next_value = q_target.max(-1).values

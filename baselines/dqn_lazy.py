@@ -199,6 +199,76 @@ def catch_up_all(weight, target, synced, step, tau):  # pragma: no cover - compi
             synced[row] = step
 
 
+@njit(inline="always", fastmath=_FAST, error_model="numpy")
+def _bag(index, value, weight, base, bias, out):  # pragma: no cover - compiled
+    """``out = sum_j value[j] weight[base + index[j]]`` then ``+ bias``, in place.
+
+    ``torch.nn.functional.embedding_bag``'s sum (``mode="sum"``, per-sample weights) in its
+    order, the bias added after, as :meth:`~neorl_torch.baselines.dqn.LeanQ.first_layer` does.
+    """
+    H = out.shape[0]
+    for h in range(H):
+        out[h] = np.float32(0.0)
+    for j in range(index.shape[0]):
+        row = weight[base + index[j]]
+        v = value[j]
+        for h in range(H):
+            out[h] += v * row[h]
+    for h in range(H):
+        out[h] += bias[h]
+
+
+@njit(cache=True, fastmath=_FAST, error_model="numpy")
+def rows_forward(index, value, weight, num_features, bias, out):  # pragma: no cover - compiled
+    """The first layer's pre-activations ``out`` [R, N, H] of inputs (index, value) [R, N, n].
+
+    ``weight`` is the [R * D, H] view of the weights [R, D, H] (``num_features`` = D) and
+    ``bias`` [R, H]; the sums of ``LeanQ.first_layer`` (its ``embedding_bag``), bit for bit.
+    """
+    R, N, _ = index.shape
+    for r in range(R):
+        base = r * num_features
+        for i in range(N):
+            _bag(index[r, i], value[r, i], weight, base, bias[r], out[r, i])
+
+
+@njit(cache=True, fastmath=_FAST, error_model="numpy")
+def learn_forward(index, value, num_now, num_features, weight, target, synced, step, tau, bias,
+                  bias_target, out, out_next, out_next_target):  # pragma: no cover - compiled
+    """A gradient step's first layers, run by run: target catch-up, then three row sums.
+
+    The items ``num_now ...`` of (index, value) [R, M, n] are the next states of the first
+    ``num_now`` (the states). Per run r: the target rows the next states read are caught up
+    to ``step`` (:func:`catch_up_rows`; none if tau is 0), then, while run r's rows are in
+    cache, ``out`` [R, num_now, H] (online weights, states), ``out_next`` (online weights, next
+    states) and ``out_next_target`` (target weights and bias, next states), the sums of
+    :func:`rows_forward`. The same bits as :func:`catch_up_rows` then three
+    ``LeanQ.first_layer`` calls.
+    """
+    R, M, n = index.shape
+    H = weight.shape[1]
+    keep = 1.0 - tau
+    for r in range(R):
+        base = r * num_features
+        if tau > 0.0:
+            for i in range(num_now, M):
+                for j in range(n):
+                    row = base + index[r, i, j]
+                    gap = step - synced[row]
+                    if gap > 0:
+                        f = np.float32(keep**gap)
+                        w, tr = weight[row], target[row]
+                        for h in range(H):
+                            tr[h] = w[h] + f * (tr[h] - w[h])
+                        synced[row] = step
+        for i in range(num_now):
+            _bag(index[r, i], value[r, i], weight, base, bias[r], out[r, i])
+        for i in range(num_now, M):
+            _bag(index[r, i], value[r, i], target, base, bias_target[r],
+                 out_next_target[r, i - num_now])
+            _bag(index[r, i], value[r, i], weight, base, bias[r], out_next[r, i - num_now])
+
+
 class LazyFirstLayer:
     """Lazy Adam and lazy soft target updates of a first layer's weight ``[R, D, H]``.
 
@@ -234,6 +304,44 @@ class LazyFirstLayer:
         weight, _, _, target = self._views
         catch_up_rows(index.numpy(), self.num_features, weight, target, self._synced,
                       self.step, self.tau)
+
+    def forward(self, x: tuple[torch.Tensor, torch.Tensor], num_now: int, bias: torch.Tensor,
+                bias_target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """A gradient step's first-layer pre-activations, the target rows caught up first.
+
+        Args:
+            x: (index, value) [R, M, n] of a minibatch's states (the first ``num_now`` items)
+                then its next states.
+            num_now (int): N, the minibatch's states.
+            bias (Tensor [R, H]): the online bias.
+            bias_target (Tensor [R, H]): the target network's bias.
+
+        Returns:
+            (states, online) [R, N, H] and next states, (online, target) [R, M - N, H]:
+            the same as :meth:`catch_up` of the next states' index then
+            :meth:`~neorl_torch.baselines.dqn.LeanQ.first_layer` three times, in one pass.
+        """
+        index, value = x
+        R, M, _ = index.shape
+        H = self.weight.shape[2]
+        out = torch.empty(R, num_now, H)
+        out_next = torch.empty(R, M - num_now, H)
+        out_next_target = torch.empty(R, M - num_now, H)
+        weight, _, _, target = self._views
+        learn_forward(index.numpy(), value.numpy(), num_now, self.num_features, weight, target,
+                      self._synced, self.step, self.tau or 0.0, bias.detach().numpy(),
+                      bias_target.detach().numpy(), out.numpy(), out_next.numpy(),
+                      out_next_target.numpy())
+        return out, out_next, out_next_target
+
+    def rows_forward(self, x: tuple[torch.Tensor, torch.Tensor], bias: torch.Tensor
+                     ) -> torch.Tensor:
+        """The online first layer's pre-activations [R, N, H] of (index, value) [R, N, n]."""
+        index, value = x
+        out = torch.empty(*index.shape[:2], self.weight.shape[2])
+        rows_forward(index.numpy(), value.numpy(), self._views[0], self.num_features,
+                     bias.detach().numpy(), out.numpy())
+        return out
 
     def apply(self, grad: torch.Tensor, marked: np.ndarray) -> None:
         """One gradient step of the rows ``marked`` [R, D] flags, whose gradient ``grad`` holds.

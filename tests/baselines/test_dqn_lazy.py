@@ -160,6 +160,45 @@ def test_fused_backward_and_step_equal_the_gradient_buffer_then_apply():
             assert torch.equal(moved, read)
 
 
+@pytest.mark.parametrize("tau", [0.1, None])
+def test_fused_forward_equals_catch_up_then_three_first_layers(tau):
+    # LazyFirstLayer.forward (the lean loop's: target catch-up and the three first layers of a
+    # gradient step in one pass) and rows_forward (acting) against catch_up then
+    # LeanQ.first_layer (embedding_bag): the same bits, target rows and sync steps, over
+    # gradient steps that leave the targets behind.
+    world = WaterWorldConfig()
+    net = QNetwork("nres", 8, 2, world, [0, 1, 2], seed=4)
+    lean = LeanQ(net)
+    weight, bias = (p.detach() for p in lean.parameters()[:2])
+    g = torch.Generator().manual_seed(9)
+    target = weight + 0.1 * torch.randn(weight.shape, generator=g)
+    bias_target = bias + 0.1
+    fused, staged = (LazyFirstLayer(weight.clone(), target.clone(), lr=0.01, tau=tau)
+                     for _ in range(2))
+    N, M = 4, 10
+    for _ in range(3):
+        index = torch.randint(0, weight.shape[1], (3, M, 24), generator=g)
+        value = torch.where(torch.rand(3, M, 24, generator=g) < 0.5, 1.0, -1.0)
+        now = (index[:, :N], value[:, :N])
+        nxt = (index[:, N:].contiguous(), value[:, N:])
+        got = fused.forward((index, value), N, bias, bias_target)
+        staged.catch_up(nxt[0])
+        want = (lean.first_layer(staged.weight, bias, now),
+                lean.first_layer(staged.weight, bias, nxt),
+                lean.first_layer(staged.target, bias_target, nxt))
+        for a, b in zip(got, want, strict=True):
+            assert torch.equal(a, b)
+        assert torch.equal(fused.target, staged.target)
+        assert np.array_equal(fused._synced, staged._synced)
+        assert torch.equal(fused.rows_forward(now, bias), want[0])
+        grad = torch.randn(3, N, 8, generator=g)
+        for lazy in (fused, staged):
+            lazy.backward_apply(now, grad)
+        assert torch.equal(fused.weight, staged.weight)
+    if tau is not None:  # the rows the last next states read were brought up to date
+        assert (fused._synced.reshape(3, -1)[torch.arange(3).view(3, 1, 1), nxt[0]] >= 2).all()
+
+
 @pytest.mark.parametrize("lean", [True, False])
 def test_lazy_loops_run_deterministically(lean):
     request = dict(arm="DQN", kind="dqn", run_ids=[0, 1], seed=3, minutes=0.2,
