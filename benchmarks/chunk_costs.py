@@ -13,26 +13,43 @@ wall time, adding ``--start`` seconds once (Ray's start) and ``--overhead`` seco
         configs/neorl-vs-dqn.yaml configs/paper-scale-pc-ovc.yaml --runs 25 --minutes 1
 
 These are estimates from short chunks, not measured paper-scale runs.
+
+``--fit 25,50,100`` measures each arm at each of these chunk sizes instead and prints the
+least-squares fit ``fixed + runs * per_run`` of its CPU seconds per game minute: the figures of
+``neorl_torch.studies.arms.CHUNK_COSTS``, from which the study runner sizes chunks.
 """
 
 import argparse
-import heapq
 import json
 import math
 import time
 from pathlib import Path
 
 from neorl_torch.threads import single_thread_libraries
+from neorl_torch.train.chunks import ChunkRequest
 
 single_thread_libraries()
 
 
-def schedule(costs: list[float], workers: int) -> float:
-    """Makespan of the chunks started longest first on ``workers`` CPUs."""
-    finish = [0.0] * workers
-    for cost in sorted(costs, reverse=True):
-        heapq.heappush(finish, heapq.heappop(finish) + cost)
-    return max(finish)
+def fit_chunk_cost(request, sizes: list[int], label: str) -> float:
+    """CPU seconds per game minute of the request's arm at each chunk size, and their fit.
+
+    Prints each measurement and the least-squares ``fixed + runs * per_run`` (CPU s per game
+    minute); returns ``per_run``.
+    """
+    import numpy as np
+
+    from neorl_torch.studies.arms import run_chunk
+
+    per_minute = []
+    for runs in sizes:
+        cpu = time.process_time()
+        run_chunk(ChunkRequest(**{**request.__dict__, "run_ids": list(range(runs))}))
+        per_minute.append((time.process_time() - cpu) / request.minutes)
+        print(f"{label} {runs:4d} runs: {per_minute[-1]:7.2f} CPU s per game minute", flush=True)
+    per_run, fixed = np.polyfit(np.array(sizes, float), np.array(per_minute), 1)
+    print(f"{label} fit: ChunkCost(fixed={fixed:.3g}, per_run={per_run:.3g})", flush=True)
+    return float(per_run)
 
 
 def main() -> None:
@@ -40,6 +57,7 @@ def main() -> None:
     parser.add_argument("configs", nargs="+")
     parser.add_argument("--runs", type=int, default=25, help="runs of the measured chunk")
     parser.add_argument("--minutes", type=float, default=1.0, help="its game minutes")
+    parser.add_argument("--fit", help="comma-separated chunk sizes: fit fixed + runs * per_run")
     parser.add_argument("--chunk-runs", default="25",
                         help="runs per paper-scale chunk; a comma list gives one table each")
     parser.add_argument("--paper-runs", type=int, default=100)
@@ -53,8 +71,8 @@ def main() -> None:
     import tempfile
 
     from neorl_torch.studies.arms import run_chunk
+    from neorl_torch.studies.runner import longest_first_makespan
     from neorl_torch.studies.spec import load_study
-    from neorl_torch.train.chunks import ChunkRequest
 
     tb_root = Path(tempfile.mkdtemp(prefix="chunk-costs-"))
     cost: dict[str, float] = {}
@@ -76,6 +94,10 @@ def main() -> None:
             # warm-up (imports, compiled kernels): one run for a few game seconds
             run_chunk(ChunkRequest(**{**request.__dict__, "run_ids": [0], "minutes": 0.05,
                                       "tb_dir": tb_root / "warm-up" / f"{len(cost)}"}))
+            if args.fit:
+                cost[key] = fit_chunk_cost(request, [int(r) for r in args.fit.split(",")],
+                                           f"{Path(path).stem:20s} {arm.name:28s}")
+                continue
             cpu, wall = time.process_time(), time.perf_counter()
             run_chunk(request)
             cpu, wall = time.process_time() - cpu, time.perf_counter() - wall
@@ -83,6 +105,8 @@ def main() -> None:
             print(f"{Path(path).stem:20s} {arm.name:28s} {args.runs} runs x {args.minutes:g} "
                   f"min: cpu {cpu:6.1f} s, wall {wall:6.1f} s", flush=True)
         studies.append((Path(path).stem, keys))
+    if args.fit:
+        return
     machines = [int(m) for m in args.machines.split(",")]
     scale = args.paper_minutes / args.minutes
     for chunk_runs in (int(c) for c in args.chunk_runs.split(",")):
@@ -97,7 +121,7 @@ def main() -> None:
                       for k in keys for _ in range(per_arm)]
             cells = []
             for n in machines:
-                seconds = schedule(chunks, n * args.cpus) + args.start
+                seconds = longest_first_makespan(chunks, n * args.cpus) + args.start
                 hours = seconds >= 3600
                 cells.append(f"{seconds / 3600:.1f} h" if hours else f"{seconds / 60:.0f} min")
             print(f"| {name} | {len(chunks)} | {sum(chunks) / 3600:.1f} | " + " | ".join(cells)

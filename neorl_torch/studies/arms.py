@@ -44,24 +44,57 @@ ARM_KINDS: dict[str, ArmKind] = {
 }
 
 
-#: Wall time per run and game minute of each kind, relative to neoRL PC+OVC on WaterWorld: the
-#: inverse of the agent-steps/s measured per worker with 20-run chunks (neorl-vs-dqn: neoRL
-#: 14,170, linear Q 16,130, DQN vector 6,103, DQN NRES 2,124, random 44,263, chase 31,144;
-#: latent-watermaze, 10-run chunks: neoRL latent 2,076, neoRL PC 4,226, DQN pixels 649). The
-#: study runner starts the costliest chunks first so that no long chunk starts last.
-RELATIVE_COST: dict[str, float] = {
-    "neorl": 1.0, "neorl-latent": 7.0, "linear-q": 0.9, "dqn-vector": 2.3, "dqn-nres": 6.7,
-    "dqn-pixels": 22.0, "random": 0.3, "chase": 0.45,
+@dataclass(frozen=True)
+class ChunkCost:
+    """What a chunk of an arm kind costs: CPU seconds per game minute, ``fixed + runs * per_run``.
+
+    ``fixed`` is what each step of a chunk pays whatever its runs (the loop's Python, kernel
+    calls, the env's bookkeeping), ``per_run`` what each run adds (its physics, features,
+    weights). The study runner sizes chunks with it (few large chunks where ``fixed`` dominates,
+    enough to keep every worker busy) and starts the costliest first. Chunking never changes a
+    run's results (run r of an arm draws from (seed, r) only), only the time they take.
+
+    Attributes:
+        fixed (float): CPU s per game minute of a chunk, whatever its runs.
+        per_run (float): CPU s per game minute of each run.
+        max_runs (int): most runs in one chunk: past it a run costs more (caches) or the
+            chunk's memory grows too large (replays, the recommended agent's weights).
+    """
+
+    fixed: float
+    per_run: float
+    max_runs: int
+
+    def seconds(self, runs: int, minutes: float) -> float:
+        """Estimated CPU seconds of a chunk of ``runs`` runs of ``minutes`` game minutes."""
+        return minutes * (self.fixed + runs * self.per_run)
+
+
+#: kind -> its chunk cost, fitted to one-thread chunks of 25, 50 and 100 runs x 1 game minute on
+#: a quiet 2-core machine (``python benchmarks/chunk_costs.py configs/neorl-vs-dqn.yaml --fit
+#: 25,50,100``); the water-maze kinds from the agent-steps/s per worker of their 10-run chunks in
+#: configs/latent-watermaze.yaml (neoRL latent 2,076, DQN pixels 649; 3,000 steps a minute).
+CHUNK_COSTS: dict[str, ChunkCost] = {
+    "neorl": ChunkCost(fixed=0.15, per_run=0.033, max_runs=50),
+    "neorl-latent": ChunkCost(fixed=0.0, per_run=1.45, max_runs=25),
+    "linear-q": ChunkCost(fixed=4.7, per_run=0.039, max_runs=100),
+    "dqn-vector": ChunkCost(fixed=0.2, per_run=0.17, max_runs=50),
+    "dqn-nres": ChunkCost(fixed=0.0, per_run=0.47, max_runs=25),
+    "dqn-pixels": ChunkCost(fixed=0.0, per_run=4.6, max_runs=25),
+    "random": ChunkCost(fixed=0.75, per_run=0.0087, max_runs=100),
+    "chase": ChunkCost(fixed=1.5, per_run=0.0043, max_runs=100),
 }
+#: for a kind the table does not know
+DEFAULT_CHUNK_COST = ChunkCost(fixed=0.15, per_run=0.033, max_runs=25)
 
 
-def relative_cost(kind: str, params: dict[str, Any]) -> float:
-    """Estimated wall time per run and game minute of an arm (neoRL PC+OVC = 1; 1 if unknown)."""
+def chunk_cost(kind: str, params: dict[str, Any]) -> ChunkCost:
+    """The chunk cost of an arm (kind and params)."""
     if kind == "dqn":
         kind = f"dqn-{params.get('observation', 'vector')}"
     elif kind == "neorl" and params.get("modality") == "latent":
         kind = "neorl-latent"
-    return RELATIVE_COST.get(kind, 1.0)
+    return CHUNK_COSTS.get(kind, DEFAULT_CHUNK_COST)
 
 
 def runner(kind: str) -> Callable[[ChunkRequest], ArmResult]:

@@ -27,8 +27,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import heapq
 import json
-import math
 import os
 import queue as queue_module
 import sys
@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from neorl_torch.config import ConfigError
-from neorl_torch.studies.arms import relative_cost, run_chunk
+from neorl_torch.studies.arms import chunk_cost, run_chunk
 from neorl_torch.studies.report import print_outputs, write_summary
 from neorl_torch.studies.runs import (
     RUN_FILE_VERSION,
@@ -58,7 +58,9 @@ from neorl_torch.studies.worker import init_worker, run_in_worker
 from neorl_torch.train.chunks import ArmResult, ChunkRequest
 from neorl_torch.train.logs import LOG_FOLDERS
 
-MAX_CHUNK_RUNS = 25
+#: CPU seconds a chunk costs once (its process's setup: the env, the kernels' caches), in the
+#: chunk plan's estimates.
+CHUNK_START_SECONDS = 1.0
 
 
 # ---------------------------------------------------------------------- running
@@ -73,18 +75,57 @@ class _Job:
         return f"{self.arm.slug}/{self.run_ids[0]:04d}-{self.run_ids[-1]:04d}"
 
 
-def auto_chunk_runs(runs: int, num_arms: int, workers: int) -> int:
-    """Runs per chunk when the config leaves ``chunk_runs`` at 0.
+def plan_chunk_runs(study: StudySpec, workers: int) -> dict[str, int]:
+    """Runs per chunk of each arm, when the config leaves ``chunk_runs`` at 0.
 
-    As few chunks per arm as keep every worker busy: ``ceil(workers / num_arms)`` chunks, of at
-    most ``MAX_CHUNK_RUNS`` runs. Fewer, larger chunks are faster because a step of a chunk costs
-    about 1.0 ms fixed (env wrapper, collector, TensorDict) plus 9.8 us per run (neoRL PC+OVC,
-    per-map; ``benchmarks/bench_agent.py --scaling``, in the README's Speed section): a study
-    of several arms runs each arm as one chunk of up to 25 runs rather than splitting it over
-    the workers. A single-arm study still splits its runs over the workers.
+    Chunks of many runs are cheaper per run (a step's fixed cost is shared) and chunks of few
+    keep every worker busy; each kind's :class:`~neorl_torch.studies.arms.ChunkCost` says how
+    much each matters. The plan minimises the estimated wall time (the chunks started costliest
+    first on ``workers`` workers), then the CPU time: from the best plan that gives every arm
+    the same size (or its kind's largest), each arm in turn takes its own best size, until no
+    arm's choice changes; ties go to fewer chunks.
+    Chunking does not change any run's results, only when it is done.
+
+    Returns:
+        arm name -> runs per chunk.
     """
-    chunks_per_arm = max(1, math.ceil(max(workers, 1) / max(num_arms, 1)))
-    return min(MAX_CHUNK_RUNS, max(1, math.ceil(runs / chunks_per_arm)))
+    workers = max(workers, 1)
+    arms = [(study.arm_runs(a), study.arm_minutes(a), chunk_cost(a.kind, a.params))
+            for a in study.arms]
+
+    def chunk_seconds(index: int, size: int) -> list[float]:
+        runs, minutes, cost = arms[index]
+        full, rest = divmod(runs, size)
+        sizes = [size] * full + ([rest] if rest else [])
+        return [CHUNK_START_SECONDS + cost.seconds(n, minutes) for n in sizes]
+
+    def estimate(sizes: list[int]) -> tuple[float, float]:
+        seconds = [t for index, size in enumerate(sizes) for t in chunk_seconds(index, size)]
+        return round(longest_first_makespan(seconds, workers), 6), sum(seconds)
+
+    # Start from the best plan with one size for every arm (or its kind's largest, if smaller),
+    # then let each arm in turn pick its own, until none changes.
+    uniform = [[min(size, cost.max_runs, runs) for runs, _, cost in arms]
+               for size in range(max(runs for runs, _, _ in arms), 0, -1)]
+    sizes = min(uniform, key=lambda plan: (*estimate(plan), -sum(plan)))
+    for _ in range(10):  # a handful of rounds settle it; the bound only guards against cycles
+        changed = False
+        for index, (runs, _, cost) in enumerate(arms):
+            best = min(range(min(runs, cost.max_runs), 0, -1), key=lambda size: (*estimate(
+                [*sizes[:index], size, *sizes[index + 1:]]), -size))
+            if best != sizes[index]:
+                sizes[index], changed = best, True
+        if not changed:
+            break
+    return {arm.name: size for arm, size in zip(study.arms, sizes, strict=True)}
+
+
+def longest_first_makespan(seconds: list[float], workers: int) -> float:
+    """Wall time of tasks of these durations, started costliest first on ``workers`` workers."""
+    finish = [0.0] * workers
+    for duration in sorted(seconds, reverse=True):
+        heapq.heappush(finish, heapq.heappop(finish) + duration)
+    return max(finish)
 
 
 #: Study options that do not change any run's results: a study may be resumed with others.
@@ -100,6 +141,7 @@ def plan_jobs(study: StudySpec, out: Path, workers: int, device: str | None = No
     """
     jobs, done = [], 0
     world = study.world()
+    chunk_plan = plan_chunk_runs(study, workers)
     for arm in study.arms:
         runs, fingerprint = study.arm_runs(arm), arm_fingerprint(study, arm)
         nbins = expected_bins(study, arm)
@@ -116,7 +158,7 @@ def plan_jobs(study: StudySpec, out: Path, workers: int, device: str | None = No
             or not agent_file_ok(out, arm, r, expected)
         ]
         done += runs - len(todo)
-        chunk = study.chunk_runs or auto_chunk_runs(runs, len(study.arms), workers)
+        chunk = study.chunk_runs or chunk_plan[arm.name]
         for start in range(0, len(todo), chunk):
             ids = todo[start : start + chunk]
             name = f"{ids[0]:04d}-{ids[-1]:04d}"
@@ -132,8 +174,8 @@ def plan_jobs(study: StudySpec, out: Path, workers: int, device: str | None = No
             jobs.append(_Job(arm, ids, request))
     # Longest first (estimated), so that the last chunks to start are short ones and the
     # workers finish close together; ties keep the config's order.
-    jobs.sort(key=lambda job: -relative_cost(job.arm.kind, job.arm.params)
-              * len(job.run_ids) * job.request.minutes)
+    jobs.sort(key=lambda job: -chunk_cost(job.arm.kind, job.arm.params).seconds(
+        len(job.run_ids), job.request.minutes))
     return jobs, done
 
 

@@ -73,8 +73,8 @@ class StudySpec:
     """the task's world: fields of its config (WaterWorldConfig or WaterMazeConfig); empty for
     the defaults"""
     chunk_runs: int = 0
-    """runs simulated together in one chunk (0: as few chunks per arm as keep the workers busy,
-    at most 25 runs each; see ``auto_chunk_runs``)"""
+    """runs simulated together in one chunk (0: the runner sizes each arm's chunks from its kind's
+    cost, for the shortest estimated wall time on the workers; see ``plan_chunk_runs``)"""
     description: str = ""
     """what the study shows"""
     save_agents: bool = False

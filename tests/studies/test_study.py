@@ -16,7 +16,13 @@ from scipy import stats
 from neorl_torch.config import ConfigError
 from neorl_torch.studies import arms
 from neorl_torch.studies.report import plot_command
-from neorl_torch.studies.runner import auto_chunk_runs, plan_jobs, run_study
+from neorl_torch.studies.runner import (
+    CHUNK_START_SECONDS,
+    longest_first_makespan,
+    plan_chunk_runs,
+    plan_jobs,
+    run_study,
+)
 from neorl_torch.studies.runs import run_path
 from neorl_torch.studies.spec import load_study
 from neorl_torch.train.chunks import ArmResult
@@ -135,18 +141,68 @@ def test_plot_redraws_from_saved_runs_alone(tmp_path):
     assert "| A | 4 |" in (out / "summary.md").read_text()
 
 
-@pytest.mark.parametrize(
-    ("runs", "num_arms", "workers", "chunk"),
-    [
-        (20, 3, 2, 20),  # several arms: one chunk per arm keeps both workers busy
-        (20, 1, 2, 10),  # one arm: split over the workers
-        (100, 14, 2, 25),  # never more than MAX_CHUNK_RUNS
-        (7, 1, 4, 2),
-        (1, 1, 2, 1),
-    ],
-)
-def test_auto_chunk_runs_uses_as_few_chunks_as_keep_workers_busy(runs, num_arms, workers, chunk):
-    assert auto_chunk_runs(runs, num_arms, workers) == chunk
+def _paper_study(tmp_path, arms_yaml, runs=100, minutes=160):
+    path = tmp_path / "s.yaml"
+    path.write_text(f"name: s\nruns: {runs}\nminutes: {minutes}\narms:\n{arms_yaml}")
+    return load_study(path)
+
+
+def _uniform_plan_makespans(study, workers):
+    """Estimated wall time of every plan that gives all arms one chunk size (or their kind's
+    largest, where that is smaller)."""
+    spans = []
+    for size in range(1, max(study.arm_runs(a) for a in study.arms) + 1):
+        seconds = []
+        for arm in study.arms:
+            cost, runs = arms.chunk_cost(arm.kind, arm.params), study.arm_runs(arm)
+            own = min(size, cost.max_runs)
+            full, rest = divmod(runs, own)
+            seconds += [CHUNK_START_SECONDS + cost.seconds(n, study.arm_minutes(arm))
+                        for n in [own] * full + ([rest] if rest else [])]
+        spans.append(longest_first_makespan(seconds, workers))
+    return spans
+
+
+def _plan_makespan(study, workers):
+    plan = plan_chunk_runs(study, workers)
+    seconds = []
+    for arm in study.arms:
+        cost, runs = arms.chunk_cost(arm.kind, arm.params), study.arm_runs(arm)
+        full, rest = divmod(runs, plan[arm.name])
+        seconds += [CHUNK_START_SECONDS + cost.seconds(n, study.arm_minutes(arm))
+                    for n in [plan[arm.name]] * full + ([rest] if rest else [])]
+    return longest_first_makespan(seconds, workers)
+
+
+def test_chunk_plan_splits_a_single_arm_over_the_workers(tmp_path):
+    study = _paper_study(tmp_path, "  - {name: neo, kind: neorl}\n")
+    assert plan_chunk_runs(study, 1) == {"neo": 50}  # the kind's largest chunk
+    assert plan_chunk_runs(study, 2) == {"neo": 50}
+    assert plan_chunk_runs(study, 4) == {"neo": 25}
+    assert plan_chunk_runs(_paper_study(tmp_path, "  - {name: neo, kind: neorl}\n", runs=1),
+                           2) == {"neo": 1}
+
+
+def test_chunk_plan_gives_kinds_with_a_large_fixed_cost_large_chunks(tmp_path):
+    study = _paper_study(tmp_path, "  - {name: lq, kind: linear-q}\n"
+                                   "  - {name: dqn, kind: dqn, params: {observation: nres}}\n")
+    # One worker: nothing to gain from splitting, so the fewest chunks each kind allows.
+    assert plan_chunk_runs(study, 1) == {"lq": 100, "dqn": arms.CHUNK_COSTS["dqn-nres"].max_runs}
+    # Two workers: the DQN chunks fill both; linear Q's one chunk would end last, so it is split
+    # in two, which costs more CPU (its fixed cost twice) but ends sooner.
+    assert plan_chunk_runs(study, 2)["lq"] == 50
+
+
+@pytest.mark.parametrize("workers", [1, 2, 3, 8, 64])
+@pytest.mark.parametrize("config", ["neorl-vs-dqn", "compositionality", "generality",
+                                    "latent-watermaze", "quickstart", "decline-ablation"])
+def test_chunk_plan_is_within_limits_and_no_slower_than_any_uniform_size(config, workers):
+    study = load_study(Path(__file__).parents[2] / "configs" / f"{config}.yaml",
+                       {"runs": 100, "minutes": 160})
+    plan = plan_chunk_runs(study, workers)
+    for arm in study.arms:
+        assert 1 <= plan[arm.name] <= arms.chunk_cost(arm.kind, arm.params).max_runs
+    assert _plan_makespan(study, workers) <= min(_uniform_plan_makespans(study, workers)) + 1e-6
 
 
 def test_costliest_chunks_are_planned_first(tmp_path):
@@ -158,8 +214,11 @@ def test_costliest_chunks_are_planned_first(tmp_path):
     )
     jobs, done = plan_jobs(load_study(path), tmp_path / "out", workers=2)
     assert done == 0
-    # cost = relative cost x runs x minutes: long neo 40, dqn 4 x 6.7, neo 4, random 1.2
-    assert [job.arm.name for job in jobs] == ["long neo", "dqn", "neo", "rand"]
+    costs = [arms.chunk_cost(job.arm.kind, job.arm.params).seconds(
+        len(job.run_ids), job.request.minutes) for job in jobs]
+    assert costs == sorted(costs, reverse=True)
+    assert jobs[0].arm.name == "long neo"
+    assert sorted(r for job in jobs if job.arm.name == "dqn" for r in job.run_ids) == [0, 1, 2, 3]
 
 
 def test_plot_windows_table_from_saved_runs(tmp_path, capsys):
