@@ -38,6 +38,8 @@ ACTION_NAMES = ("N", "S", "E", "W")
 #: How the engine integrates and detects contacts (see ``WaterWorldEngine``).
 PHYSICS = ("numba", "pymunk")
 
+_SQRT2 = math.sqrt(2.0)
+
 #: Creep kinds (the values of ``creep_kind``).
 KIND_GREEN = 0
 KIND_RED = 1
@@ -156,6 +158,7 @@ class WaterWorldEngine:
         self._origin = np.stack(
             [(ids % _GRID_COLUMNS) * spacing, (ids // _GRID_COLUMNS) * spacing], axis=-1
         ).astype(np.float64)  # [B, 2] global position of each world's top-left corner
+        self._origin_xy = self._origin.tolist()  # the same, as Python floats (for _spawn)
         self._lo_global = self._origin + self._lo  # [B, 2]
         self._hi_global = self._origin + self._hi  # [B, 2]
 
@@ -299,18 +302,21 @@ class WaterWorldEngine:
 
     def _spawn(self, b: int, c: int) -> None:
         """Replace creep c of world b by a fresh one (kind, position, direction, speed, jitter)."""
+        # Python floats (float64 arithmetic, the same bits as on arrays): a catch costs a few
+        # microseconds, and chasing agents catch about one creep per step in every 25 worlds.
         cfg = self.config
-        u = self._rngs[b].random(7)
-        kind = KIND_GREEN if u[0] < cfg.green_probability else KIND_RED
-        position = self._spawn_lo + (self._spawn_hi - self._spawn_lo) * u[1:3]
-        direction = np.where(u[3:5] < 0.5, -1.0, 1.0) / math.sqrt(2.0)
-        speed = u[5] * cfg.creep_max_speed
-        self._creep_kind[b, c] = kind
-        self._creep_direction[b, c] = direction
+        u0, u1, u2, u3, u4, u5, u6 = self._rngs[b].random(7).tolist()
+        lo, span = self._spawn_lo, self._spawn_hi - self._spawn_lo
+        dx = (-1.0 if u3 < 0.5 else 1.0) / _SQRT2
+        dy = (-1.0 if u4 < 0.5 else 1.0) / _SQRT2
+        speed = u5 * cfg.creep_max_speed
+        ox, oy = self._origin_xy[b]
+        self._creep_kind[b, c] = KIND_GREEN if u0 < cfg.green_probability else KIND_RED
+        self._creep_direction[b, c] = (dx, dy)
         self._creep_speed[b, c] = speed
-        self._creep_jitter[b, c] = u[6]
-        self._bodies[b, 1 + c, :2] = self._origin[b] + position
-        self._bodies[b, 1 + c, 2:] = direction * speed
+        self._creep_jitter[b, c] = u6
+        self._bodies[b, 1 + c] = (ox + (lo + span * u1), oy + (lo + span * u2), dx * speed,
+                                  dy * speed)
 
     # ------------------------------------------------------------------ stepping
     def step(self, actions: np.ndarray) -> StepEvents:

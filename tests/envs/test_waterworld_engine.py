@@ -801,3 +801,25 @@ def test_render_shows_the_requested_world():
     engine.set_agent(1, (40.0, 60.0))
     np.testing.assert_array_equal(engine.render(1)[60, 40], AGENT)
     np.testing.assert_array_equal(engine.render(0)[60, 40], WHITE)
+
+
+def test_a_spawn_draws_seven_uniforms_and_places_the_creep_by_the_written_rule():
+    # The creep rule on arrays, from the world's own stream: kind, position in the spawn box,
+    # diagonal direction, speed, jitter (u[0..6]); the engine's scalar code must give its bits.
+    ids = [0, 7, 300, 2**20 - 1]
+    engine = WaterWorldEngine(CFG, len(ids), seed=9, world_ids=ids)
+    twin = np.random.Generator(np.random.PCG64(np.random.SeedSequence(
+        np.random.SeedSequence(9).entropy, spawn_key=(2**20 - 1,))))
+    origin = engine._origin[3]
+    for c in (0, 2, 1, 0):
+        engine._spawn(3, c)
+        u = twin.random(7)
+        direction = np.where(u[3:5] < 0.5, -1.0, 1.0) / math.sqrt(2.0)
+        speed = u[5] * CFG.creep_max_speed
+        assert engine._creep_kind[3, c] == (KIND_GREEN if u[0] < CFG.green_probability
+                                             else KIND_RED)
+        position = origin + (SPAWN_LO + (SPAWN_HI - SPAWN_LO) * u[1:3])
+        assert engine._bodies[3, 1 + c, :2].tobytes() == position.tobytes()
+        assert engine._bodies[3, 1 + c, 2:].tobytes() == (direction * speed).tobytes()
+        assert engine._creep_direction[3, c].tobytes() == direction.tobytes()
+        assert engine._creep_speed[3, c] == speed and engine._creep_jitter[3, c] == u[6]
