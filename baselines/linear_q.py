@@ -343,15 +343,14 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
                               *tables, t, index, value)
 
     engine.reset()  # the Collector's reset
-    agent.calls = 1  # the Collector's probe call of the policy
+    calls = 1  # the Collector's probe call of the policy drew once
     state_features(0)
     step = 0
     recorder.start()
     while step < steps_total:
         for t in range(T):
-            kernels.linear_q_act(W, index, value, keys_np, agent.calls, epsilon, t, actions,
-                                 q_values)
-            agent.calls += 1
+            kernels.linear_q_act(W, index, value, keys_np, calls, epsilon, t, actions, q_values)
+            calls += 1
             events = engine._step_compiled(actions[:, t])
             kernels.outcome(events.reward, events.caught, events.contact_kind, KIND_GREEN, t,
                             rewards, rewards32, green, red)
@@ -365,6 +364,7 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
         kernels.linear_q_learn(W, index, value, actions, reward.numpy(), gamma, step_size, deltas)
         index[:, 0], value[:, 0] = index[:, T], value[:, T]
         step += T
+        agent.calls = calls
 
         # TRY NOT TO MODIFY: bins of the true game reward, progress, TensorBoard
         recorder.record_outcome(
