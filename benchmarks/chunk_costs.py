@@ -66,6 +66,8 @@ def main() -> None:
     parser.add_argument("--machines", default="1,2,4,8,16,32")
     parser.add_argument("--start", type=float, default=0.0, help="s once per study (Ray start)")
     parser.add_argument("--overhead", type=float, default=0.0, help="s per chunk (backend)")
+    parser.add_argument("--arms", default=None,
+                        help="comma list of arm names: measure only these (default: all)")
     args = parser.parse_args()
 
     import tempfile
@@ -80,7 +82,10 @@ def main() -> None:
     for path in args.configs:
         study = load_study(path)
         keys = []
+        chosen = None if args.arms is None else args.arms.split(",")
         for arm in study.arms:
+            if chosen is not None and arm.name not in chosen:
+                continue
             key = json.dumps([arm.kind, arm.params], sort_keys=True)
             keys.append(key)
             if key in cost:
@@ -103,7 +108,7 @@ def main() -> None:
             cpu, wall = time.process_time() - cpu, time.perf_counter() - wall
             cost[key] = cpu
             print(f"{Path(path).stem:20s} {arm.name:28s} {args.runs} runs x {args.minutes:g} "
-                  f"min: cpu {cpu:6.1f} s, wall {wall:6.1f} s", flush=True)
+                  f"min: cpu {cpu:7.2f} s, wall {wall:7.2f} s", flush=True)
         studies.append((Path(path).stem, keys))
     if args.fit:
         return
