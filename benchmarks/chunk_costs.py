@@ -42,6 +42,9 @@ def fit_chunk_cost(request, sizes: list[int], label: str) -> float:
     from neorl_torch.studies.arms import run_chunk
 
     per_minute = []
+    # a short chunk at the first size first: compiled kernels specialise on the shapes
+    run_chunk(ChunkRequest(**{**request.__dict__, "run_ids": list(range(sizes[0])),
+                              "minutes": min(request.minutes, 0.1)}))
     for runs in sizes:
         cpu = time.process_time()
         run_chunk(ChunkRequest(**{**request.__dict__, "run_ids": list(range(runs))}))
