@@ -121,11 +121,22 @@ class RunLogger:
             self.logger.log_hparams(flat)
 
     def scalars(self, metrics: dict[str, float], step: int) -> None:
-        """Log every (tag, value) pair at ``step``; non-finite values are skipped."""
-        for tag, value in metrics.items():
-            value = float(value)
-            if np.isfinite(value):
+        """Log every (tag, value) pair at ``step``; non-finite values are skipped.
+
+        TensorBoard gets one event holding all of them (readers see the same scalars as from
+        one event per tag, at a third of the cost: a chunk logs every 0.2 s of game time).
+        """
+        finite = {tag: float(value) for tag, value in metrics.items()
+                  if np.isfinite(float(value))}
+        if self.kind != "tensorboard":
+            for tag, value in finite.items():
                 self.logger.log_scalar(tag, value, step=step)
+        elif finite:
+            from tensorboard.compat.proto.summary_pb2 import Summary
+            from torch.utils.tensorboard.summary import scalar
+
+            values = [scalar(tag, value).value[0] for tag, value in finite.items()]
+            self.logger.experiment._get_file_writer().add_summary(Summary(value=values), step)
 
     def image(self, tag: str, image: np.ndarray, step: int) -> None:
         """Log an RGB image [H, W, 3] uint8."""
