@@ -74,15 +74,17 @@ class ChunkCost:
 #: a quiet 2-core machine (``python benchmarks/chunk_costs.py configs/neorl-vs-dqn.yaml --fit
 #: 25,50,100``); the water-maze kinds from the agent-steps/s per worker of their 10-run chunks in
 #: configs/latent-watermaze.yaml (neoRL latent 2,076, DQN pixels 649; 3,000 steps a minute).
+#: linear-q, random and chase since their lean loops: the mean of two fits of 4-minute chunks
+#: (``--fit 25,50,100 --minutes 4 --arms "linear Q NRES,random,chase"``, load average 1.3-1.4).
 CHUNK_COSTS: dict[str, ChunkCost] = {
     "neorl": ChunkCost(fixed=0.15, per_run=0.033, max_runs=50),
     "neorl-latent": ChunkCost(fixed=0.0, per_run=1.45, max_runs=25),
-    "linear-q": ChunkCost(fixed=4.7, per_run=0.039, max_runs=100),
+    "linear-q": ChunkCost(fixed=0.17, per_run=0.0027, max_runs=100),
     "dqn-vector": ChunkCost(fixed=0.2, per_run=0.17, max_runs=50),
     "dqn-nres": ChunkCost(fixed=0.0, per_run=0.47, max_runs=25),
     "dqn-pixels": ChunkCost(fixed=0.0, per_run=4.6, max_runs=25),
-    "random": ChunkCost(fixed=0.75, per_run=0.0087, max_runs=100),
-    "chase": ChunkCost(fixed=1.5, per_run=0.0043, max_runs=100),
+    "random": ChunkCost(fixed=0.071, per_run=0.00044, max_runs=100),
+    "chase": ChunkCost(fixed=0.11, per_run=0.0024, max_runs=100),
 }
 #: for a kind the table does not know
 DEFAULT_CHUNK_COST = ChunkCost(fixed=0.15, per_run=0.033, max_runs=25)
