@@ -79,6 +79,8 @@ class ChunkCost:
 CHUNK_COSTS: dict[str, ChunkCost] = {
     "neorl": ChunkCost(fixed=0.15, per_run=0.033, max_runs=50),
     "neorl-latent": ChunkCost(fixed=0.0, per_run=1.45, max_runs=25),
+    # the conjunctive velocity blocks: 38.5 MB of weights per run (configs/neorl-recommended)
+    "neorl-velocity-tiles": ChunkCost(fixed=0.68, per_run=0.046, max_runs=25),
     "linear-q": ChunkCost(fixed=0.17, per_run=0.0027, max_runs=100),
     "dqn-vector": ChunkCost(fixed=0.2, per_run=0.17, max_runs=50),
     "dqn-nres": ChunkCost(fixed=0.0, per_run=0.47, max_runs=25),
@@ -96,6 +98,8 @@ def chunk_cost(kind: str, params: dict[str, Any]) -> ChunkCost:
         kind = f"dqn-{params.get('observation', 'vector')}"
     elif kind == "neorl" and params.get("modality") == "latent":
         kind = "neorl-latent"
+    elif kind == "neorl" and (params.get("agent") or {}).get("velocity_tiles"):
+        kind = "neorl-velocity-tiles"
     return CHUNK_COSTS.get(kind, DEFAULT_CHUNK_COST)
 
 

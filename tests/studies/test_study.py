@@ -372,3 +372,14 @@ def test_maze_study_plots_again_and_draws_escape_latency_by_trial(tmp_path):
     (out / "escape_latency.png").unlink()
     plot_command(type("Args", (), {"folder": str(out)})())
     assert (out / "escape_latency.png").exists()
+
+
+def test_chunk_cost_follows_the_arm_params():
+    assert arms.chunk_cost("dqn", {"observation": "nres"}) is arms.CHUNK_COSTS["dqn-nres"]
+    assert arms.chunk_cost("dqn", {}) is arms.CHUNK_COSTS["dqn-vector"]  # the default input
+    assert arms.chunk_cost("neorl", {"modality": "latent"}) is arms.CHUNK_COSTS["neorl-latent"]
+    # the recommended agent's velocity blocks hold 38.5 MB per run: smaller chunks
+    big = arms.chunk_cost("neorl", {"agent": {"velocity_tiles": 5}})
+    assert big is arms.CHUNK_COSTS["neorl-velocity-tiles"]
+    assert big.max_runs < arms.CHUNK_COSTS["neorl"].max_runs
+    assert arms.chunk_cost("no-such-kind", {}) is arms.DEFAULT_CHUNK_COST
