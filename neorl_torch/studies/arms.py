@@ -74,10 +74,11 @@ class ChunkCost:
 #: a quiet 2-core machine (``python benchmarks/chunk_costs.py configs/neorl-vs-dqn.yaml --fit
 #: 25,50,100``); the water-maze kinds from the agent-steps/s per worker of their 10-run chunks in
 #: configs/latent-watermaze.yaml (neoRL latent 2,076, DQN pixels 649; 3,000 steps a minute).
+#: neorl (PC+OVC, per-map: ``--fit 25,50,100 --minutes 4 --arms "neoRL PC+OVC"``, load 2.6),
 #: linear-q, random and chase since their lean loops: the mean of two fits of 4-minute chunks
 #: (``--fit 25,50,100 --minutes 4 --arms "linear Q NRES,random,chase"``, load average 1.3-1.4).
 CHUNK_COSTS: dict[str, ChunkCost] = {
-    "neorl": ChunkCost(fixed=0.15, per_run=0.033, max_runs=50),
+    "neorl": ChunkCost(fixed=0.25, per_run=0.015, max_runs=50),
     "neorl-latent": ChunkCost(fixed=0.0, per_run=1.45, max_runs=25),
     # the conjunctive velocity blocks: 38.5 MB of weights per run (configs/neorl-recommended)
     "neorl-velocity-tiles": ChunkCost(fixed=0.68, per_run=0.046, max_runs=25),
@@ -89,7 +90,7 @@ CHUNK_COSTS: dict[str, ChunkCost] = {
     "chase": ChunkCost(fixed=0.11, per_run=0.0024, max_runs=100),
 }
 #: for a kind the table does not know
-DEFAULT_CHUNK_COST = ChunkCost(fixed=0.15, per_run=0.033, max_runs=25)
+DEFAULT_CHUNK_COST = ChunkCost(fixed=0.25, per_run=0.015, max_runs=25)
 
 
 def chunk_cost(kind: str, params: dict[str, Any]) -> ChunkCost:
