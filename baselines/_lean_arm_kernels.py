@@ -87,6 +87,23 @@ def outcome(reward, caught, contact_kind, green_kind, t, rewards, rewards32,
         red[r, t] = d
 
 
+@njit(cache=True)
+def maze_outcome(reward, reached, steps_of_trial, board_reset, t, rewards, rewards32, green,
+                 trial_steps, ended):  # pragma: no cover - compiled
+    """Note step t of B water mazes in [R, T] arrays, as the recorder reads the env's batch.
+
+    The reward (float32, then float64), the platform reaches as green, the trial clock and the
+    restarts (``board_reset``).
+    """
+    for r in range(reward.shape[0]):
+        x = np.float32(reward[r])
+        rewards32[r, t] = x
+        rewards[r, t] = np.float64(x)
+        green[r, t] = 1 if reached[r] else 0
+        trial_steps[r, t] = steps_of_trial[r]
+        ended[r, t] = board_reset[r]
+
+
 # ---------------------------------------------------------------------------- random
 @njit(cache=True)
 def random_actions(keys, counter, num_actions, out):  # pragma: no cover - compiled
@@ -171,6 +188,42 @@ def chase_actions(
             ex = (vx + accel * directions[a, 0]) - dx
             ey = (vy + accel * directions[a, 1]) - dy
             e = _norm2(ex, ey)
+            if a == 0 or e < pick_d:
+                pick, pick_d = a, e
+        out[r] = pick
+
+
+@njit(cache=True)
+def chase_platform_actions(bodies, origin, platform, directions, accel, speed, gain,
+                           out):  # pragma: no cover - compiled
+    """``ChasePolicy`` on the water maze: steer at the platform, float32 as the torch code.
+
+    Args:
+        bodies (float64 [R, 1 + C, 4]): the maze engine's records (x, y, vx, vy; global px).
+        origin (float64 [R, 2]): each world's corner.
+        platform (float32 [2]): the platform's centre (px).
+        directions (float32 [A, 2]): the actions' unit vectors.
+        accel (float32): the agent's acceleration per step (px/s).
+        speed (float32): the chase's desired speed.
+        gain (float32): its speed per px of distance.
+        out (int64 [R], out): actions.
+    """
+    R = bodies.shape[0]
+    A = directions.shape[0]
+    tiny = np.float32(1e-6)
+    for r in range(R):
+        vx = np.float32(bodies[r, 0, 2])
+        vy = np.float32(bodies[r, 0, 3])
+        aim_x = platform[0] - np.float32(bodies[r, 0, 0] - origin[r, 0])
+        aim_y = platform[1] - np.float32(bodies[r, 0, 1] - origin[r, 1])
+        aim_d = max(_norm2(aim_x, aim_y), tiny)
+        pull = min(gain * aim_d, speed)
+        dx = aim_x / aim_d * pull
+        dy = aim_y / aim_d * pull
+        pick = 0
+        pick_d = np.float32(np.inf)
+        for a in range(A):
+            e = _norm2((vx + accel * directions[a, 0]) - dx, (vy + accel * directions[a, 1]) - dy)
             if a == 0 or e < pick_d:
                 pick, pick_d = a, e
         out[r] = pick

@@ -153,7 +153,7 @@ class RandomPolicy:
         self.steps += 1
         return (u * len(ACTION_DIRECTIONS)).long().clamp_(max=len(ACTION_DIRECTIONS) - 1)
 
-    def act_on_engine(self, engine: Any, out: Any) -> None:
+    def act_on_engine(self, engine: Any, out: Any, platform: Any = None) -> None:
         """The same actions into int64 array ``out`` [R], in one compiled call (lean loop)."""
         kernels.random_actions(self.keys.numpy(), self.steps, len(ACTION_DIRECTIONS), out)
         self.steps += 1
@@ -167,12 +167,19 @@ class ChasePolicy:
         self.accel = world.agent_acceleration
         self.directions = torch.as_tensor(ACTION_DIRECTIONS, dtype=torch.float32)  # [A, 2]
 
-    def act_on_engine(self, engine: Any, out: Any) -> None:
-        """The same actions on WaterWorld into int64 array ``out`` [R], in one compiled call.
+    def act_on_engine(self, engine: Any, out: Any, platform: Any = None) -> None:
+        """The same actions into int64 array ``out`` [R], in one compiled call (lean loop).
 
+        ``platform`` (float32 [2]): the water maze's platform, the target (None: WaterWorld).
         Python floats meet the float32 state as torch rounds them: once, to float32.
         """
         a, f32 = self.args, np.float32
+        if platform is not None:
+            kernels.chase_platform_actions(
+                engine._bodies, engine._origin, platform, self.directions.numpy(),
+                f32(self.accel), f32(a.speed), f32(a.gain), out,
+            )
+            return
         kernels.chase_actions(
             engine._bodies, engine._origin, engine._creep_kind, KIND_GREEN, KIND_RED,
             self.directions.numpy(), f32(self.accel), f32(a.speed), f32(a.gain), f32(a.lead),
@@ -242,46 +249,63 @@ def _run(request: ChunkRequest, policy: Any, hyperparameters: dict[str, Any]) ->
 
 
 def _run_lean(request: ChunkRequest, policy: Any, hyperparameters: dict[str, Any]) -> ArmResult:
-    """:func:`_run` on WaterWorld straight on the engine: the same numbers, to the bit.
+    """:func:`_run` straight on the engine (or the water maze): the same numbers, to the bit.
 
     Per step one compiled call chooses every run's action from the engine's bodies
-    (``policy.act_on_engine``), the engine steps (its compiled step) and one call notes the
-    reward and catches; no TensorDicts. The same world reset, draws and float32 arithmetic as
-    the env loop (``tests/baselines/test_lean_arms.py`` runs both).
+    (``policy.act_on_engine``), the engine (or the maze) steps and one call notes the reward,
+    catches (or reaches) and, on the maze, the trial clock; no TensorDicts, and no pixels
+    rendered on the maze (no scripted policy reads them). The same reset, draws and float32
+    arithmetic as the env loop (``tests/baselines/test_lean_arms.py`` runs both).
     """
     torch.set_num_threads(request.threads)
     env = make_env(request)
-    engine = env.engine
+    maze = env.maze if request.task == "watermaze" else None
+    engine = maze.engine if maze is not None else env.engine
+    platform = None if maze is None else maze.platform_position.astype(np.float32)
     R = len(request.run_ids)
-    batch_steps = steps_per_batch(BATCH_SECONDS, request.world.steps_per_second)
-    steps = total_steps(request.minutes, request.world.steps_per_second, batch_steps)
+    T = steps_per_batch(BATCH_SECONDS, request.world.steps_per_second)
+    steps = total_steps(request.minutes, request.world.steps_per_second, T)
     recorder = Recorder.for_chunk(request, hyperparameters)
     actions = np.zeros(R, dtype=np.int64)
-    rewards = np.zeros((R, batch_steps))
-    rewards32 = np.zeros((R, batch_steps), dtype=np.float32)
-    green = np.zeros((R, batch_steps), dtype=np.int64)
-    red = np.zeros((R, batch_steps), dtype=np.int64)
-    engine.reset()  # env.reset()
+    rewards = np.zeros((R, T))
+    rewards32 = np.zeros((R, T), dtype=np.float32)
+    green = np.zeros((R, T), dtype=np.int64)
+    red = np.zeros((R, T), dtype=np.int64)
+    trial_steps = np.zeros((R, T), dtype=np.int64)
+    ended = np.zeros((R, T), dtype=bool)
+    if maze is not None:
+        maze.reset()  # env.reset()
+    else:
+        engine.reset()
     recorder.start()
-    for _ in range(steps // batch_steps):
-        for t in range(batch_steps):
-            policy.act_on_engine(engine, actions)
-            events = engine._step_compiled(actions)
-            kernels.outcome(events.reward, events.caught, events.contact_kind, KIND_GREEN, t,
-                            rewards, rewards32, green, red)
-        recorder.record_outcome(rewards, green, red)
+    for _ in range(steps // T):
+        for t in range(T):
+            policy.act_on_engine(engine, actions, platform)
+            if maze is None:
+                events = engine._step_compiled(actions)
+                kernels.outcome(events.reward, events.caught, events.contact_kind, KIND_GREEN, t,
+                                rewards, rewards32, green, red)
+            else:
+                events = maze.step(actions)
+                kernels.maze_outcome(events.reward, events.reached, events.trial_steps,
+                                     events.board_reset, t, rewards, rewards32, green,
+                                     trial_steps, ended)
+        if maze is None:
+            recorder.record_outcome(rewards, green, red)
+        else:  # platform reaches count as green, nothing as red (batch_outcome)
+            recorder.record_outcome(rewards, green, red, trial_steps, ended=ended)
     return recorder.result()
 
 
 def _lean_supported(request: ChunkRequest) -> bool:
-    """The lean loop covers WaterWorld on the CPU (the maze runs the env loop)."""
-    return request.task == "waterworld" and (request.device or "cpu") == "cpu"
+    """The lean loop covers both tasks on the CPU."""
+    return (request.device or "cpu") == "cpu"
 
 
 def run_random(request: ChunkRequest, lean: bool = True) -> ArmResult:
     """Run a chunk of the uniform random controller (WaterWorld or the water maze).
 
-    On WaterWorld the chunk runs in :func:`_run_lean` (``lean=False``: the env loop).
+    On the CPU the chunk runs in :func:`_run_lean` (``lean=False``: the env loop).
     """
     validate_random(request.params, request.arm, request.task)
     policy = RandomPolicy(request.seed, request.run_ids)
@@ -293,7 +317,7 @@ def run_random(request: ChunkRequest, lean: bool = True) -> ArmResult:
 def run_chase(request: ChunkRequest, lean: bool = True) -> ArmResult:
     """Run a chunk of the chase controller (nearest green creep; the maze's platform).
 
-    On WaterWorld the chunk runs in :func:`_run_lean` (``lean=False``: the env loop).
+    On the CPU the chunk runs in :func:`_run_lean` (``lean=False``: the env loop).
     """
     validate_chase(request.params, request.arm, request.task)
     args = args_from_request(Args, request)

@@ -1,4 +1,5 @@
-"""The lean loops of random, chase and linear Q give the torchrl loops' results to the bit."""
+"""The lean loops of random, chase (WaterWorld and the water maze) and linear Q give the torchrl
+loops' results to the bit."""
 
 from __future__ import annotations
 
@@ -74,18 +75,36 @@ def test_linear_q_lean_loop_equals_collector_loop(params, world):
     assert any(a["state"]["W"].abs().sum() > 0 for a in lean.agents)  # it learned something
 
 
-def test_the_lean_loops_are_the_default_on_waterworld_only(monkeypatch):
+@pytest.mark.parametrize(
+    ("kind", "params", "world"),
+    [
+        ("random", {}, WaterMazeConfig(trial_timeout_seconds=1.0)),
+        ("chase", {}, WaterMazeConfig()),
+        ("chase", {"speed": 250.0, "gain": 2.5}, WaterMazeConfig(platform_position=(61.3, 170.9))),
+    ],
+    ids=["random-timeouts", "chase", "chase-slow-elsewhere"],
+)
+def test_scripted_lean_loop_equals_env_loop_on_the_maze(kind, params, world):
+    lean = RUN[kind](_request(kind, params, task="watermaze", world=world))
+    env_loop = RUN[kind](_request(kind, params, task="watermaze", world=world), lean=False)
+    _assert_same(lean, env_loop)
+    assert lean.green.sum() > 0 and len(lean.trials) == len(env_loop.trials)
+    for a, b in zip(lean.trials, env_loop.trials, strict=True):
+        assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
+    np.testing.assert_array_equal(lean.metrics["escape_latency_s"],
+                                  env_loop.metrics["escape_latency_s"])
+
+
+def test_the_lean_loops_are_the_default(monkeypatch):
     calls = []
     monkeypatch.setattr(scripted, "_run_lean", lambda *a: calls.append("scripted"))
     monkeypatch.setattr(linear_q, "_run_lean", lambda *a: calls.append("linear-q"))
     for kind in RUN:
         RUN[kind](_request(kind, {}, runs=1, minutes=0.01))
-    assert calls == ["scripted", "scripted", "linear-q"]
-    for kind in ("random", "chase"):  # the maze runs the env loop
-        maze = RUN[kind](_request(kind, {}, runs=1, minutes=0.01, task="watermaze",
-                                  world=WaterMazeConfig()))
-        assert maze.rewards.shape == (1, 3)
-    assert calls == ["scripted", "scripted", "linear-q"]
+    for kind in ("random", "chase"):
+        RUN[kind](_request(kind, {}, runs=1, minutes=0.01, task="watermaze",
+                           world=WaterMazeConfig()))
+    assert calls == ["scripted", "scripted", "linear-q", "scripted", "scripted"]
 
 
 def test_norm_kernel_is_torch_norm_to_the_bit():
