@@ -45,8 +45,10 @@ With the defaults, 10 runs x 15 game minutes, seed 1
 (green 0.47/s, red 0.08/s over the whole run); per game minute .04 .08 .13 .22 .25 .28 .41 .52
 .55 .50 .46 .63 .58 .61 .64.
 
-Speed: 7 817 agent-steps/s at R = 10 and 15 530 at R = 20 (2-minute chunks, 1 thread, while
-the 2-core machine ran about 4 other jobs).
+Speed: 7 817 agent-steps/s at R = 10 and 15 530 at R = 20 with the Collector loop (2-minute
+chunks, 1 thread, while the 2-core machine ran about 4 other jobs). On the CPU a chunk runs in a
+lean loop on the engine (:func:`_run_lean`, the same bits), 14 to 19 times faster
+(docs/results.md, "The cheap arms").
 """
 
 from __future__ import annotations

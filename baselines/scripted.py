@@ -2,7 +2,9 @@
 """Scripted controllers: the floor (uniform random) and a ceiling (chase) of WaterWorld.
 
 Neither learns. Both act on all R worlds of a chunk at once with tensor ops and step the batched
-env directly, 0.2 s of game time (10 steps) per batch. ``random`` also runs on the water maze
+env directly, 0.2 s of game time (10 steps) per batch. On the CPU a chunk runs in a lean loop on
+the engine instead (compiled kernels of the same float32 arithmetic, the same bits;
+``lean=False`` runs the env loop). ``random`` also runs on the water maze
 (``task: watermaze``; it reports the platform reaches as "green" and the escape latency metric);
 ``chase`` reads the creeps on WaterWorld; on the water maze it steers at the platform (the maze
 reports the platform's position for analysis; no learner reads it), the maze's ceiling.
@@ -33,8 +35,9 @@ per game minute), with an escape latency of 9.3 s (mean over runs of the found t
 last 10 %; per run 16.0, 5.8, 9.8, 5.7); 24 000 agent-steps/s at R = 10.
 
 Random matches DESIGN.md's reference for disc contact (0.25 green/s, 0.16 red/s). Speed
-(2-minute chunks, 1 thread, 2-core machine running about 4 other jobs): random 26 111
-agent-steps/s at R = 10 and 47 587 at R = 20; chase 18 320 and 26 766.
+(2-minute chunks, 1 thread, 2-core machine running about 4 other jobs), with the env loop:
+random 26 111 agent-steps/s at R = 10 and 47 587 at R = 20; chase 18 320 and 26 766. The lean
+loop is about 7 to 13 times faster (docs/results.md, "The cheap arms").
 
 DESIGN.md section 8 expects the chase controller near 3 R/s, far above the paper's 0.55.
 Tuning of the chase controller, one setting changed at a time from speed 1000, gain 8, lead 1,
