@@ -904,6 +904,16 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
     if args.observation == "nres" and args.first_layer == "lazy":  # the first weight apart
         lazy = LazyFirstLayer(online[0], target[0], args.lr,
                               args.tau if args.target_every <= 0 else None)
+    joint = None
+    if args.double_dqn and (lazy is not None or args.observation == "vector"):
+        # The layers after the lazy first one (vector: all) of the online and target networks
+        # stacked [2R, ...]: one batched call evaluates both on the next states (per-matrix
+        # batched products: the same bits as two calls).
+        joint = [None, None] if lazy is not None else []
+        for k in range(len(joint), len(online)):
+            both = torch.cat([online[k].detach(), target[k]])
+            online[k].data, target[k] = both[:R], both[R:]
+            joint.append(both)
     dense, dense_target = (online[1:], target[1:]) if lazy is not None else (online, target)
     optimizer = torch.optim.Adam(dense, lr=args.lr, fused=True)
     explore = EpsilonGreedy(request.seed, request.run_ids)
@@ -1010,11 +1020,10 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
                 else:
                     now, next_states = states[:, :N], states[:, N:]
                 actions = action_store[index].T  # [R, N]
-                first = next_online = next_target = None
+                first = next_first = None
                 if lazy is not None:  # one pass: the target rows the next states read caught
                     # up, the first layer of the states and (online, target) of the next states
-                    first, next_online, next_target = lazy.forward(states, N, online[1],
-                                                                   target[1])
+                    first, next_first = lazy.forward(states, N, online[1], target[1])
                     first.requires_grad_()
                 elif args.observation == "nres":  # its gradient is set by first_layer_backward
                     with torch.no_grad():
@@ -1023,10 +1032,19 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
                 q_now = lean.forward(online, now, first)  # [R, N, A]
                 predicted = q_now.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
                 with torch.no_grad():
-                    q_target = lean.forward(target, next_states, next_target)
+                    if joint is not None:  # online [:R] and target [R:] in one call
+                        q_both = lean.forward(joint, torch.cat([next_states, next_states]) if
+                                              next_first is None else None,
+                                              None if next_first is None else
+                                              next_first.view(2 * R, N, -1))
+                        q_next, q_target = q_both[:R], q_both[R:]
+                    else:
+                        q_target = lean.forward(target, next_states, None if next_first is None
+                                                else next_first[1])
                     if args.double_dqn:  # the online networks choose, the targets value
-                        next_action = lean.forward(online, next_states, next_online).argmax(
-                            -1, keepdim=True)
+                        if joint is None:
+                            q_next = lean.forward(online, next_states)
+                        next_action = q_next.argmax(-1, keepdim=True)
                         next_value = q_target.gather(-1, next_action).squeeze(-1)
                     else:
                         next_value = q_target.max(-1).values
@@ -1062,6 +1080,10 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
                                 learner_reward=learner_reward)
     if lazy is not None:
         lazy.sync()  # the target network whole, as eager updates would have left it
+    if joint is not None:  # the networks in tensors of their own again
+        for k in range(len(online)):
+            if joint[k] is not None:
+                online[k].data, target[k] = online[k].data.clone(), target[k].clone()
     saved = None
     if request.save_agents:  # the policy the Collector loop would have: at a decision step
         policy = ActionRepeat(TensorDictSequential(actor, explore), repeat)

@@ -28,13 +28,51 @@ from typing import Any
 
 import numpy as np
 import torch
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from neorl_torch.agent._ovf_kernels import _FAST
 
 #: Adam's defaults (``torch.optim.Adam`` and ``SparseAdam``), which the DQN baseline uses.
 BETAS = (0.9, 0.999)
 EPS = 1e-8
+
+
+@intrinsic
+def _prefetch(typingctx, array, row):  # pragma: no cover - compiled
+    """Ask the CPU to bring row ``row`` of a 2-D C-contiguous array into cache.
+
+    One ``llvm.prefetch`` (read, all cache levels) per 64-byte line of the row; a hint only,
+    with no effect on any result.
+    """
+    sig = types.void(array, row)
+
+    def codegen(context, builder, signature, args):
+        aryty = signature.args[0]
+        ary = context.make_array(aryty)(context, builder, args[0])
+        shape = cgutils.unpack_tuple(builder, ary.shape)
+        strides = cgutils.unpack_tuple(builder, ary.strides)
+        ptr = cgutils.get_item_pointer2(context, builder, data=ary.data, shape=shape,
+                                        strides=strides, layout=aryty.layout,
+                                        inds=[args[1], context.get_constant(types.intp, 0)],
+                                        wraparound=False, boundscheck=False)
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]),
+            "llvm.prefetch.p0")
+        base = builder.bitcast(ptr, i8p)
+        intp = context.get_constant
+        # one prefetch per 64-byte line of the row (its stride: the bytes of a row)
+        with cgutils.for_range_slice(builder, intp(types.intp, 0), strides[0],
+                                     intp(types.intp, 64)) as (offset, _):
+            builder.call(fn, [builder.gep(base, [offset]), ir.Constant(i32, 0),
+                              ir.Constant(i32, 3), ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
 
 
 @njit(inline="always", fastmath=_FAST, error_model="numpy")
@@ -140,6 +178,8 @@ def backward_lazy_adam(index, value, grad_out, scratch, marked, weight, exp_avg,
     size = np.float32(step_size)
     e = np.float32(eps)
     t = np.float32(tau)
+    read = np.empty(D, dtype=np.int64)  # the rows run r read, in memory order
+    ahead = 1
     for r in range(R):
         for i in range(N):
             go = grad_out[r, i]
@@ -150,13 +190,23 @@ def backward_lazy_adam(index, value, grad_out, scratch, marked, weight, exp_avg,
                 row = scratch[d]
                 for h in range(H):
                     row[h] += v * go[h]
+        count = 0
         for d in range(D):
-            if not marked[d]:
-                continue
+            if marked[d]:
+                read[count] = d
+                count += 1
+                marked[d] = False
+        for c in range(count):
+            if c + ahead < count:  # a later row's four arrays on their way meanwhile
+                k = r * D + read[c + ahead]
+                _prefetch(weight, k)
+                _prefetch(exp_avg, k)
+                _prefetch(exp_avg_sq, k)
+                _prefetch(target, k)
+            d = read[c]
             k = r * D + d
             _lazy_row_step(weight[k], scratch[d], exp_avg[k], exp_avg_sq[k], target[k],
                            step - 1 - synced[k], keep, a1, a2, size, e, t, tau)
-            marked[d] = False
             synced[k] = step
 
 
@@ -207,13 +257,23 @@ def _bag(index, value, weight, base, bias, out):  # pragma: no cover - compiled
     order, the bias added after, as :meth:`~neorl_torch.baselines.dqn.LeanQ.first_layer` does.
     """
     H = out.shape[0]
+    n = index.shape[0]
     for h in range(H):
         out[h] = np.float32(0.0)
-    for j in range(index.shape[0]):
+    j = 0
+    while j + 4 <= n:  # four rows a pass, added one after another (the same rounding)
+        r0, r1 = weight[base + index[j]], weight[base + index[j + 1]]
+        r2, r3 = weight[base + index[j + 2]], weight[base + index[j + 3]]
+        v0, v1, v2, v3 = value[j], value[j + 1], value[j + 2], value[j + 3]
+        for h in range(H):
+            out[h] = (((out[h] + v0 * r0[h]) + v1 * r1[h]) + v2 * r2[h]) + v3 * r3[h]
+        j += 4
+    while j < n:
         row = weight[base + index[j]]
         v = value[j]
         for h in range(H):
             out[h] += v * row[h]
+        j += 1
     for h in range(H):
         out[h] += bias[h]
 
@@ -252,6 +312,11 @@ def learn_forward(index, value, num_now, num_features, weight, target, synced, s
         base = r * num_features
         if tau > 0.0:
             for i in range(num_now, M):
+                if i + 1 < M:
+                    for j in range(n):
+                        row = base + index[r, i + 1, j]
+                        _prefetch(weight, row)
+                        _prefetch(target, row)
                 for j in range(n):
                     row = base + index[r, i, j]
                     gap = step - synced[row]
@@ -262,6 +327,9 @@ def learn_forward(index, value, num_now, num_features, weight, target, synced, s
                             tr[h] = w[h] + f * (tr[h] - w[h])
                         synced[row] = step
         for i in range(num_now):
+            if i + 1 < num_now:  # the rows of the next sum on their way meanwhile
+                for j in range(n):
+                    _prefetch(weight, base + index[r, i + 1, j])
             _bag(index[r, i], value[r, i], weight, base, bias[r], out[r, i])
         for i in range(num_now, M):
             _bag(index[r, i], value[r, i], target, base, bias_target[r],
@@ -317,22 +385,22 @@ class LazyFirstLayer:
             bias_target (Tensor [R, H]): the target network's bias.
 
         Returns:
-            (states, online) [R, N, H] and next states, (online, target) [R, M - N, H]:
-            the same as :meth:`catch_up` of the next states' index then
+            (states [R, N, H], next states [2, R, M - N, H]): the states' on the online
+            weights, the next states' on the online ([0]) and target ([1]) weights; the same
+            as :meth:`catch_up` of the next states' index then
             :meth:`~neorl_torch.baselines.dqn.LeanQ.first_layer` three times, in one pass.
         """
         index, value = x
         R, M, _ = index.shape
         H = self.weight.shape[2]
         out = torch.empty(R, num_now, H)
-        out_next = torch.empty(R, M - num_now, H)
-        out_next_target = torch.empty(R, M - num_now, H)
+        out_next = torch.empty(2, R, M - num_now, H)
         weight, _, _, target = self._views
+        both = out_next.numpy()
         learn_forward(index.numpy(), value.numpy(), num_now, self.num_features, weight, target,
                       self._synced, self.step, self.tau or 0.0, bias.detach().numpy(),
-                      bias_target.detach().numpy(), out.numpy(), out_next.numpy(),
-                      out_next_target.numpy())
-        return out, out_next, out_next_target
+                      bias_target.detach().numpy(), out.numpy(), both[0], both[1])
+        return out, out_next
 
     def rows_forward(self, x: tuple[torch.Tensor, torch.Tensor], bias: torch.Tensor
                      ) -> torch.Tensor:

@@ -181,7 +181,8 @@ def test_fused_forward_equals_catch_up_then_three_first_layers(tau):
         value = torch.where(torch.rand(3, M, 24, generator=g) < 0.5, 1.0, -1.0)
         now = (index[:, :N], value[:, :N])
         nxt = (index[:, N:].contiguous(), value[:, N:])
-        got = fused.forward((index, value), N, bias, bias_target)
+        states, next_states = fused.forward((index, value), N, bias, bias_target)
+        got = (states, *next_states)
         staged.catch_up(nxt[0])
         want = (lean.first_layer(staged.weight, bias, now),
                 lean.first_layer(staged.weight, bias, nxt),
