@@ -949,6 +949,7 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
         return torch.from_numpy(index).view(shape), torch.from_numpy(value).view(shape)
 
     recorder = Recorder.for_chunk(request, {name: getattr(args, name) for name in PARAMS})
+    logged = recorder.logger is not None
     engine.reset()
     obs = torch.from_numpy(engine.observation())  # [R, D_obs]
     rewards = torch.zeros(R, T)
@@ -1050,7 +1051,8 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
                         next_value = q_target.max(-1).values
                     y = reward_store[index].T + gamma_decision * next_value
                 loss = nn.functional.smooth_l1_loss(predicted, y, reduction="none")  # [R, N]
-                optimizer.zero_grad()
+                for p in dense:  # optimizer.zero_grad() without its Python around it
+                    p.grad = None
                 loss.mean(1).sum().backward()
                 if lazy is not None:  # the first weight's gradient, lazy Adam, soft updates
                     lazy.backward_apply(now, first.grad)
@@ -1066,14 +1068,19 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
                         torch._foreach_copy_(dense_target, dense)
                         if lazy is not None:
                             lazy.hard_update()
-                td_loss.append(loss.detach().mean().item())
-                abs_td.append((predicted - y).abs().mean().item())
+                if logged:  # read once per batch, below
+                    td_loss.append(loss.detach().mean())
+                    abs_td.append((predicted - y).abs().mean())
 
         # TRY NOT TO MODIFY: bins of the true game reward, progress, TensorBoard
-        losses = {"q_values": torch.stack(chosen).mean().item(), "charts/epsilon": explore.eps}
-        if td_loss:
-            losses.update(td_loss=sum(td_loss) / len(td_loss),
-                          abs_td_error=sum(abs_td) / len(abs_td))
+        losses = None
+        if logged:  # the learner's figures only where a log takes them
+            losses = {"q_values": torch.stack(chosen).mean().item(),
+                      "charts/epsilon": explore.eps}
+            if td_loss:
+                k = len(td_loss)
+                figures = torch.stack(td_loss + abs_td).tolist()
+                losses.update(td_loss=sum(figures[:k]) / k, abs_td_error=sum(figures[k:]) / k)
         green = (caught & (contact_kind == KIND_GREEN)).sum(-1).numpy()
         red = (caught & (contact_kind == KIND_RED)).sum(-1).numpy()
         recorder.record_outcome(rewards.numpy().astype(np.float64), green, red, losses=losses,
