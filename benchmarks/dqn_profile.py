@@ -36,6 +36,8 @@ PHASES = {
     "lazy Adam + target rows (kernel)": ("lazy_adam_rows", "apply"),
     "lazy: gradient rows + Adam + target rows": ("backward_lazy_adam", "backward_apply"),
     "lazy target catch-up of read rows": ("catch_up_rows", "catch_up"),
+    "lazy: target catch-up + the three first layers (one pass)": ("learn_forward",),
+    "lazy: first layer when acting (compiled row sums)": ("rows_forward",),
     "NRES inputs (nres_sparse)": ("nres_sparse", "inputs"),
 }
 #: phases timed with what they call (cumulative time).
