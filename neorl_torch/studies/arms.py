@@ -51,8 +51,10 @@ class ChunkCost:
     ``fixed`` is what each step of a chunk pays whatever its runs (the loop's Python, kernel
     calls, the env's bookkeeping), ``per_run`` what each run adds (its physics, features,
     weights). The study runner sizes chunks with it (few large chunks where ``fixed`` dominates,
-    enough to keep every worker busy) and starts the costliest first. Chunking never changes a
-    run's results (run r of an arm draws from (seed, r) only), only the time they take.
+    enough to keep every worker busy) and starts the costliest first. Run r of an arm draws from
+    (seed, r) only, so how runs are chunked does not change the runs of neoRL, linear Q, random
+    and chase (bit for bit); DQN's agree in distribution, not in every bit (see
+    :func:`~neorl_torch.studies.runner.plan_chunk_runs`).
 
     Attributes:
         fixed (float): CPU s per game minute of a chunk, whatever its runs.

@@ -84,7 +84,12 @@ def plan_chunk_runs(study: StudySpec, workers: int) -> dict[str, int]:
     first on ``workers`` workers), then the CPU time: from the best plan that gives every arm
     the same size (or its kind's largest), each arm in turn takes its own best size, until no
     arm's choice changes; ties go to fewer chunks.
-    Chunking does not change any run's results, only when it is done.
+    The runs of neoRL, linear Q, random and chase are the same bits however they are chunked.
+    DQN's are not quite: the last run of a chunk can round differently (20 runs in chunks of 7
+    against one chunk: runs 6 and 13 differ, the others are equal; probably torch's vectorised
+    kernels, which finish a tensor whose size is not a multiple of the vector width in scalar
+    code), so a DQN run's bits depend on whether it ends a chunk, and its results agree in
+    distribution. A fixed ``chunk_runs`` in the config fixes the chunks.
 
     Returns:
         arm name -> runs per chunk.
