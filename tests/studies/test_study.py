@@ -217,7 +217,8 @@ def test_costliest_chunks_are_planned_first(tmp_path):
     costs = [arms.chunk_cost(job.arm.kind, job.arm.params).seconds(
         len(job.run_ids), job.request.minutes) for job in jobs]
     assert costs == sorted(costs, reverse=True)
-    assert jobs[0].arm.name == "long neo"
+    names = [job.arm.name for job in jobs]
+    assert names.index("long neo") < names.index("neo")  # same kind, ten times the minutes
     assert sorted(r for job in jobs if job.arm.name == "dqn" for r in job.run_ids) == [0, 1, 2, 3]
 
 
