@@ -79,18 +79,18 @@ class ChunkCost:
 #: neorl (PC+OVC, per-map: ``--fit 25,50,100 --minutes 4 --arms "neoRL PC+OVC"``, load 2.6),
 #: linear-q, random and chase since their lean loops: the mean of two fits of 4-minute chunks
 #: (``--fit 25,50,100 --minutes 4 --arms "linear Q NRES,random,chase"``, load average 1.3-1.4).
-#: DQN's cost per game minute grows as its replay fills (a minibatch reads more distinct
-#: first-layer rows), so its figures are the chunk seconds per run and game minute of
-#: ``neorl-torch study configs/neorl-vs-dqn.yaml --runs 100 --minutes 16`` (load 1-3): about
-#: twice those of 1-minute chunks; a chunk's cost is flat in its runs.
+#: DQN: a 1-minute chunk learns for only 40 s, so its figures come from one-thread chunks of 25
+#: runs x 4 and 8 game minutes on a quiet machine, per game minute of learning (NRES 17.5 and
+#: 17.8 s, vector 9.1 s; ``benchmarks/chunk_costs.py configs/neorl-vs-dqn.yaml --arms "DQN
+#: NRES,DQN vector" --runs 25 --minutes 8`` times such a chunk); its cost is flat in its runs.
 CHUNK_COSTS: dict[str, ChunkCost] = {
     "neorl": ChunkCost(fixed=0.25, per_run=0.015, max_runs=50),
     "neorl-latent": ChunkCost(fixed=0.0, per_run=1.45, max_runs=25),
     # the conjunctive velocity blocks: 38.5 MB of weights per run (configs/neorl-recommended)
     "neorl-velocity-tiles": ChunkCost(fixed=0.68, per_run=0.046, max_runs=25),
     "linear-q": ChunkCost(fixed=0.17, per_run=0.0027, max_runs=100),
-    "dqn-vector": ChunkCost(fixed=0.0, per_run=0.47, max_runs=50),
-    "dqn-nres": ChunkCost(fixed=0.0, per_run=0.99, max_runs=25),
+    "dqn-vector": ChunkCost(fixed=0.0, per_run=0.36, max_runs=50),
+    "dqn-nres": ChunkCost(fixed=0.0, per_run=0.71, max_runs=25),
     "dqn-pixels": ChunkCost(fixed=0.0, per_run=4.6, max_runs=25),
     "random": ChunkCost(fixed=0.071, per_run=0.00044, max_runs=100),
     "chase": ChunkCost(fixed=0.11, per_run=0.0024, max_runs=100),
