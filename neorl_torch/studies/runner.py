@@ -186,6 +186,26 @@ def plan_jobs(study: StudySpec, out: Path, workers: int, device: str | None = No
     return jobs, done
 
 
+def estimated_wall_seconds(jobs: list[_Job], workers: int) -> float:
+    """Estimated wall time of these chunks on ``workers`` workers, in seconds.
+
+    Each chunk's CPU seconds from its kind's :class:`~neorl_torch.studies.arms.ChunkCost`
+    (measured on a quiet 2-core machine, one thread a chunk), started costliest first.
+    """
+    seconds = [CHUNK_START_SECONDS + chunk_cost(job.arm.kind, job.arm.params).seconds(
+        len(job.run_ids), job.request.minutes) for job in jobs]
+    return longest_first_makespan(seconds, max(workers, 1)) if seconds else 0.0
+
+
+def _duration(seconds: float) -> str:
+    """``seconds`` for people: 40 s, 12 min, 2.5 h."""
+    if seconds < 60:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
 def run_study(
     study: StudySpec, out: Path, workers: int | None = None, progress: bool = True,
     ray: Any = None, device: str | None = None, keep_work: bool = False,
@@ -232,8 +252,10 @@ def run_study(
             for a in study.arms
         )
         where = f"{workers} Ray CPUs" if cluster is not None else f"{workers} workers"
+        estimate = f" (their work about {_duration(estimated_wall_seconds(jobs, workers))} on a " \
+            "quiet machine, from the arms' chunk costs)" if jobs else ""
         print(f"study {study.name}: {len(study.arms)} arms, {total_runs} runs, {done} done, "
-              f"{len(jobs)} chunks to run on {where} -> {out}")
+              f"{len(jobs)} chunks to run on {where}{estimate} -> {out}")
         failures = _execute(jobs, out, study, workers, progress, total, finished, cluster, ray)
     if not failures and not keep_work:
         _remove_work(study, out, workers, device)

@@ -18,6 +18,7 @@ from neorl_torch.studies import arms
 from neorl_torch.studies.report import plot_command
 from neorl_torch.studies.runner import (
     CHUNK_START_SECONDS,
+    estimated_wall_seconds,
     longest_first_makespan,
     plan_chunk_runs,
     plan_jobs,
@@ -384,3 +385,20 @@ def test_chunk_cost_follows_the_arm_params():
     assert big is arms.CHUNK_COSTS["neorl-velocity-tiles"]
     assert big.max_runs < arms.CHUNK_COSTS["neorl"].max_runs
     assert arms.chunk_cost("no-such-kind", {}) is arms.DEFAULT_CHUNK_COST
+
+
+def test_the_wall_time_estimate_schedules_chunk_costs_on_the_workers(tmp_path):
+    study = _paper_study(tmp_path, "  - {name: dqn, kind: dqn, params: {observation: nres}}\n",
+                         runs=50, minutes=10)
+    jobs, _ = plan_jobs(study, tmp_path / "out", workers=2)
+    chunk = CHUNK_START_SECONDS + arms.CHUNK_COSTS["dqn-nres"].seconds(25, 10)
+    assert [len(job.run_ids) for job in jobs] == [25, 25]
+    assert estimated_wall_seconds(jobs, 2) == pytest.approx(chunk)  # side by side
+    assert estimated_wall_seconds(jobs, 1) == pytest.approx(2 * chunk)  # one after the other
+    assert estimated_wall_seconds([], 2) == 0.0
+
+
+def test_a_study_prints_its_wall_time_estimate(tmp_path, capsys):
+    run_study(load_study(_study_file(tmp_path)), tmp_path / "out", workers=1, progress=False)
+    assert re.search(r"4 chunks to run on 1 workers \(their work about \d+ s on a quiet machine",
+                     capsys.readouterr().out)
