@@ -310,35 +310,14 @@ def _cascade_sum(terms, level_power):  # pragma: no cover - compiled
 
 
 @njit(inline="always")
-def _cascade_sum_q(W, r, a, index, value, level_power):  # pragma: no cover - compiled
-    """``(W[r].T[index] * value[:, None]).sum(0)[a]`` in torch's float32 summation order."""
-    n = index.shape[0]
-    step = 1 << level_power
-    mask = step - 1
-    acc0 = np.float32(0.0)
-    acc1 = np.float32(0.0)
-    acc2 = np.float32(0.0)
-    acc3 = np.float32(0.0)
-    i = 0
-    while i + step <= n:
-        for _ in range(step):
-            acc0 += W[r, a, index[i]] * value[i]
-            i += 1
-        acc1 += acc0
-        acc0 = np.float32(0.0)
-        if (i & (mask << level_power)) == 0:
-            acc2 += acc1
-            acc1 = np.float32(0.0)
-            if (i & (mask << (2 * level_power))) == 0:
-                acc3 += acc2
-                acc2 = np.float32(0.0)
-    while i < n:
-        acc0 += W[r, a, index[i]] * value[i]
-        i += 1
-    acc0 += acc1
-    acc0 += acc2
-    acc0 += acc3
-    return acc0
+def _cascade_sum_q(W, r, a, index, value, level_power, terms):  # pragma: no cover - compiled
+    """``(W[r].T[index] * value[:, None]).sum(0)[a]`` in torch's float32 summation order.
+
+    The products go to ``terms`` (float32 [n], scratch), then :func:`_cascade_sum` adds them.
+    """
+    for i in range(index.shape[0]):
+        terms[i] = W[r, a, index[i]] * value[i]
+    return _cascade_sum(terms, level_power)
 
 
 @njit(cache=True)
@@ -359,11 +338,12 @@ def linear_q_act(W, index, value, keys, counter, epsilon, t, actions,
     """
     R, A, _ = W.shape
     level = _level_power(index.shape[2])
+    terms = np.empty(index.shape[2], dtype=np.float32)
     mix = _step_mix(counter)
     for r in range(R):
         best_q = np.float32(-np.inf)
         for a in range(A):
-            q = _cascade_sum_q(W, r, a, index[r, t], value[r, t], level)
+            q = _cascade_sum_q(W, r, a, index[r, t], value[r, t], level, terms)
             q_out[r, t, a] = q
             if a == 0 or q > best_q:
                 best_q = q
@@ -401,13 +381,14 @@ def linear_q_learn(W, index, value, actions, reward, gamma, step,
     T = actions.shape[1]
     level = _level_power(index.shape[2])
     n = index.shape[2]
+    terms = np.empty(n, dtype=np.float32)
     for r in range(R):
         for t in range(T):
             a = actions[r, t]
-            q_a = _cascade_sum_q(W, r, a, index[r, t], value[r, t], level)
+            q_a = _cascade_sum_q(W, r, a, index[r, t], value[r, t], level, terms)
             q_next = np.float32(-np.inf)
             for b in range(A):
-                q = _cascade_sum_q(W, r, b, index[r, t + 1], value[r, t + 1], level)
+                q = _cascade_sum_q(W, r, b, index[r, t + 1], value[r, t + 1], level, terms)
                 if b == 0 or q > q_next:
                     q_next = q
             delta = (reward[r, t] + gamma * q_next) - q_a

@@ -140,9 +140,10 @@ def test_cascade_sum_kernels_are_torch_sums_to_the_bit(n):
     @njit
     def sums(W, index, value, terms, q, plain):
         level = kernels._level_power(index.shape[1])
+        scratch = np.empty(index.shape[1], dtype=np.float32)
         for r in range(W.shape[0]):
             for a in range(W.shape[1]):
-                q[r, a] = kernels._cascade_sum_q(W, r, a, index[r], value[r], level)
+                q[r, a] = kernels._cascade_sum_q(W, r, a, index[r], value[r], level, scratch)
                 plain[r, a] = kernels._cascade_sum(terms[r, :, a].copy(), level)
 
     q, plain = np.empty((R, A), dtype=np.float32), np.empty((R, A), dtype=np.float32)
