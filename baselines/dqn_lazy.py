@@ -210,6 +210,22 @@ def backward_lazy_adam(index, value, grad_out, scratch, marked, weight, exp_avg,
             synced[k] = step
 
 
+@njit(inline="always", fastmath=_FAST, error_model="numpy")
+def _catch_up_row(weight, target, synced, row, step, keep):  # pragma: no cover - compiled
+    """Bring target row ``row`` up to step ``step`` (``keep = 1 - tau``).
+
+    Its online row has not changed since ``synced[row]``, so the soft updates in between give
+    ``target = online + keep^(step - synced) (target - online)``.
+    """
+    gap = step - synced[row]
+    if gap > 0:
+        f = np.float32(keep**gap)
+        w, tr = weight[row], target[row]
+        for h in range(w.shape[0]):
+            tr[h] = w[h] + f * (tr[h] - w[h])
+        synced[row] = step
+
+
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
 def catch_up_rows(index, num_features, weight, target, synced, step, tau
                   ):  # pragma: no cover - compiled
@@ -219,34 +235,20 @@ def catch_up_rows(index, num_features, weight, target, synced, step, tau
     not changed since: ``target = online + (1 - tau)^(step - synced) (target - online)``.
     """
     R, N, n = index.shape
-    H = weight.shape[1]
     keep = 1.0 - tau
     for r in range(R):
         for i in range(N):
             for j in range(n):
-                row = r * num_features + index[r, i, j]
-                gap = step - synced[row]
-                if gap > 0:
-                    f = np.float32(keep**gap)
-                    w, tr = weight[row], target[row]
-                    for h in range(H):
-                        tr[h] = w[h] + f * (tr[h] - w[h])
-                    synced[row] = step
+                _catch_up_row(weight, target, synced, r * num_features + index[r, i, j], step,
+                              keep)
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
 def catch_up_all(weight, target, synced, step, tau):  # pragma: no cover - compiled
     """Bring every target row up to step ``step`` (see :func:`catch_up_rows`)."""
-    H = weight.shape[1]
     keep = 1.0 - tau
     for row in range(weight.shape[0]):
-        gap = step - synced[row]
-        if gap > 0:
-            f = np.float32(keep**gap)
-            w, tr = weight[row], target[row]
-            for h in range(H):
-                tr[h] = w[h] + f * (tr[h] - w[h])
-            synced[row] = step
+        _catch_up_row(weight, target, synced, row, step, keep)
 
 
 @njit(inline="always", fastmath=_FAST, error_model="numpy")
@@ -306,7 +308,6 @@ def learn_forward(index, value, num_now, num_features, weight, target, synced, s
     ``LeanQ.first_layer`` calls.
     """
     R, M, n = index.shape
-    H = weight.shape[1]
     keep = 1.0 - tau
     for r in range(R):
         base = r * num_features
@@ -318,14 +319,7 @@ def learn_forward(index, value, num_now, num_features, weight, target, synced, s
                         _prefetch(weight, row)
                         _prefetch(target, row)
                 for j in range(n):
-                    row = base + index[r, i, j]
-                    gap = step - synced[row]
-                    if gap > 0:
-                        f = np.float32(keep**gap)
-                        w, tr = weight[row], target[row]
-                        for h in range(H):
-                            tr[h] = w[h] + f * (tr[h] - w[h])
-                        synced[row] = step
+                    _catch_up_row(weight, target, synced, base + index[r, i, j], step, keep)
         for i in range(num_now):
             if i + 1 < num_now:  # the rows of the next sum on their way meanwhile
                 for j in range(n):
