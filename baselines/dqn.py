@@ -91,8 +91,9 @@ from neorl_torch.baselines.common import (
     run_script,
     torch_seed,
 )
-from neorl_torch.baselines.dqn_lazy import LazyFirstLayer, sparse_adam_rows
+from neorl_torch.baselines.dqn_lazy import sparse_adam_rows
 from neorl_torch.baselines.dqn_networks import PixelQNetwork, QNetwork
+from neorl_torch.baselines.dqn_step import FusedLearner
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.envs.engine import KIND_GREEN, KIND_RED
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
@@ -900,25 +901,12 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
     lean = LeanQ(net)
     online = lean.parameters()
     target = [p.detach().clone() for p in online]
-    lazy = None
-    if args.observation == "nres" and args.first_layer == "lazy":  # the first weight apart
-        lazy = LazyFirstLayer(online[0], target[0], args.lr,
-                              args.tau if args.target_every <= 0 else None)
-    joint = None
-    if args.double_dqn and (lazy is not None or args.observation == "vector"):
-        # The layers after the lazy first one (vector: all) of the online and target networks
-        # stacked [2R, ...]: one batched call evaluates both on the next states (per-matrix
-        # batched products: the same bits as two calls).
-        joint = [None, None] if lazy is not None else []
-        for k in range(len(joint), len(online)):
-            both = torch.cat([online[k].detach(), target[k]])
-            online[k].data, target[k] = both[:R], both[R:]
-            joint.append(both)
-    dense, dense_target = (online[1:], target[1:]) if lazy is not None else (online, target)
-    optimizer = torch.optim.Adam(dense, lr=args.lr, fused=True)
+    learner = FusedLearner(online, target, args.observation == "nres",
+                           args.first_layer == "lazy", args.batch_size, args.lr,
+                           args.tau if args.target_every <= 0 else 0.0,
+                           max(args.target_every, 0), args.gamma**repeat, args.double_dqn)
     explore = EpsilonGreedy(request.seed, request.run_ids)
     explore.calls = 1  # the Collector's probe call of the policy drew once
-    gamma_decision = args.gamma**repeat
     discounts = args.gamma ** torch.arange(repeat, dtype=torch.float32)
     capacity = min(args.buffer_size, steps_total // repeat)
     D_obs = world.observation_size
@@ -970,7 +958,7 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
                 decision_obs[d] = obs
                 with torch.no_grad():
                     x = inputs(obs.unsqueeze(1))
-                    first = lazy.rows_forward(x, online[1]) if lazy is not None else None
+                    first = learner.first_layer(x) if learner.sparse else None
                     q = lean.forward(online, x, first).squeeze(1)  # [R, A]
                 value, greedy = q.max(dim=-1)
                 chosen.append(value)
@@ -1010,67 +998,24 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
         td_loss, abs_td = [], []
         if step >= args.learning_starts:
             updates_due += T / args.train_every
-            while updates_due >= 1:
-                updates_due -= 1
-                index = torch.randint(0, stored, (args.batch_size,), generator=generator)
+            K = int(updates_due)  # the gradient steps due, made in one call (run by run)
+            updates_due -= K
+            if K:
                 N = args.batch_size
-                states = inputs(torch.cat([obs_store[index], next_store[index]]).transpose(0, 1))
+                index = torch.randint(0, stored, (K, N), generator=generator)
+                states = inputs(torch.cat([obs_store[index], next_store[index]], 1)
+                                .permute(0, 2, 1, 3).reshape(K * R, 2 * N, D_obs))
                 if args.observation == "nres":
-                    now = (states[0][:, :N], states[1][:, :N])
-                    next_states = (states[0][:, N:], states[1][:, N:])
+                    states = tuple(t.view(K, R, 2 * N, -1) for t in states)
                 else:
-                    now, next_states = states[:, :N], states[:, N:]
-                actions = action_store[index].T  # [R, N]
-                first = next_first = None
-                if lazy is not None:  # one pass: the target rows the next states read caught
-                    # up, the first layer of the states and (online, target) of the next states
-                    first, next_first = lazy.forward(states, N, online[1], target[1])
-                    first.requires_grad_()
-                elif args.observation == "nres":  # its gradient is set by first_layer_backward
-                    with torch.no_grad():
-                        first = lean.first_layer(*online[:2], now)
-                    first.requires_grad_()
-                q_now = lean.forward(online, now, first)  # [R, N, A]
-                predicted = q_now.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
-                with torch.no_grad():
-                    if joint is not None:  # online [:R] and target [R:] in one call
-                        q_both = lean.forward(joint, torch.cat([next_states, next_states]) if
-                                              next_first is None else None,
-                                              None if next_first is None else
-                                              next_first.view(2 * R, N, -1))
-                        q_next, q_target = q_both[:R], q_both[R:]
-                    else:
-                        q_target = lean.forward(target, next_states, None if next_first is None
-                                                else next_first[1])
-                    if args.double_dqn:  # the online networks choose, the targets value
-                        if joint is None:
-                            q_next = lean.forward(online, next_states)
-                        next_action = q_next.argmax(-1, keepdim=True)
-                        next_value = q_target.gather(-1, next_action).squeeze(-1)
-                    else:
-                        next_value = q_target.max(-1).values
-                    y = reward_store[index].T + gamma_decision * next_value
-                loss = nn.functional.smooth_l1_loss(predicted, y, reduction="none")  # [R, N]
-                for p in dense:  # optimizer.zero_grad() without its Python around it
-                    p.grad = None
-                loss.mean(1).sum().backward()
-                if lazy is not None:  # the first weight's gradient, lazy Adam, soft updates
-                    lazy.backward_apply(now, first.grad)
-                    online[1].grad = first.grad.sum(1)
-                elif first is not None:
-                    lean.first_layer_backward(now, first.grad)
-                optimizer.step()
-                updates += 1
-                with torch.no_grad():
-                    if args.target_every <= 0:
-                        torch._foreach_lerp_(dense_target, dense, args.tau)
-                    elif updates % args.target_every == 0:
-                        torch._foreach_copy_(dense_target, dense)
-                        if lazy is not None:
-                            lazy.hard_update()
-                if logged:  # read once per batch, below
-                    td_loss.append(loss.detach().mean())
-                    abs_td.append((predicted - y).abs().mean())
+                    states = states.view(K, R, 2 * N, -1)
+                sums = learner.learn(states, action_store[index].transpose(1, 2),
+                                     reward_store[index].transpose(1, 2))
+                updates += K
+                if logged:
+                    means = sums.sum(1) / (R * N)  # [K, 2]
+                    td_loss.extend(means[:, 0].tolist())
+                    abs_td.extend(means[:, 1].tolist())
 
         # TRY NOT TO MODIFY: bins of the true game reward, progress, TensorBoard
         losses = None
@@ -1078,19 +1023,13 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
             losses = {"q_values": torch.stack(chosen).mean().item(),
                       "charts/epsilon": explore.eps}
             if td_loss:
-                k = len(td_loss)
-                figures = torch.stack(td_loss + abs_td).tolist()
-                losses.update(td_loss=sum(figures[:k]) / k, abs_td_error=sum(figures[k:]) / k)
+                losses.update(td_loss=sum(td_loss) / len(td_loss),
+                              abs_td_error=sum(abs_td) / len(abs_td))
         green = (caught & (contact_kind == KIND_GREEN)).sum(-1).numpy()
         red = (caught & (contact_kind == KIND_RED)).sum(-1).numpy()
         recorder.record_outcome(rewards.numpy().astype(np.float64), green, red, losses=losses,
                                 learner_reward=learner_reward)
-    if lazy is not None:
-        lazy.sync()  # the target network whole, as eager updates would have left it
-    if joint is not None:  # the networks in tensors of their own again
-        for k in range(len(online)):
-            if joint[k] is not None:
-                online[k].data, target[k] = online[k].data.clone(), target[k].clone()
+    learner.sync()  # the target network whole, as eager updates would have left it
     saved = None
     if request.save_agents:  # the policy the Collector loop would have: at a decision step
         policy = ActionRepeat(TensorDictSequential(actor, explore), repeat)
@@ -1107,12 +1046,8 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
                       "replay.next_state": next_store[order].transpose(0, 1),
                       "replay.reward": reward_store[order].T,
                       "replay.done": none, "replay.terminated": none}
-        moments = None
-        if lazy is not None:  # lazy Adam's moments of the first weight (its target is synced)
-            name = next(n for n, p in named.items() if p is online[0])
-            moments = {name: (lazy.exp_avg, lazy.exp_avg_sq)}
-        state = learner_state(actor, {n: by_id[id(p)] for n, p in named.items()}, optimizer,
-                              updates, updates_due, generator, 0, replay, moments)
+        state = learner_state(actor, {n: by_id[id(p)] for n, p in named.items()},
+                              learner.optimizer(), updates, updates_due, generator, 0, replay)
         saved = dqn_payloads(policy, explore, saved_config(request), request.run_ids, step,
                              state)
     return recorder.result(saved)

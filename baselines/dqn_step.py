@@ -1,0 +1,437 @@
+"""The lean DQN loop's gradient step as one compiled pass over the runs.
+
+A gradient step of R independent DQN runs touches, per run, its first layer's rows (on nres),
+its dense layers, their Adam moments and their targets: a few MB per run, far more than a
+core's cache over R = 25 runs. Batched torch calls pass over all R runs once per operation
+(about 30 passes a step), so each pass fetches every run's tensors again. :func:`learn_step`
+instead does the whole step of one run, then the next, while that run's tensors stay in cache:
+
+1. Forward: the online network on the minibatch's states and next states (one product per
+   layer over both), the target network on the next states. On nres the first layer is
+   :mod:`~neorl_torch.baselines.dqn_lazy`'s row sums, the target rows the next states read
+   caught up first (lazy soft target updates).
+2. The double-DQN target ``y = r + gamma^repeat Q_target(s', argmax_a Q_online(s', a))`` and the
+   Huber loss's gradient, averaged over the run's samples (each run's gradient is its own, as
+   ``loss.mean(1).sum()`` gives).
+3. Backward through the dense layers (ReLU masks from the forward's activations).
+4. ``torch.optim.Adam``'s update of every dense tensor (its float order: ``lerp`` of the first
+   moment, ``mul`` then ``addcmul`` of the second, ``addcdiv`` of the weight) and the soft
+   target update ``target + tau (online - target)``; on nres, the first layer's lazy Adam rows
+   (``dqn_lazy``), or with ``first_layer: exact`` Adam and the soft update over all its rows.
+
+The matrix products are BLAS ``sgemm`` calls (``np.dot`` in numba: scipy's BLAS), one thread.
+Floats are summed in other orders than torch's batched calls, so runs agree with the batched
+loop in distribution, not bit for bit (``docs/dqn-tuning.md`` compares them).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from numba import njit
+from numba.typed import List
+
+from neorl_torch.agent._ovf_kernels import _FAST
+from neorl_torch.baselines.dqn_lazy import (
+    BETAS,
+    EPS,
+    _bag,
+    _catch_up_row,
+    _lazy_row_step,
+    _prefetch,
+    catch_up_all,
+    rows_forward,
+)
+
+
+@njit(inline="always", fastmath=_FAST, error_model="numpy")
+def _adam(p, g, m, v, tr, size, bc2_sqrt, a1, beta2, a2, eps, tau):  # pragma: no cover
+    """``torch.optim.Adam``'s step of flat ``p`` with gradient ``g``, then its soft update."""
+    for i in range(p.shape[0]):
+        gi = g[i]
+        mi = m[i] + a1 * (gi - m[i])
+        vi = v[i] * beta2 + a2 * (gi * gi)
+        m[i] = mi
+        v[i] = vi
+        p[i] = p[i] - size * (mi / (np.sqrt(vi) / bc2_sqrt + eps))
+    if tau > 0.0:  # a loop of its own: a branch in the loop above keeps it from vectorising
+        for i in range(p.shape[0]):
+            tr[i] = tr[i] + tau * (p[i] - tr[i])
+
+
+@njit(inline="always", fastmath=_FAST, error_model="numpy")
+def _dense(x, weight, bias, out, relu):  # pragma: no cover - compiled
+    """``out = x @ weight.T + bias`` [M, out], ReLU'd in place if ``relu``."""
+    np.dot(x, weight.T, out)
+    for i in range(out.shape[0]):
+        row = out[i]
+        for j in range(row.shape[0]):
+            z = row[j] + bias[j]
+            row[j] = z if (not relu or z > 0.0) else np.float32(0.0)
+
+
+@njit(cache=True, fastmath=_FAST, error_model="numpy")
+def _run_step(r, k, x, index, value, actions, rewards, gamma, double_dqn,
+              weights, biases, w_moments, b_moments, w_targets, b_targets,
+              first, first_moments, first_target, synced, first_bias, first_bias_moments,
+              first_bias_target, lazy, step, size, bc2, lazy_size, tau,
+              acts, acts_target, grads_out, grad_weights, grad_biases, scratch, marked,
+              read, stats):  # pragma: no cover - compiled
+    """Gradient step ``k`` of :func:`learn_steps` for run ``r`` (``step``: steps before it)."""
+    N = actions.shape[2]
+    L = len(weights)
+    sparse = index.shape[0] > 0
+    beta1, beta2 = BETAS
+    a1 = np.float32(1.0 - beta1)
+    a2 = np.float32(1.0 - beta2)
+    b2 = np.float32(beta2)
+    e = np.float32(EPS)
+    t = np.float32(tau)
+    keep = 1.0 - tau
+    inv_n = np.float32(1.0 / N)
+    D = scratch.shape[0]
+    n = index.shape[3]
+    base = r * D
+
+    # ---- forward: online on the states and next states, target on the next states
+    a_on, a_t = acts[0], acts_target[0]
+    if sparse:
+        if lazy and tau > 0.0:  # the target rows the next states read, brought up to date
+            for i in range(N, 2 * N):
+                for j in range(n):
+                    _catch_up_row(first, first_target, synced, base + index[k, r, i, j], step,
+                                  keep)
+        for i in range(2 * N):
+            _bag(index[k, r, i], value[k, r, i], first, base, first_bias[r], a_on[i])
+        for i in range(N):
+            _bag(index[k, r, N + i], value[k, r, N + i], first_target, base,
+                 first_bias_target[r], a_t[i])
+        for i in range(2 * N):
+            for h in range(a_on.shape[1]):
+                a_on[i, h] = max(a_on[i, h], np.float32(0.0))
+        for i in range(N):
+            for h in range(a_t.shape[1]):
+                a_t[i, h] = max(a_t[i, h], np.float32(0.0))
+    else:
+        a_on[:, :] = x[k, r]
+        a_t[:, :] = x[k, r, N:]
+    for layer in range(L):
+        _dense(acts[layer], weights[layer][r], biases[layer][r], acts[layer + 1], layer < L - 1)
+        _dense(acts_target[layer], w_targets[layer][r], b_targets[layer][r],
+               acts_target[layer + 1], layer < L - 1)
+
+    # ---- the Huber loss's gradient at the action values (mean over the run's samples)
+    q, q_target = acts[L], acts_target[L]
+    dq = grads_out[L - 1]
+    A = q.shape[1]
+    loss_sum, abs_sum = 0.0, 0.0
+    for i in range(N):
+        if double_dqn:
+            best = 0
+            for b in range(1, A):
+                if q[N + i, b] > q[N + i, best]:
+                    best = b
+            next_value = q_target[i, best]
+        else:
+            next_value = q_target[i, 0]
+            for b in range(1, A):
+                next_value = max(next_value, q_target[i, b])
+        y = rewards[k, r, i] + np.float32(gamma) * next_value
+        a = actions[k, r, i]
+        error = q[i, a] - y
+        for b in range(A):
+            dq[i, b] = np.float32(0.0)
+        if abs(error) < 1.0:
+            loss_sum += 0.5 * error * error
+            dq[i, a] = error * inv_n
+        else:
+            loss_sum += abs(error) - 0.5
+            dq[i, a] = (np.float32(1.0) if error > 0 else np.float32(-1.0)) * inv_n
+        abs_sum += abs(error)
+    stats[k, r, 0] = loss_sum
+    stats[k, r, 1] = abs_sum
+
+    # ---- backward through the dense layers (the states' rows only)
+    for layer in range(L - 1, -1, -1):
+        dz = grads_out[layer]
+        inputs = acts[layer][:N]
+        np.dot(dz.T, inputs, grad_weights[layer])
+        gb = grad_biases[layer]
+        gb[:] = 0.0
+        for i in range(N):
+            for j in range(gb.shape[0]):
+                gb[j] += dz[i, j]
+        if layer > 0 or sparse:  # the gradient at this layer's input, through its ReLU
+            below = grads_out[layer - 1] if layer > 0 else grads_out[L]
+            np.dot(dz, weights[layer][r], below)
+            for i in range(N):
+                for j in range(below.shape[1]):
+                    if inputs[i, j] <= 0.0:
+                        below[i, j] = np.float32(0.0)
+
+    # ---- Adam and the soft target updates of the dense tensors
+    for layer in range(L):
+        _adam(weights[layer][r].reshape(-1), grad_weights[layer].reshape(-1),
+              w_moments[2 * layer][r].reshape(-1), w_moments[2 * layer + 1][r].reshape(-1),
+              w_targets[layer][r].reshape(-1), size, bc2, a1, b2, a2, e, t)
+        _adam(biases[layer][r], grad_biases[layer], b_moments[2 * layer][r],
+              b_moments[2 * layer + 1][r], b_targets[layer][r], size, bc2, a1, b2, a2, e, t)
+    if not sparse:
+        return
+
+    # ---- nres first layer: its bias (Adam), its weight's rows (lazy Adam, or all rows)
+    dz = grads_out[L]
+    H = dz.shape[1]
+    gb = grad_biases[L]
+    gb[:] = 0.0
+    for i in range(N):
+        for h in range(H):
+            gb[h] += dz[i, h]
+    _adam(first_bias[r], gb, first_bias_moments[0, r], first_bias_moments[1, r],
+          first_bias_target[r], size, bc2, a1, b2, a2, e, t)
+    for i in range(N):
+        go = dz[i]
+        for j in range(n):
+            feature = index[k, r, i, j]
+            marked[feature] = True
+            v = value[k, r, i, j]
+            grad_row = scratch[feature]
+            for h in range(H):
+                grad_row[h] += v * go[h]
+    if lazy:
+        count = 0
+        for feature in range(D):
+            if marked[feature]:
+                read[count] = feature
+                count += 1
+                marked[feature] = False
+        for c in range(count):
+            if c + 1 < count:  # the next row's moments on their way meanwhile
+                _prefetch(first_moments[0], base + read[c + 1])
+                _prefetch(first_moments[1], base + read[c + 1])
+            feature = read[c]
+            row = base + feature
+            _lazy_row_step(first[row], scratch[feature], first_moments[0, row],
+                           first_moments[1, row], first_target[row], step - synced[row], keep,
+                           a1, a2, lazy_size, e, t, tau)
+            synced[row] = step + 1
+    else:
+        for feature in range(D):
+            row = base + feature
+            _adam(first[row], scratch[feature], first_moments[0, row], first_moments[1, row],
+                  first_target[row], size, bc2, a1, b2, a2, e, t)
+            marked[feature] = False
+            scratch[feature, :] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _hard_update(r, weights, biases, w_targets, b_targets, first, first_target, synced,
+                 first_bias, first_bias_target, step):  # pragma: no cover - compiled
+    """Run ``r``'s target tensors become its online ones (a hard target update at ``step``)."""
+    for layer in range(len(weights)):
+        w_targets[layer][r][:] = weights[layer][r]
+        b_targets[layer][r][:] = biases[layer][r]
+    if first.shape[0] > 0:
+        D = first.shape[0] // first_bias.shape[0]
+        first_target[r * D:(r + 1) * D] = first[r * D:(r + 1) * D]
+        synced[r * D:(r + 1) * D] = step
+        first_bias_target[r][:] = first_bias[r]
+
+
+@njit(cache=True, fastmath=_FAST, error_model="numpy")
+def learn_steps(x, index, value, actions, rewards, gamma, double_dqn,
+                weights, biases, w_moments, b_moments, w_targets, b_targets,
+                first, first_moments, first_target, synced, first_bias, first_bias_moments,
+                first_bias_target, lazy, step, step_sizes, bc2_sqrts, lazy_step_sizes, tau,
+                hard_every, acts, acts_target, grads_out, grad_weights, grad_biases, scratch,
+                marked, read, stats):  # pragma: no cover - compiled
+    """K gradient steps of R runs' Q-networks in place: run by run, each run's K in a row.
+
+    The K steps of a run are its next K in order (the same as K calls of one step over all
+    runs: the runs are independent); doing them in a row keeps the run's rows in cache.
+
+    Args:
+        x (float32 [K, R, 2N, D_in]): vector: each step's inputs, the minibatch's states then
+            its next states (nres: shape [0, 0, 0, 0]).
+        index, value (int64, float32 [K, R, 2N, n]): nres: the states' then the next
+            states' active inputs (vector: shape [0, 0, 0, 0]).
+        actions (int64 [K, R, N]), rewards (float32 [K, R, N]): the decisions and rewards.
+        gamma (float): the decision's discount (``gamma ** action_repeat``).
+        double_dqn (bool): the online networks choose the next action, the targets value it.
+        weights, biases (lists of L float32 [R, out, in], [R, out]): the dense layers, first to
+            output; ``w_moments`` / ``b_moments`` their Adam moments (lists of 2 L: first, second
+            moment per layer), ``w_targets`` / ``b_targets`` their target copies.
+        first, first_moments (float32 [R * D, H], [2, R * D, H]): nres: the first weight's
+            rows and their Adam moments; first_target its target rows; synced (int64
+            [R * D]) the step each target row is up to date at (lazy soft updates).
+        first_bias, first_bias_moments, first_bias_target ([R, H], [2, R, H], [R, H]): nres:
+            the first layer's bias, its moments and target (Adam as the dense tensors).
+        lazy (bool): nres: the first weight learns lazily (else Adam over all its rows).
+        step (int): gradient steps made before these.
+        step_sizes, bc2_sqrts (float64 [K]): Adam's ``lr / (1 - beta1^t)`` and
+            ``sqrt(1 - beta2^t)`` at t = step + 1 ... step + K; lazy_step_sizes (float64 [K])
+            lazy Adam's ``lr sqrt(1 - beta2^t) / (1 - beta1^t)``.
+        tau (float): soft target update rate; 0: none.
+        hard_every (int): hard target update after every this many steps (0: none).
+        acts, acts_target (lists of L + 1 float32 [2N, width], [N, width]): scratch, each
+            layer's input (the action values last), online and target.
+        grads_out (list of L + 1 float32 [N, width]): scratch, the loss's gradient at each
+            dense layer's output, and last at the nres first layer's pre-activations.
+        grad_weights, grad_biases (lists of L [out, in], L + 1 [out]): scratch, one run's
+            gradients (the last bias: the nres first layer's).
+        scratch (float32 [D, H]), marked (bool [D]), read (int64 [D]): nres scratch (zero,
+            clear; left so).
+        stats (float64 [K, R, 2], out): per step and run, the sums over its samples of the
+            Huber loss and of ``|Q(s, a) - y|``.
+    """
+    K, R = actions.shape[:2]
+    for r in range(R):
+        for k in range(K):
+            _run_step(r, k, x, index, value, actions, rewards, gamma, double_dqn,
+                      weights, biases, w_moments, b_moments, w_targets, b_targets,
+                      first, first_moments, first_target, synced, first_bias,
+                      first_bias_moments, first_bias_target, lazy, step + k,
+                      np.float32(step_sizes[k]), np.float32(bc2_sqrts[k]),
+                      np.float32(lazy_step_sizes[k]), tau, acts, acts_target, grads_out,
+                      grad_weights, grad_biases, scratch, marked, read, stats)
+            if hard_every > 0 and (step + k + 1) % hard_every == 0:
+                _hard_update(r, weights, biases, w_targets, b_targets, first, first_target,
+                             synced, first_bias, first_bias_target, step + k + 1)
+
+
+class FusedLearner:
+    """The buffers and counters of :func:`learn_step` for a :class:`~neorl_torch.baselines.dqn.LeanQ`.
+
+    Works in place on the networks' own tensors (the acting forward reads them): the online
+    parameters ``online`` and their target copies ``target`` (:meth:`LeanQ.parameters` order),
+    with Adam's moments kept here.
+
+    Args:
+        online (list[Tensor]): the online parameters; nres: first weight [R, D, H] and bias
+            [R, H], then (weight [R, out, in], bias [R, out]) per dense layer.
+        target (list[Tensor]): their target copies, the same shapes.
+        sparse (bool): nres input (first layer of rows); else every layer is dense.
+        lazy (bool): nres: the first layer learns lazily (``first_layer: lazy``).
+        batch_size (int): N, samples per run and step.
+        lr (float): Adam's learning rate; tau (float): soft target rate (0: none).
+        hard_every (int): hard target update every this many gradient steps (0: none).
+        gamma (float): the decision's discount; double_dqn (bool): double-DQN targets.
+    """
+
+    def __init__(self, online: list[torch.Tensor], target: list[torch.Tensor], sparse: bool,
+                 lazy: bool, batch_size: int, lr: float, tau: float, hard_every: int,
+                 gamma: float, double_dqn: bool) -> None:
+        self.online, self.target = online, target
+        self.hard_every = hard_every
+        self.sparse, self.lazy = sparse, lazy
+        self.lr, self.tau, self.gamma, self.double_dqn = lr, tau, gamma, double_dqn
+        self.step = 0
+        self.moments = [(torch.zeros_like(p), torch.zeros_like(p)) for p in online]
+        arrays = [p.detach().numpy() for p in online]
+        targets = [t.numpy() for t in target]
+        moments = [(m.numpy(), v.numpy()) for m, v in self.moments]
+        dense = range(2, len(online), 2) if sparse else range(0, len(online), 2)
+        self.weights, self.biases = List([arrays[i] for i in dense]), List(
+            [arrays[i + 1] for i in dense])
+        self.w_targets = List([targets[i] for i in dense])
+        self.b_targets = List([targets[i + 1] for i in dense])
+        self.w_moments = List([m for i in dense for m in moments[i]])
+        self.b_moments = List([m for i in dense for m in moments[i + 1]])
+        N = batch_size
+        widths = [w.shape[2] for w in self.weights] + [self.weights[-1].shape[1]]
+        self.acts = List([np.zeros((2 * N, w), np.float32) for w in widths])
+        self.acts_target = List([np.zeros((N, w), np.float32) for w in widths])
+        self.grads_out = List([np.zeros((N, w), np.float32) for w in widths[1:]]
+                              + [np.zeros((N, widths[0]), np.float32)])
+        self.grad_weights = List([np.zeros(w.shape[1:], np.float32) for w in self.weights])
+        self.grad_biases = List([np.zeros(b.shape[1:], np.float32) for b in self.biases]
+                                + [np.zeros(widths[0], np.float32)])
+        R = online[0].shape[0]
+        self._no_inputs = np.zeros((0, 0, 0, 0), np.float32)
+        self._no_index = np.zeros((0, 0, 0, 0), np.int64)
+        if sparse:
+            R, D, H = online[0].shape
+            self.first = arrays[0].reshape(R * D, H)
+            self.first_target = targets[0].reshape(R * D, H)
+            self.first_moments = np.stack([m.reshape(R * D, H) for m in moments[0]])
+            # the moments as one [2, R * D, H] array, viewed back as the two tensors
+            self.moments[0] = tuple(torch.from_numpy(m).view(R, D, H)
+                                    for m in self.first_moments)
+            self.first_bias, self.first_bias_target = arrays[1], targets[1]
+            self.first_bias_moments = np.stack(moments[1])
+            self.moments[1] = tuple(torch.from_numpy(m) for m in self.first_bias_moments)
+            self.synced = np.zeros(R * D, np.int64)
+            self.scratch = np.zeros((D, H), np.float32)
+            self.marked = np.zeros(D, bool)
+            self.read = np.zeros(D, np.int64)
+        else:
+            self.first = self.first_target = np.zeros((0, 0), np.float32)
+            self.first_moments = np.zeros((2, 0, 0), np.float32)
+            self.first_bias = self.first_bias_target = np.zeros((0, 0), np.float32)
+            self.first_bias_moments = np.zeros((2, 0, 0), np.float32)
+            self.synced = np.zeros(0, np.int64)
+            self.scratch = np.zeros((0, 0), np.float32)
+            self.marked = np.zeros(0, bool)
+            self.read = np.zeros(0, np.int64)
+
+    def learn(self, inputs: Any, actions: torch.Tensor, rewards: torch.Tensor) -> np.ndarray:
+        """K gradient steps on K minibatches; returns their loss sums [K, R, 2] (``stats``).
+
+        Args:
+            inputs: nres: (index, value) [K, R, 2N, n]; vector: inputs [K, R, 2N, D_in] (each
+                minibatch's states then its next states).
+            actions (LongTensor [K, R, N]), rewards (Tensor [K, R, N]): the decisions taken
+                and their rewards.
+        """
+        K, R = actions.shape[:2]
+        t = self.step + 1 + np.arange(K, dtype=np.float64)
+        beta1, beta2 = BETAS
+        bc1, bc2 = 1 - beta1**t, 1 - beta2**t
+        if self.sparse:
+            index, value = (np.ascontiguousarray(a.numpy()) for a in inputs)
+            x = self._no_inputs
+        else:
+            x = np.ascontiguousarray(inputs.numpy())
+            index, value = self._no_index, self._no_inputs
+        stats = np.zeros((K, R, 2))
+        learn_steps(x, index, value, np.ascontiguousarray(actions.numpy()),
+                    np.ascontiguousarray(rewards.numpy()), self.gamma, self.double_dqn,
+                    self.weights, self.biases, self.w_moments, self.b_moments, self.w_targets,
+                    self.b_targets, self.first, self.first_moments, self.first_target,
+                    self.synced, self.first_bias, self.first_bias_moments,
+                    self.first_bias_target, self.lazy, self.step, self.lr / bc1, np.sqrt(bc2),
+                    self.lr * np.sqrt(bc2) / bc1, self.tau, self.hard_every, self.acts,
+                    self.acts_target, self.grads_out, self.grad_weights, self.grad_biases,
+                    self.scratch, self.marked, self.read, stats)
+        self.step += K
+        return stats
+
+    def first_layer(self, x: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+        """nres: the online first layer's pre-activations [R, M, H] of (index, value) [R, M, n]."""
+        index, value = x
+        R, D, H = self.online[0].shape
+        out = torch.empty(R, index.shape[1], H)
+        rows_forward(np.ascontiguousarray(index.numpy()), np.ascontiguousarray(value.numpy()),
+                     self.first, D, self.first_bias, out.numpy())
+        return out
+
+    def optimizer(self) -> torch.optim.Adam:
+        """A ``torch.optim.Adam`` over the online parameters holding this learner's state.
+
+        Its ``state`` (step, exp_avg, exp_avg_sq per parameter; empty before the first step)
+        is what an agent file saves, and what the Collector loop's learner resumes from.
+        """
+        optimizer = torch.optim.Adam(self.online, lr=self.lr)
+        if self.step:
+            for p, (m, v) in zip(self.online, self.moments, strict=True):
+                optimizer.state[p] = {"step": torch.tensor(float(self.step)), "exp_avg": m,
+                                      "exp_avg_sq": v}
+        return optimizer
+
+    def sync(self) -> None:
+        """Bring every lazy target row up to date (before the target is saved or read whole)."""
+        if not (self.sparse and self.lazy and self.tau > 0):
+            return
+        catch_up_all(self.first, self.first_target, self.synced, self.step, self.tau)
