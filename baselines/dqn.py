@@ -677,7 +677,11 @@ def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
     args = args_from_request(Args, request)
     torch.set_num_threads(request.threads)
     if lean and _lean_supported(request, args) and (request.device or "cpu") == "cpu":
-        return _run_lean(request, args)
+        from threadpoolctl import threadpool_limits
+
+        # scipy's BLAS (the compiled gradient step's products) on the chunk's threads, as torch
+        with threadpool_limits(limits=request.threads, user_api="blas"):
+            return _run_lean(request, args)
     maze = request.task == "watermaze"
     torch.set_num_threads(request.threads)
     world, R = request.world, len(request.run_ids)
@@ -789,7 +793,8 @@ class LeanQ:
     The same function with the same parameters (the module's own ``Parameter`` objects), laid
     out ``[R, N, ...]``: the nres first layer is one ``embedding_bag`` over the stacked weights
     (as :class:`RunsLinear`), every further layer one ``baddbmm`` over the runs instead of a
-    vmapped ``MultiAgentMLP`` call. Results agree with the module to float32 rounding.
+    vmapped ``MultiAgentMLP`` call. Results agree with the module to float32 rounding. The lean
+    loop acts with it; its gradient steps are :mod:`~neorl_torch.baselines.dqn_step`'s.
 
     Args:
         net (QNetwork): the networks; :meth:`clone` makes a target copy.
@@ -805,32 +810,6 @@ class LeanQ:
         self.first = (net.first.weight, net.first.bias) if net.first is not None else None
         R = net.mlp.n_agents
         self.runs = torch.arange(R).view(R, 1, 1)
-        self._grad = None  # the first layer's weight gradient, a buffer kept between updates
-
-    def first_layer_backward(self, x: Any, grad: torch.Tensor) -> None:
-        """Set the first layer's gradients from that of its pre-activations [R, N, H].
-
-        Only the rows the inputs (index, value) read receive gradient; they are added by a
-        compiled loop into a buffer kept between updates, whose rows of the previous update are
-        zeroed first, instead of a fresh dense gradient each time.
-        """
-        from neorl_torch.train import _lean_kernels
-
-        weight, bias = self.first
-        index, value = (t.contiguous() for t in x)
-        if self._grad is None:
-            self._grad = torch.zeros_like(weight)
-            self._marked = np.zeros(weight.shape[:2], dtype=bool)
-            self._rows, self._count = np.zeros(0, dtype=np.int64), 0
-        _lean_kernels.zero_rows(self._rows, self._count, self._grad.numpy(), self._marked)
-        if self._rows.size < index.numel():
-            self._rows = np.zeros(index.numel(), dtype=np.int64)
-        self._count = _lean_kernels.sparse_rows_backward(
-            index.numpy(), value.numpy(), grad.contiguous().numpy(), self._grad.numpy(),
-            self._marked, self._rows,
-        )
-        weight.grad = self._grad
-        bias.grad = grad.sum(1)
 
     def parameters(self) -> list[torch.Tensor]:
         """The tensors the networks are made of, in a fixed order."""
@@ -852,8 +831,8 @@ class LeanQ:
         """Action values [R, N, A]; x is (index, value) [R, N, n] (nres) or inputs [R, N, D].
 
         ``first`` (nres) stands in for the first layer's pre-activations (then ``x`` is not
-        read), when the caller wants their gradient (:meth:`first_layer_backward`) or computed
-        them already (:meth:`~neorl_torch.baselines.dqn_lazy.LazyFirstLayer.forward`).
+        read), when the caller computed them already (the lean loop's acting:
+        :meth:`~neorl_torch.baselines.dqn_step.FusedLearner.first_layer`).
         """
         i = 0
         if self.first is not None:
@@ -882,9 +861,11 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
     with the discounted reward, a replay ring of ``[N, R]`` items sampled with the same generator,
     double-DQN targets with the Huber loss, Adam and soft (or hard) target updates. What differs is
     the plumbing: no TensorDicts, the NRES inputs computed once per sample by a compiled kernel
-    instead of once per network call, the networks as batched matmuls (:class:`LeanQ`) and one
-    pass of the online network over a sample's states and next states. Results agree with the
-    Collector loop's in distribution (float32 rounding makes runs drift apart), not bit for bit.
+    instead of once per network call, acting on batched matmuls (:class:`LeanQ`), and the
+    gradient steps due after a batch made in one compiled pass, run by run
+    (:func:`~neorl_torch.baselines.dqn_step.learn_steps`: each run's forward, backward, Adam and
+    target updates while its tensors are in cache). Results agree with the Collector loop's in
+    distribution (float32 rounding makes runs drift apart), not bit for bit.
     """
     from neorl_torch.train import _lean_kernels
 

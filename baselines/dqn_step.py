@@ -3,8 +3,9 @@
 A gradient step of R independent DQN runs touches, per run, its first layer's rows (on nres),
 its dense layers, their Adam moments and their targets: a few MB per run, far more than a
 core's cache over R = 25 runs. Batched torch calls pass over all R runs once per operation
-(about 30 passes a step), so each pass fetches every run's tensors again. :func:`learn_step`
-instead does the whole step of one run, then the next, while that run's tensors stay in cache:
+(about 30 passes a step), so each pass fetches every run's tensors again. :func:`learn_steps`
+instead makes one run's gradient steps, then the next run's, while the run's tensors stay in
+cache:
 
 1. Forward: the online network on the minibatch's states and next states (one product per
    layer over both), the target network on the next states. On nres the first layer is
@@ -29,6 +30,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import scipy.linalg.cython_blas  # noqa: F401  (loaded now, for threadpoolctl to size its pool)
 import torch
 from numba import njit
 from numba.typed import List
@@ -250,39 +252,52 @@ def learn_steps(x, index, value, actions, rewards, gamma, double_dqn,
     """K gradient steps of R runs' Q-networks in place: run by run, each run's K in a row.
 
     The K steps of a run are its next K in order (the same as K calls of one step over all
-    runs: the runs are independent); doing them in a row keeps the run's rows in cache.
+    runs, since the runs are independent); doing them in a row keeps the run's rows in cache.
+    Shapes: K steps, R runs, N samples, n active inputs (nres), D first-layer rows per run
+    (nres), H first-layer width, L dense layers.
 
     Args:
         x (float32 [K, R, 2N, D_in]): vector: each step's inputs, the minibatch's states then
             its next states (nres: shape [0, 0, 0, 0]).
-        index, value (int64, float32 [K, R, 2N, n]): nres: the states' then the next
-            states' active inputs (vector: shape [0, 0, 0, 0]).
-        actions (int64 [K, R, N]), rewards (float32 [K, R, N]): the decisions and rewards.
+        index (int64 [K, R, 2N, n]): nres: the states' then the next states' active inputs
+            (vector: shape [0, 0, 0, 0]).
+        value (float32 [K, R, 2N, n]): their values.
+        actions (int64 [K, R, N]): the decisions taken.
+        rewards (float32 [K, R, N]): their (discounted) rewards.
         gamma (float): the decision's discount (``gamma ** action_repeat``).
         double_dqn (bool): the online networks choose the next action, the targets value it.
-        weights, biases (lists of L float32 [R, out, in], [R, out]): the dense layers, first to
-            output; ``w_moments`` / ``b_moments`` their Adam moments (lists of 2 L: first, second
-            moment per layer), ``w_targets`` / ``b_targets`` their target copies.
-        first, first_moments (float32 [R * D, H], [2, R * D, H]): nres: the first weight's
-            rows and their Adam moments; first_target its target rows; synced (int64
-            [R * D]) the step each target row is up to date at (lazy soft updates).
-        first_bias, first_bias_moments, first_bias_target ([R, H], [2, R, H], [R, H]): nres:
-            the first layer's bias, its moments and target (Adam as the dense tensors).
+        weights (list of L float32 [R, out, in]): the dense layers' weights, first to output.
+        biases (list of L float32 [R, out]): their biases.
+        w_moments (list of 2 L float32 [R, out, in]): Adam's first and second moment of each
+            layer's weight (first, second, first, ...).
+        b_moments (list of 2 L float32 [R, out]): the same of the biases.
+        w_targets (list of L float32 [R, out, in]): the target network's weights.
+        b_targets (list of L float32 [R, out]): its biases.
+        first (float32 [R * D, H]): nres: the first weight's rows ([0, 0] on vector).
+        first_moments (float32 [2, R * D, H]): their Adam moments.
+        first_target (float32 [R * D, H]): their target rows.
+        synced (int64 [R * D]): the step each target row is up to date at (lazy soft updates).
+        first_bias (float32 [R, H]): nres: the first layer's bias (Adam as the dense tensors).
+        first_bias_moments (float32 [2, R, H]): its moments.
+        first_bias_target (float32 [R, H]): its target.
         lazy (bool): nres: the first weight learns lazily (else Adam over all its rows).
         step (int): gradient steps made before these.
-        step_sizes, bc2_sqrts (float64 [K]): Adam's ``lr / (1 - beta1^t)`` and
-            ``sqrt(1 - beta2^t)`` at t = step + 1 ... step + K; lazy_step_sizes (float64 [K])
-            lazy Adam's ``lr sqrt(1 - beta2^t) / (1 - beta1^t)``.
+        step_sizes (float64 [K]): Adam's ``lr / (1 - beta1^t)`` at t = step + 1 ... step + K.
+        bc2_sqrts (float64 [K]): Adam's ``sqrt(1 - beta2^t)``.
+        lazy_step_sizes (float64 [K]): lazy Adam's ``lr sqrt(1 - beta2^t) / (1 - beta1^t)``.
         tau (float): soft target update rate; 0: none.
         hard_every (int): hard target update after every this many steps (0: none).
-        acts, acts_target (lists of L + 1 float32 [2N, width], [N, width]): scratch, each
-            layer's input (the action values last), online and target.
+        acts (list of L + 1 float32 [2N, width]): scratch, each dense layer's input on the
+            online network (the action values last).
+        acts_target (list of L + 1 float32 [N, width]): the same on the target network.
         grads_out (list of L + 1 float32 [N, width]): scratch, the loss's gradient at each
             dense layer's output, and last at the nres first layer's pre-activations.
-        grad_weights, grad_biases (lists of L [out, in], L + 1 [out]): scratch, one run's
-            gradients (the last bias: the nres first layer's).
-        scratch (float32 [D, H]), marked (bool [D]), read (int64 [D]): nres scratch (zero,
-            clear; left so).
+        grad_weights (list of L float32 [out, in]): scratch, one run's weight gradients.
+        grad_biases (list of L + 1 float32 [out]): its bias gradients (the last: the nres
+            first layer's).
+        scratch (float32 [D, H]): nres: zero; left zero (one run's first-weight gradient).
+        marked (bool [D]): clear; left clear.
+        read (int64 [D]): scratch.
         stats (float64 [K, R, 2], out): per step and run, the sums over its samples of the
             Huber loss and of ``|Q(s, a) - y|``.
     """
@@ -302,7 +317,7 @@ def learn_steps(x, index, value, actions, rewards, gamma, double_dqn,
 
 
 class FusedLearner:
-    """The buffers and counters of :func:`learn_step` for a :class:`~neorl_torch.baselines.dqn.LeanQ`.
+    """The state, Adam's moments and scratch of :func:`learn_steps` for R runs' Q-networks.
 
     Works in place on the networks' own tensors (the acting forward reads them): the online
     parameters ``online`` and their target copies ``target`` (:meth:`LeanQ.parameters` order),
@@ -382,8 +397,8 @@ class FusedLearner:
         Args:
             inputs: nres: (index, value) [K, R, 2N, n]; vector: inputs [K, R, 2N, D_in] (each
                 minibatch's states then its next states).
-            actions (LongTensor [K, R, N]), rewards (Tensor [K, R, N]): the decisions taken
-                and their rewards.
+            actions (LongTensor [K, R, N]): the decisions taken.
+            rewards (Tensor [K, R, N]): their (discounted) rewards.
         """
         K, R = actions.shape[:2]
         t = self.step + 1 + np.arange(K, dtype=np.float64)

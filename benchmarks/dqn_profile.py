@@ -8,8 +8,8 @@ game step 1000, one gradient step every 4 game steps), one thread, after a short
 compiles the kernels, timed in CPU seconds of the process (what other jobs on the machine take
 is left out). Each phase sums the functions it names (own time, ``tottime``; the engine's
 step with what it calls); "the rest" is the loop's Python and the small torch calls (replay
-indexing, the loss, the gathers). Figures are milliseconds per gradient step (the whole chunk's
-time, acting included, divided by its gradient steps) and shares of the chunk.
+indexing, epsilon draws, recording). Figures are milliseconds per gradient step (the whole
+chunk's time, acting included, divided by its gradient steps) and shares of the chunk.
 """
 
 from __future__ import annotations
@@ -21,23 +21,11 @@ import time
 
 #: phase -> the functions (name as cProfile shows it) whose own time it sums.
 PHASES = {
-    "first layer forward (embedding_bag)": ("<built-in method torch.embedding_bag>",
-                                            "first_layer", "embedding_bag",
-                                            "<method 'add_' of 'torch._C.TensorBase' objects>"),
-    "hidden layers forward (baddbmm, relu)": ("<built-in method torch.baddbmm>",
-                                              "<built-in method torch.relu>",
-                                              "<built-in method torch.relu_>", "forward"),
-    "backward (autograd, hidden layers)": ("<method 'run_backward' of 'torch._C._EngineBase' "
-                                           "objects>",),
-    "first-layer gradient rows (sparse kernels)": ("sparse_rows_backward", "zero_rows",
-                                                   "first_layer_backward"),
-    "Adam, dense (fused)": ("<built-in method torch._fused_adam_>",),
-    "soft target update, dense (lerp)": ("<built-in method torch._foreach_lerp_>",),
-    "lazy Adam + target rows (kernel)": ("lazy_adam_rows", "apply"),
-    "lazy: gradient rows + Adam + target rows": ("backward_lazy_adam", "backward_apply"),
-    "lazy target catch-up of read rows": ("catch_up_rows", "catch_up"),
-    "lazy: target catch-up + the three first layers (one pass)": ("learn_forward",),
-    "lazy: first layer when acting (compiled row sums)": ("rows_forward",),
+    "gradient steps (compiled learn_steps, run by run)": ("learn_steps", "learn"),
+    "acting: first layer (compiled row sums)": ("rows_forward", "first_layer"),
+    "acting: hidden layers (baddbmm, relu)": ("<built-in method torch.baddbmm>",
+                                             "<built-in method torch.relu>",
+                                             "<built-in method torch.relu_>", "forward"),
     "NRES inputs (nres_sparse)": ("nres_sparse", "inputs"),
 }
 #: phases timed with what they call (cumulative time).
@@ -57,7 +45,6 @@ def main() -> None:
 
     torch.set_num_threads(1)
     from neorl_torch.baselines import dqn
-    from neorl_torch.baselines.nres_features import NRESFeatures
     from neorl_torch.envs import WaterWorldConfig
     from neorl_torch.train.chunks import ChunkRequest
 
@@ -67,14 +54,6 @@ def main() -> None:
                          world=world, params={**params, "learning_starts": 50}))
     request = ChunkRequest(arm="DQN NRES", kind="dqn", run_ids=list(range(args.runs)),
                            seed=args.seed, minutes=args.minutes, world=world, params=params)
-    rows: list[int] = []  # first-layer rows each gradient step reads (exact path)
-    backward = dqn.LeanQ.first_layer_backward
-
-    def counting(self, x, grad):
-        backward(self, x, grad)
-        rows.append(int(self._marked.sum()))
-
-    dqn.LeanQ.first_layer_backward = counting
     profile = cProfile.Profile(time.process_time)  # CPU time: other jobs' share left out
     wall, cpu = time.perf_counter(), time.process_time()
     profile.enable()
@@ -89,15 +68,13 @@ def main() -> None:
         own[name] = own.get(name, 0.0) + tottime
         total[name] = total.get(name, 0.0) + cumtime
         calls[name] = calls.get(name, 0) + ncalls
-    updates = calls.get(PHASES["backward (autograd, hidden layers)"][0], 0)
+    args_ = dqn.Args(observation="nres")
+    decisions = request.minutes * 60 * world.steps_per_second - args_.learning_starts
+    updates = int(decisions // args_.train_every)  # gradient steps made
     profiled = sum(own.values())
     print(f"DQN NRES, R = {args.runs}, {args.minutes:g} game min, first_layer {args.first_layer}: "
           f"wall {wall:.2f} s, CPU {cpu:.2f} s, {args.runs * args.minutes * 3000 / cpu:,.0f} "
           f"agent-steps per CPU-second (under cProfile), {updates} gradient steps")
-    features = NRESFeatures(world, share_ovc=False).num_features
-    if rows:  # the exact path's gradient buffer marks them (the lazy one has no such buffer)
-        print(f"first-layer rows a gradient step reads: {sum(rows) / len(rows):,.0f} of "
-              f"{args.runs * features:,} on average")
     print(f"{'phase':<44} {'ms per step':>12} {'share':>7}")
     accounted = 0.0
     table = [(phase, sum(own.get(n, 0.0) for n in names)) for phase, names in PHASES.items()]

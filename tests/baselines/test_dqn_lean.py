@@ -50,34 +50,14 @@ def test_lean_networks_compute_the_modules_action_values(observation):
     torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-6)
 
 
-def test_lean_first_layer_gradient_equals_autograd():
-    net = QNetwork("nres", 16, 2, WORLD, [0, 1], seed=2)
-    lean = LeanQ(net)
-    obs = _observations(2, seed=3)
-    x = _lean_inputs(net, obs)
-    weights = torch.randn(2, obs.shape[0], 4)
-    (lean.forward(lean.parameters(), x) * weights).sum().backward()
-    expected = [p.grad.clone() for p in lean.parameters()[:2]]
-    for p in lean.parameters():
-        p.grad = None
-    for _ in range(2):  # the second call reuses (and must first clear) the gradient buffer
-        with torch.no_grad():
-            first = lean.first_layer(*lean.parameters()[:2], x)
-        first.requires_grad_()
-        (lean.forward(lean.parameters(), x, first) * weights).sum().backward()
-        lean.first_layer_backward(x, first.grad)
-        for got, want in zip(lean.parameters()[:2], expected, strict=True):
-            torch.testing.assert_close(got.grad, want, rtol=1e-5, atol=1e-6)
-        assert int((lean._grad != 0).any(-1).sum()) <= x[0].numel()
-
-
-@pytest.mark.parametrize("first_layer", ["exact", "lazy"])
-def test_lean_and_torchrl_loops_learn_alike(first_layer):
+@pytest.mark.parametrize("params", [{"observation": "nres", "first_layer": "exact"},
+                                    {"observation": "nres", "first_layer": "lazy"},
+                                    {"observation": "vector"}])
+def test_lean_and_torchrl_loops_learn_alike(params):
     # Same algorithm, same random streams: over a short chunk with learning the two loops take
     # mostly the same actions (float32 rounding of different kernels lets them drift apart).
     request = dict(arm="DQN", kind="dqn", run_ids=[0, 1], seed=3, minutes=0.3, world=WORLD,
-                   params={"observation": "nres", "hidden": 16, "learning_starts": 200,
-                           "first_layer": first_layer})
+                   params={**params, "hidden": 16, "learning_starts": 200})
     lean = run(ChunkRequest(**request))
     reference = run(ChunkRequest(**request), lean=False)
     assert lean.rewards.shape == reference.rewards.shape
