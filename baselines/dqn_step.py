@@ -35,17 +35,13 @@ import torch
 from numba import njit
 from numba.typed import List
 
-from neorl_torch.agent._ovf_kernels import _FAST
-from neorl_torch.baselines.dqn_lazy import (
-    BETAS,
-    EPS,
-    _bag,
-    _catch_up_row,
-    _lazy_row_step,
-    _prefetch,
-    catch_up_all,
-    rows_forward,
-)
+from neorl_torch.agent._ovf_kernels import _FAST as _NO_NAN_INF
+from neorl_torch.baselines.dqn_lazy import BETAS, EPS, _prefetch, catch_up_all, rows_forward
+
+#: The floats' shortcuts: neoRL's kernels' (no NaN, no inf, no signed zeros) and fused multiply-add.
+_FAST = _NO_NAN_INF | {"contract"}
+#: Samples ahead whose first-layer rows are prefetched while one sample's rows are summed.
+AHEAD = 1
 
 
 @njit(inline="always", fastmath=_FAST, error_model="numpy")
@@ -61,6 +57,23 @@ def _adam(p, g, m, v, tr, size, bc2_sqrt, a1, beta2, a2, eps, tau):  # pragma: n
     if tau > 0.0:  # a loop of its own: a branch in the loop above keeps it from vectorising
         for i in range(p.shape[0]):
             tr[i] = tr[i] + tau * (p[i] - tr[i])
+
+
+@njit(inline="always", fastmath=_FAST, error_model="numpy")
+def _rows_sum(index, value, k, r, i, weight, base, bias, b, out, o):  # pragma: no cover
+    """``out[o] = sum_j value[k, r, i, j] weight[base + index[k, r, i, j]] + bias[b]``.
+
+    Indexed in place, with no row views: in numba each view of an array takes and drops a
+    reference (two atomic operations), which in these loops cost more than the sums.
+    """
+    H = out.shape[1]
+    for h in range(H):
+        out[o, h] = bias[b, h]
+    for j in range(index.shape[3]):
+        row = base + index[k, r, i, j]
+        v = value[k, r, i, j]
+        for h in range(H):
+            out[o, h] += v * weight[row, h]
 
 
 @njit(inline="always", fastmath=_FAST, error_model="numpy")
@@ -95,6 +108,7 @@ def _run_step(r, k, x, index, value, actions, rewards, gamma, double_dqn,
     inv_n = np.float32(1.0 / N)
     D = scratch.shape[0]
     n = index.shape[3]
+    H = first.shape[1]
     base = r * D
 
     # ---- forward: online on the states and next states, target on the next states
@@ -102,14 +116,27 @@ def _run_step(r, k, x, index, value, actions, rewards, gamma, double_dqn,
     if sparse:
         if lazy and tau > 0.0:  # the target rows the next states read, brought up to date
             for i in range(N, 2 * N):
+                if i + AHEAD < 2 * N:  # a later sample's rows on their way meanwhile
+                    for j in range(n):
+                        _prefetch(first, base + index[k, r, i + AHEAD, j])
+                        _prefetch(first_target, base + index[k, r, i + AHEAD, j])
                 for j in range(n):
-                    _catch_up_row(first, first_target, synced, base + index[k, r, i, j], step,
-                                  keep)
+                    row = base + index[k, r, i, j]
+                    gap = step - synced[row]
+                    if gap > 0:  # its online row stood still: the closed form of gap updates
+                        f = np.float32(keep**gap)
+                        for h in range(H):
+                            first_target[row, h] = first[row, h] + f * (
+                                first_target[row, h] - first[row, h])
+                        synced[row] = step
         for i in range(2 * N):
-            _bag(index[k, r, i], value[k, r, i], first, base, first_bias[r], a_on[i])
+            if i + AHEAD < N:
+                for j in range(n):
+                    _prefetch(first, base + index[k, r, i + AHEAD, j])
+            _rows_sum(index, value, k, r, i, first, base, first_bias, r, a_on, i)
         for i in range(N):
-            _bag(index[k, r, N + i], value[k, r, N + i], first_target, base,
-                 first_bias_target[r], a_t[i])
+            _rows_sum(index, value, k, r, N + i, first_target, base, first_bias_target, r,
+                      a_t, i)
         for i in range(2 * N):
             for h in range(a_on.shape[1]):
                 a_on[i, h] = max(a_on[i, h], np.float32(0.0))
@@ -210,14 +237,30 @@ def _run_step(r, k, x, index, value, actions, rewards, gamma, double_dqn,
                 count += 1
                 marked[feature] = False
         for c in range(count):
-            if c + 1 < count:  # the next row's moments on their way meanwhile
-                _prefetch(first_moments[0], base + read[c + 1])
-                _prefetch(first_moments[1], base + read[c + 1])
+            if c + 2 < count:  # a later row's moments and target on their way meanwhile
+                _prefetch(first_moments[0], base + read[c + 2])
+                _prefetch(first_moments[1], base + read[c + 2])
+                _prefetch(first_target, base + read[c + 2])
             feature = read[c]
             row = base + feature
-            _lazy_row_step(first[row], scratch[feature], first_moments[0, row],
-                           first_moments[1, row], first_target[row], step - synced[row], keep,
-                           a1, a2, lazy_size, e, t, tau)
+            gap = step - synced[row]
+            if tau > 0.0 and gap > 0:  # the target row catches up, then this step's update
+                f = np.float32(keep**gap)
+                for h in range(H):
+                    first_target[row, h] = first[row, h] + f * (
+                        first_target[row, h] - first[row, h])
+            for h in range(H):  # SparseAdam's update of the row (dqn_lazy._lazy_row_step)
+                gh = scratch[feature, h]
+                mh = first_moments[0, row, h] + (gh - first_moments[0, row, h]) * a1
+                vh = first_moments[1, row, h] + (gh * gh - first_moments[1, row, h]) * a2
+                first_moments[0, row, h] = mh
+                first_moments[1, row, h] = vh
+                first[row, h] = first[row, h] - lazy_size * (mh / (np.sqrt(vh) + e))
+                scratch[feature, h] = np.float32(0.0)
+            if tau > 0.0:
+                for h in range(H):
+                    first_target[row, h] = first_target[row, h] + t * (
+                        first[row, h] - first_target[row, h])
             synced[row] = step + 1
     else:
         for feature in range(D):

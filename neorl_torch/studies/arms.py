@@ -89,8 +89,10 @@ CHUNK_COSTS: dict[str, ChunkCost] = {
     # the conjunctive velocity blocks: 38.5 MB of weights per run (configs/neorl-recommended)
     "neorl-velocity-tiles": ChunkCost(fixed=0.68, per_run=0.046, max_runs=25),
     "linear-q": ChunkCost(fixed=0.17, per_run=0.0027, max_runs=100),
-    "dqn-vector": ChunkCost(fixed=0.0, per_run=0.36, max_runs=50),
-    "dqn-nres": ChunkCost(fixed=0.0, per_run=0.71, max_runs=25),
+    # the gradient steps run by run (dqn_step), so many runs a chunk cost no cache; a chunk of
+    # 50 NRES runs holds about 1 GB at 160 game minutes (its replay: 96,000 decisions a run)
+    "dqn-vector": ChunkCost(fixed=1.22, per_run=0.177, max_runs=50),
+    "dqn-nres": ChunkCost(fixed=1.97, per_run=0.395, max_runs=50),
     "dqn-pixels": ChunkCost(fixed=0.0, per_run=4.6, max_runs=25),
     "random": ChunkCost(fixed=0.071, per_run=0.00044, max_runs=100),
     "chase": ChunkCost(fixed=0.11, per_run=0.0024, max_runs=100),
