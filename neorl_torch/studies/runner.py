@@ -84,14 +84,10 @@ def plan_chunk_runs(study: StudySpec, workers: int) -> dict[str, int]:
     first on ``workers`` workers), then the CPU time: from the best plan that gives every arm
     the same size (or its kind's largest), each arm in turn takes its own best size, until no
     arm's choice changes; ties go to fewer chunks.
-    The runs of neoRL, linear Q, random and chase are the same bits however they are chunked.
-    DQN's are not quite: a run near the end of a chunk can round differently (20 runs in chunks of
-    7 against one chunk: runs 6 and 13 differ, the others are equal; run 4 of a 5-run chunk
-    against an 8-run one first differs in Adam's step of its output bias, 4 floats, at the 8th
-    gradient step, from equal gradients, weights and moments: torch's fused Adam finishes a
-    tensor whose size is not a multiple of its vector width in other code), so a DQN run's bits
-    depend on where it sits in its chunk, and its results agree in distribution. A fixed
-    ``chunk_runs`` in the config fixes the chunks.
+    The runs of every kind on WaterWorld (neoRL, DQN, linear Q, random and chase) are the same
+    bits however they are chunked (DQN since its gradient steps are a compiled pass per run,
+    :mod:`~neorl_torch.baselines.dqn_step`; a test holds a run alone to the same run in a
+    chunk). A fixed ``chunk_runs`` in the config fixes the chunks all the same.
 
     Returns:
         arm name -> runs per chunk.

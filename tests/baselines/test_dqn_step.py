@@ -201,3 +201,28 @@ def test_saved_optimizer_state_holds_the_moments_and_step():
         state = optimizer.state[p]
         assert float(state["step"]) == 2
         assert state["exp_avg"] is m and state["exp_avg_sq"] is v
+
+
+@pytest.mark.parametrize("params", [{"observation": "nres"},
+                                    {"observation": "nres", "target_every": 7},
+                                    {"observation": "vector"}])
+def test_a_runs_bits_do_not_depend_on_its_chunk(params):
+    # Each run's step is its own compiled pass, so a run learns the same bits alone, first or
+    # last in its chunk: the study runner may size DQN's chunks as it likes.
+    from neorl_torch.baselines.dqn import run
+    from neorl_torch.train.chunks import ChunkRequest
+
+    def chunk(run_ids):
+        return run(ChunkRequest(arm="DQN", kind="dqn", run_ids=run_ids, seed=9, minutes=0.3,
+                                world=WORLD, save_agents=True,
+                                params={**params, "hidden": 16, "learning_starts": 200}))
+
+    three, last_two = chunk([0, 1, 2]), chunk([1, 2])
+    assert three.rewards[1:].tobytes() == last_two.rewards.tobytes()
+    for got, want in zip(three.agents[1:], last_two.agents, strict=True):
+        state = want["state"]  # weights, targets, Adam's moments after ~175 gradient steps
+        assert sorted(got["state"]) == sorted(state)
+        for name, tensor in state.items():
+            assert torch.equal(got["state"][name], tensor), name
+    first, second = (a["state"] for a in three.agents[:2])
+    assert not all(torch.equal(first[k], second[k]) for k in first)  # runs are their own
