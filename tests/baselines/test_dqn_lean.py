@@ -3,50 +3,22 @@
 import numpy as np
 import pytest
 import torch
+from test_dqn_step import _frames, _inputs  # the engine's observations and the lean inputs
 
 from neorl_torch.baselines.dqn import LeanQ, QNetwork, run
-from neorl_torch.envs import WaterWorldConfig, WaterWorldEngine
+from neorl_torch.envs import WaterWorldConfig
 from neorl_torch.train.chunks import ChunkRequest
 
 WORLD = WaterWorldConfig()
 
 
-def _observations(num_worlds, steps=40, seed=0):
-    engine = WaterWorldEngine(WORLD, num_worlds, seed=seed)
-    engine.reset()
-    rng = np.random.default_rng(seed)
-    frames = []
-    for _ in range(steps):
-        engine.step(rng.integers(0, 4, num_worlds))
-        frames.append(engine.observation())
-    return torch.from_numpy(np.stack(frames[-8:]))  # [N=8, R, D]
-
-
-def _lean_inputs(net, obs):
-    from neorl_torch.train import _lean_kernels
-
-    qin = net.input
-    if qin.observation == "vector":
-        return obs.transpose(0, 1) * qin.scale
-    pc, ovc = qin.nres.pc.navigation_map, qin.nres.ovc.navigation_map
-    flat = obs.transpose(0, 1).reshape(-1, obs.shape[-1]).numpy()
-    n = (1 + WORLD.num_creeps) * pc.num_resolutions
-    index, value = np.empty((flat.shape[0], n), np.int64), np.empty((flat.shape[0], n), np.float32)
-    res = np.array(pc.resolutions, dtype=np.float64)
-    _lean_kernels.nres_sparse(flat, WORLD.num_creeps, pc.lo.numpy(), pc._span.numpy(),
-                              ovc.lo.numpy(), ovc._span.numpy(), res, res.astype(np.int64),
-                              pc.offsets.numpy(), qin.nres.features_per_stream, index, value)
-    shape = (obs.shape[1], obs.shape[0], n)
-    return torch.from_numpy(index).view(shape), torch.from_numpy(value).view(shape)
-
-
 @pytest.mark.parametrize("observation", ["nres", "vector"])
 def test_lean_networks_compute_the_modules_action_values(observation):
     net = QNetwork(observation, 16, 2, WORLD, [0, 1, 2], seed=1)
-    obs = _observations(3)
+    obs = _frames(steps=40, seed=0)[-8:]  # [N=8, R=3, D]
     expected = net(obs).transpose(0, 1)  # [R, N, A]
     lean = LeanQ(net)
-    got = lean.forward(lean.parameters(), _lean_inputs(net, obs))
+    got = lean.forward(lean.parameters(), _inputs(net, obs.transpose(0, 1).contiguous()))
     torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-6)
 
 
