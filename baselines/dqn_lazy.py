@@ -77,32 +77,6 @@ def _prefetch(typingctx, array, row):  # pragma: no cover - compiled
 
 
 @njit(inline="always", fastmath=_FAST, error_model="numpy")
-def _lazy_row_step(w, g, m, v, tr, gap, keep, a1, a2, size, e, t, tau
-                   ):  # pragma: no cover - compiled
-    """One row's lazy step, in place: target catch-up, Adam step, soft target update.
-
-    The target row first catches up over the ``gap`` steps the row was not read, then ``w``
-    takes one Adam step with gradient ``g`` (left zero), then this step's soft update.
-    """
-    H = w.shape[0]
-    if tau > 0.0 and gap > 0:
-        f = np.float32(keep**gap)
-        for h in range(H):
-            tr[h] = w[h] + f * (tr[h] - w[h])
-    for h in range(H):
-        gh = g[h]
-        mh = m[h] + (gh - m[h]) * a1
-        vh = v[h] + (gh * gh - v[h]) * a2
-        m[h] = mh
-        v[h] = vh
-        w[h] = w[h] - size * (mh / (np.sqrt(vh) + e))
-        g[h] = np.float32(0.0)
-    if tau > 0.0:
-        for h in range(H):
-            tr[h] = tr[h] + t * (w[h] - tr[h])
-
-
-@njit(inline="always", fastmath=_FAST, error_model="numpy")
 def _catch_up_row(weight, target, synced, row, step, keep):  # pragma: no cover - compiled
     """Bring target row ``row`` up to step ``step`` (``keep = 1 - tau``).
 

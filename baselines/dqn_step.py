@@ -249,7 +249,7 @@ def _run_step(r, k, x, index, value, actions, rewards, gamma, double_dqn,
                 for h in range(H):
                     first_target[row, h] = first[row, h] + f * (
                         first_target[row, h] - first[row, h])
-            for h in range(H):  # SparseAdam's update of the row (dqn_lazy._lazy_row_step)
+            for h in range(H):  # SparseAdam's update of the row (as dqn_lazy.sparse_adam_rows)
                 gh = scratch[feature, h]
                 mh = first_moments[0, row, h] + (gh - first_moments[0, row, h]) * a1
                 vh = first_moments[1, row, h] + (gh * gh - first_moments[1, row, h]) * a2
