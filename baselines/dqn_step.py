@@ -20,7 +20,8 @@ cache:
    target update ``target + tau (online - target)``; on nres, the first layer's lazy Adam rows
    (``dqn_lazy``), or with ``first_layer: exact`` Adam and the soft update over all its rows.
 
-The matrix products are BLAS ``sgemm`` calls (``np.dot`` in numba: scipy's BLAS), one thread.
+The matrix products are BLAS ``sgemm`` calls (:mod:`~neorl_torch.baselines._sgemm`: MKL's where
+torch carries it, scipy's OpenBLAS for the action values' narrow products), one thread.
 Floats are summed in other orders than torch's batched calls, so runs agree with the batched
 loop in distribution, not bit for bit (``docs/dqn-tuning.md`` compares them).
 """
@@ -36,12 +37,16 @@ from numba import njit
 from numba.typed import List
 
 from neorl_torch.agent._ovf_kernels import _FAST as _NO_NAN_INF
+from neorl_torch.baselines._sgemm import sgemm
 from neorl_torch.baselines.dqn_lazy import BETAS, EPS, _prefetch, catch_up_all, rows_forward
 
 #: The floats' shortcuts: neoRL's kernels' (no NaN, no inf, no signed zeros) and fused multiply-add.
 _FAST = _NO_NAN_INF | {"contract"}
 #: Samples ahead whose first-layer rows are prefetched while one sample's rows are summed.
 AHEAD = 1
+#: Changed with every change to ``_sgemm.sgemm``, which these kernels inline: numba keys its
+#: on-disk cache of a kernel to the text of the kernel's own file only.
+SGEMM_REVISION = 1
 
 
 @njit(inline="always", fastmath=_FAST, error_model="numpy")
@@ -79,7 +84,7 @@ def _rows_sum(index, value, k, r, i, weight, base, bias, b, out, o):  # pragma: 
 @njit(inline="always", fastmath=_FAST, error_model="numpy")
 def _dense(x, weight, bias, out, relu):  # pragma: no cover - compiled
     """``out = x @ weight.T + bias`` [M, out], ReLU'd in place if ``relu``."""
-    np.dot(x, weight.T, out)
+    sgemm(x, weight, out, False, True)
     for i in range(out.shape[0]):
         row = out[i]
         for j in range(row.shape[0]):
@@ -186,7 +191,7 @@ def _run_step(r, k, x, index, value, actions, rewards, gamma, double_dqn,
     for layer in range(L - 1, -1, -1):
         dz = grads_out[layer]
         inputs = acts[layer][:N]
-        np.dot(dz.T, inputs, grad_weights[layer])
+        sgemm(dz, inputs, grad_weights[layer], True, False)
         gb = grad_biases[layer]
         gb[:] = 0.0
         for i in range(N):
@@ -194,7 +199,7 @@ def _run_step(r, k, x, index, value, actions, rewards, gamma, double_dqn,
                 gb[j] += dz[i, j]
         if layer > 0 or sparse:  # the gradient at this layer's input, through its ReLU
             below = grads_out[layer - 1] if layer > 0 else grads_out[L]
-            np.dot(dz, weights[layer][r], below)
+            sgemm(dz, weights[layer][r], below, False, False)
             for i in range(N):
                 for j in range(below.shape[1]):
                     if inputs[i, j] <= 0.0:

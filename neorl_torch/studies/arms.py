@@ -79,10 +79,10 @@ class ChunkCost:
 #: neorl (PC+OVC, per-map: ``--fit 25,50,100 --minutes 4 --arms "neoRL PC+OVC"``, load 2.6),
 #: linear-q, random and chase since their lean loops: the mean of two fits of 4-minute chunks
 #: (``--fit 25,50,100 --minutes 4 --arms "linear Q NRES,random,chase"``, load average 1.3-1.4).
-#: DQN: a 1-minute chunk learns for only 40 s, so its figures come from one-thread chunks of 25
-#: runs x 4 and 8 game minutes on a quiet machine, per game minute of learning (NRES 17.5 and
-#: 17.8 s, vector 9.1 s; ``benchmarks/chunk_costs.py configs/neorl-vs-dqn.yaml --arms "DQN
-#: NRES,DQN vector" --runs 25 --minutes 8`` times such a chunk); its cost is flat in its runs.
+#: DQN (vector, nres): fitted to one-thread chunks of 10, 25 and 50 runs x 6 game minutes
+#: (``--fit 10,25,50 --minutes 6 --arms "DQN NRES,DQN vector"``, with MKL's sgemm); learning
+#: starts at 20 s, and the replay's growth makes long chunks dearer: a chunk of 50 NRES runs x
+#: 80 minutes cost 15 % more per game minute than 3-minute fits had said.
 CHUNK_COSTS: dict[str, ChunkCost] = {
     "neorl": ChunkCost(fixed=0.25, per_run=0.015, max_runs=50),
     "neorl-latent": ChunkCost(fixed=0.0, per_run=1.45, max_runs=25),
@@ -91,8 +91,8 @@ CHUNK_COSTS: dict[str, ChunkCost] = {
     "linear-q": ChunkCost(fixed=0.17, per_run=0.0027, max_runs=100),
     # the gradient steps run by run (dqn_step), so many runs a chunk cost no cache; a chunk of
     # 50 NRES runs holds about 1 GB at 160 game minutes (its replay: 96,000 decisions a run)
-    "dqn-vector": ChunkCost(fixed=1.22, per_run=0.177, max_runs=50),
-    "dqn-nres": ChunkCost(fixed=1.97, per_run=0.395, max_runs=50),
+    "dqn-vector": ChunkCost(fixed=1.00, per_run=0.146, max_runs=50),
+    "dqn-nres": ChunkCost(fixed=1.53, per_run=0.375, max_runs=50),
     "dqn-pixels": ChunkCost(fixed=0.0, per_run=4.6, max_runs=25),
     "random": ChunkCost(fixed=0.071, per_run=0.00044, max_runs=100),
     "chase": ChunkCost(fixed=0.11, per_run=0.0024, max_runs=100),
