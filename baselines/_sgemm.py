@@ -37,6 +37,8 @@ LIBRARY_VARIABLE = "NEORL_TORCH_SGEMM"
 
 def _mkl_sgemm() -> int | None:
     """The address of MKL's ``sgemm_`` in torch's CPU library, or None if it has none."""
+    if not torch.backends.mkl.is_available():
+        return None
     path = os.path.join(os.path.dirname(torch.__file__), "lib", "libtorch_cpu.so")
     try:
         return ctypes.cast(ctypes.CDLL(path).sgemm_, ctypes.c_void_p).value
