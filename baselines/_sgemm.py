@@ -6,7 +6,9 @@ against 31-39 us for a batch of 128 through a 128 x 128 layer, 12-14 against 30 
 layer's weight gradient over 64 samples (``benchmarks/sgemm_libraries.py``). OpenBLAS stays
 faster for products with few output columns (the 4 action values: 1.5 against 5-7 us), so
 those go to scipy's. Where torch has no MKL (other platforms), every product goes to scipy's.
-``NEORL_TORCH_SGEMM=scipy`` in the environment forces scipy's everywhere.
+``NEORL_TORCH_SGEMM=scipy`` in the environment forces scipy's everywhere. On this project's
+x86 machine the two give the same bits for these products (the DQN run files did not change
+with this module); another CPU may get other MKL kernels, and so other float orders.
 
 Both libraries are registered with llvmlite under fixed symbol names, so the kernels that call
 them are cached on disk like any others and bind to the libraries of the process that loads
