@@ -26,9 +26,12 @@ import time
 from pathlib import Path
 
 from neorl_torch.threads import single_thread_libraries
-from neorl_torch.train.chunks import ChunkRequest
 
+# First: numba reads its pool size when it is imported, and a kernel compiled after the pool has
+# started with another size raises RuntimeError (a neoRL arm and then a DQN arm in one process).
 single_thread_libraries()
+
+from neorl_torch.train.chunks import ChunkRequest  # noqa: E402  (imports the envs, and numba)
 
 
 def fit_chunk_cost(request, sizes: list[int], label: str) -> float:

@@ -28,10 +28,10 @@ SHAPES = (
 )
 
 CHILD = """
-import time, sys, numpy as np
-from numba import njit
 from neorl_torch.threads import single_thread_libraries
 single_thread_libraries()
+import time, sys, numpy as np
+from numba import njit
 import torch
 torch.set_num_threads(1)
 from neorl_torch.baselines import _sgemm
