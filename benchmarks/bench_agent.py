@@ -123,6 +123,25 @@ def _child(args: tuple) -> dict:
     return measure(*args)
 
 
+def _in_fresh_processes(context, processes: int, calls: list[tuple],
+                        initializer=None) -> list[dict]:
+    """``measure(*call)`` for each call, spread over ``processes`` new worker processes.
+
+    The pool is closed and joined rather than terminated (what leaving a ``with`` block does):
+    a terminated worker never runs its exit handlers, and the semaphores it had made (tqdm's
+    lock, torchrl's) were then reported as leaked when the benchmark ended.
+    """
+    pool = context.Pool(processes, initializer=initializer)
+    try:
+        results = pool.map(_child, calls)
+    except BaseException:
+        pool.terminate()
+        raise
+    pool.close()
+    pool.join()
+    return results
+
+
 def scaling(batch_sizes: list[int], game_seconds: float) -> None:
     """Print agent-steps/s and ms per step at each B, and the fitted fixed and per-agent costs."""
     import numpy as np
@@ -133,8 +152,8 @@ def scaling(batch_sizes: list[int], game_seconds: float) -> None:
     print(f"{'B':>5} {'agent-steps/s':>14} {'ms per step':>12} {'RSS MiB':>8}")
     ms = []
     for B in batch_sizes:
-        with context.Pool(1, initializer=single_thread_libraries) as pool:
-            r = pool.apply(measure, (B, "per-map", 1, game_seconds))
+        r = _in_fresh_processes(context, 1, [(B, "per-map", 1, game_seconds)],
+                                single_thread_libraries)[0]
         ms.append(B / r["agent_steps_per_s"] * 1e3)
         print(f"{B:>5} {r['agent_steps_per_s']:>14,.0f} {ms[-1]:>12.3f} {r['rss_mib']:>8.0f}",
               flush=True)
@@ -169,17 +188,14 @@ def main() -> None:
     # study runner does (neorl_torch.threads.single_thread_libraries).
     context = multiprocessing.get_context("spawn")
     for coupling in args.couplings.split(","):
-        with context.Pool(1) as pool:
-            base = pool.apply(measure, (B, coupling, 1, args.seconds))
+        base = _in_fresh_processes(context, 1, [(B, coupling, 1, args.seconds)])[0]
         rows = [("1 process, 1 thread", base)]
-        with context.Pool(1) as pool:
-            rows.append(("1 process, 1 thread, Collector loop",
-                         pool.apply(measure, (B, coupling, 1, args.seconds, 0, False))))
-        with context.Pool(1) as pool:
-            rows.append(("1 process, 2 threads", pool.apply(measure, (B, coupling, 2,
-                                                                     args.seconds))))
-        with context.Pool(2, initializer=single_thread_libraries) as pool:
-            halves = pool.map(_child, [(B // 2, coupling, 1, args.seconds, s) for s in (0, 1)])
+        rows.append(("1 process, 1 thread, Collector loop", _in_fresh_processes(
+            context, 1, [(B, coupling, 1, args.seconds, 0, False)])[0]))
+        rows.append(("1 process, 2 threads", _in_fresh_processes(
+            context, 1, [(B, coupling, 2, args.seconds)])[0]))
+        halves = _in_fresh_processes(context, 2, [(B // 2, coupling, 1, args.seconds, s)
+                                                  for s in (0, 1)], single_thread_libraries)
         both = {key: sum(h[key] for h in halves) for key in halves[0]}
         both["bytes_per_agent_step"] = halves[0]["bytes_per_agent_step"]
         rows.append((f"2 processes x {B // 2} agents (sum)", both))
