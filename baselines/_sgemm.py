@@ -12,9 +12,10 @@ with this module); another CPU may get other MKL kernels, and so other float ord
 
 Both libraries are registered with llvmlite under fixed symbol names, so the kernels that call
 them are cached on disk like any others and bind to the libraries of the process that loads
-them. numba keys a cached kernel to its own file's text, not to this one's: a change here goes
-with a new ``dqn_step.SGEMM_REVISION``, or kernels cached before it keep calling the old code
-(or, were a symbol renamed, nothing). MKL's threads are torch's (``torch.set_num_threads``);
+them. numba keys a cached kernel to its own file, not to this one: a change here fails
+``tests/test_kernel_cache.py`` until ``dqn_step.KERNEL_DEPENDENCIES_SHA256`` is updated, which
+makes numba compile the step afresh (kernels cached before would keep calling the old code, or,
+were a symbol renamed, nothing). MKL's threads are torch's (``torch.set_num_threads``);
 OpenBLAS's are held by ``threadpoolctl`` where the DQN loop runs.
 """
 

@@ -44,9 +44,9 @@ from neorl_torch.baselines.dqn_lazy import BETAS, EPS, _prefetch, catch_up_all, 
 _FAST = _NO_NAN_INF | {"contract"}
 #: Samples ahead whose first-layer rows are prefetched while one sample's rows are summed.
 AHEAD = 1
-#: Changed with every change to ``_sgemm.sgemm``, which these kernels inline: numba keys its
-#: on-disk cache of a kernel to the text of the kernel's own file only.
-SGEMM_REVISION = 1
+#: Digest of the package modules these kernels compile in (numba's cache sees only this file):
+#: tests/test_kernel_cache.py holds it to their sources, so an edit there recompiles these.
+KERNEL_DEPENDENCIES_SHA256 = "e4a2c19d1cc120b9"
 
 
 @njit(inline="always", fastmath=_FAST, error_model="numpy")

@@ -28,6 +28,10 @@ from numba import njit, prange
 
 from neorl_torch.agent._ovf_kernels import _FAST
 
+#: Digest of the package modules these kernels compile in (numba's cache sees only this file):
+#: tests/test_kernel_cache.py holds it to their sources, so an edit there recompiles these.
+KERNEL_DEPENDENCIES_SHA256 = "0e8ab3e18871c72c"
+
 _M32 = np.uint64(0xFFFFFFFF)
 
 
