@@ -15,7 +15,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 CHECK = """
 import os, runpy, sys
-for name in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+from neorl_torch.threads import THREAD_VARIABLES  # loads nothing but os
+for name in THREAD_VARIABLES:
     os.environ.pop(name, None)
 runpy.run_path(sys.argv[1], run_name="imported_by_a_test")
 import numba

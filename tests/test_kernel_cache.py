@@ -30,10 +30,11 @@ def _kernel_modules() -> list[Path]:
 
 def _dependencies(tree: ast.Module) -> list[str]:
     """The package modules a module imports from (anywhere in it), sorted."""
-    names = {node.module for node in ast.walk(tree)
-             if isinstance(node, ast.ImportFrom) and node.module
-             and node.module.split(".")[0] == "neorl_torch"}
-    return sorted(names)
+    imports = [node for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)]
+    # a relative import would escape the digest; the package writes absolute ones
+    assert all(node.level == 0 for node in imports), "a kernel module imports relatively"
+    return sorted({node.module for node in imports
+                   if node.module.split(".")[0] == "neorl_torch"})
 
 
 def dependencies_digest(modules: list[str]) -> str:
