@@ -82,7 +82,8 @@ class ChunkCost:
 #: DQN (vector, nres): fitted to one-thread chunks of 10, 25 and 50 runs x 6 game minutes
 #: (``--fit 10,25,50 --minutes 6 --arms "DQN NRES,DQN vector"``, with MKL's sgemm); learning
 #: starts at 20 s, and the replay's growth makes long chunks dearer: a chunk of 50 NRES runs x
-#: 80 minutes cost 15 % more per game minute than 3-minute fits had said.
+#: 80 minutes cost 15 % more per game minute than 3-minute fits had said; these 6-minute fits
+#: were within 2 % of a chunk of 50 NRES runs x 160 minutes (3,171 s).
 CHUNK_COSTS: dict[str, ChunkCost] = {
     "neorl": ChunkCost(fixed=0.25, per_run=0.015, max_runs=50),
     "neorl-latent": ChunkCost(fixed=0.0, per_run=1.45, max_runs=25),
