@@ -1,4 +1,4 @@
-"""The ``neorl-torch`` command line: train, study, plot, eval, watch.
+"""The ``neorl-torch`` command line: train, study, plot, compare, eval, watch.
 
 Examples:
     neorl-torch train --config configs/pc-ovc.yaml
@@ -7,6 +7,7 @@ Examples:
     neorl-torch study configs/quickstart.yaml --backend ray --address HEAD:6379
     neorl-torch plot results/quickstart
     neorl-torch plot results/compositionality --window 10-15 --window 25-30
+    neorl-torch compare results/quickstart results/quickstart-dqn --window 8-10 --out cmp
     neorl-torch eval results/quickstart/agents --minutes 2 --desire -1 1 --no-learning
     neorl-torch watch results/quickstart/agents/neoRL-PC-OVC --run 0 --out run0.mp4
 """
@@ -88,6 +89,12 @@ def _plot(args: argparse.Namespace) -> int:
     return plot_command(args)
 
 
+def _compare(args: argparse.Namespace) -> int:
+    from neorl_torch.studies.compare import compare_command
+
+    return compare_command(args)
+
+
 def _eval(args: argparse.Namespace) -> int:
     from neorl_torch.playback.evaluate import eval_command
 
@@ -161,6 +168,30 @@ def main(argv: list[str] | None = None) -> int:
              "--window 10-15 --window 25-30",
     )
     plot.set_defaults(func=_plot)
+
+    compare = sub.add_parser(
+        "compare",
+        help="compare the arms of several study folders: mean and IQM with intervals, "
+             "probability of improvement, performance profiles (docs/statistics.md)",
+        description="Compare the arms of study folders from their run files: mean R/s with its "
+                    "95 % Student-t interval, IQM with its 95 % stratified-bootstrap interval, "
+                    "the probability of improvement of every pair of learning arms, and (with "
+                    "--out) performance profiles and sample-efficiency curves. Arms must have "
+                    "run on the same worlds (task, env, seed, run ids); arms whose names clash "
+                    "are named <study>/<arm>. See docs/statistics.md.",
+    )
+    compare.add_argument("folders", nargs="+", metavar="FOLDER", help="study output folders")
+    compare.add_argument("--window", metavar="START-END",
+                         help="score each run by its mean R/s over these game minutes (e.g. "
+                              "25-30) instead of its final 10 %%")
+    compare.add_argument("--out", metavar="DIR",
+                         help="also write compare.md, compare.csv, compare_improvement.csv "
+                              "and the figure compare.png here")
+    compare.add_argument("--allow-different-worlds", action="store_true",
+                         help="compare arms that did not run on the same worlds, labelled "
+                              "(W1, W2, ...; † on each probability of improvement across "
+                              "worlds), instead of refusing")
+    compare.set_defaults(func=_compare)
 
     evaluate = sub.add_parser(
         "eval", help="run saved agents on fresh worlds: R/s with its interval, catches per second"

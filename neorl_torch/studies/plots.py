@@ -302,5 +302,85 @@ def plot_escape_latency_by_trial(
     return path
 
 
+def plot_profiles_and_curves(
+    profiles: Mapping[str, tuple[np.ndarray, Any]],
+    curves: Mapping[str, tuple[np.ndarray, Any]],
+    counts: Mapping[str, int],
+    path: str | os.PathLike[str],
+    title: str | None = None,
+    *,
+    score_name: str = "final R/s",
+    segment_minutes: float = 1.0,
+    dpi: int = 150,
+) -> Path:
+    """Performance profiles (left) and sample-efficiency curves (right), one line per arm.
+
+    Args:
+        profiles (Mapping[str, (taus [K], band)]): per arm, the thresholds and the share of its
+            runs scoring above each, a :class:`~neorl_torch.studies.stats.Band` (value, low,
+            high; [K] each).
+        curves (Mapping[str, (minutes [M], band)]): per arm, the segment centres (game minutes)
+            and the IQM of R/s in each with its band. Arms may be missing (too short a run).
+        counts (Mapping[str, int]): runs per arm, for the legend.
+        path (str or PathLike): where to write the PNG (atomically).
+        title (str, optional): figure title.
+        score_name (str): what a run's score is, for the profile's x-axis.
+        segment_minutes (float): game minutes per point of the curves, for the caption.
+        dpi (int): resolution.
+
+    Returns:
+        Path: the path written.
+    """
+    if not profiles:
+        raise ValueError("profiles must name at least one arm, got none")
+    path = Path(path)
+    figure_cls, canvas_cls, _ = _import_matplotlib()
+    names = list(profiles)
+    many = len(names) > 6
+    fig = figure_cls(figsize=(14.0 if many else 13.0, 4.4), layout="constrained")
+    canvas_cls(fig)
+    left, right = fig.subplots(1, 2)
+    colors = dict(zip(names, arm_colors(len(names)), strict=True))
+    linestyles = ("-", "--", "-.", ":")
+    alpha = 0.12 if many else 0.2
+    for index, name in enumerate(names):
+        style = {"color": colors[name], "linestyle": linestyles[(index // 10) % 4],
+                 "linewidth": 1.4}
+        taus, band = profiles[name]
+        # A profile is a step function of tau: each step is a run's score.
+        left.plot(taus, band.value, label=f"{name} (n={counts[name]})", drawstyle="steps-post",
+                  **style)
+        if np.all(np.isfinite(band.low)):
+            left.fill_between(taus, band.low, band.high, color=colors[name], alpha=alpha, lw=0,
+                              step="post")
+        if name in curves:
+            minutes, band = curves[name]
+            right.plot(minutes, band.value, **style)
+            if np.all(np.isfinite(band.low)):
+                right.fill_between(minutes, band.low, band.high, color=colors[name],
+                                   alpha=alpha, lw=0)
+    left.set_xlabel(f"tau: {score_name}")
+    left.set_ylabel("share of runs scoring above tau")
+    left.set_ylim(-0.02, 1.02)
+    left.set_title("performance profile", fontsize="medium")
+    right.axhline(0.0, color="0.75", linewidth=0.8, zorder=0)
+    right.set_xlabel("game time since the agent was created [min]")
+    right.set_ylabel("IQM over runs of R/s")
+    right.set_xlim(left=0.0)
+    right.set_title(f"sample efficiency (IQM per {segment_minutes:g} game min)",
+                    fontsize="medium")
+    for ax in (left, right):
+        ax.grid(True, color="0.92", linewidth=0.6)
+    if title is not None:
+        fig.suptitle(title)
+    # Right of the curves: inside either panel the legend would hide a band.
+    right.legend(*left.get_legend_handles_labels(),
+                 title="shaded: 95 % stratified-\nbootstrap interval", title_fontsize="x-small",
+                 fontsize="x-small" if many else "small", frameon=False, alignment="left",
+                 loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    _save_atomically(fig, path, int(dpi))
+    return path
+
+
 __all__ = ["arm_colors", "plot_escape_latency_by_trial", "plot_proficiency",
-           "trial_latency_curve"]
+           "plot_profiles_and_curves", "trial_latency_curve"]

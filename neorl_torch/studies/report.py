@@ -1,9 +1,12 @@
 """A study's tables and figure, from its saved run files alone.
 
 :func:`write_summary` writes ``summary.csv``, ``summary.md`` and ``proficiency.png`` (per arm:
-final proficiency with a 95 % interval over runs, time to 90 % of it, agent-steps per second, task
-metrics); :func:`window_table` gives mean R/s per game-minute window; ``neorl-torch plot`` redraws
-both (:func:`plot_command`).
+final proficiency with a 95 % Student-t interval over runs, its interquartile mean (IQM) with a
+stratified-bootstrap interval, time to 90 % of it, agent-steps per second, task metrics),
+``improvement.csv`` (the probability of improvement of every pair of learning arms, also in
+summary.md) and ``statistics.png`` (performance profiles and sample-efficiency curves; see
+docs/statistics.md); :func:`window_table` gives mean R/s and its IQM per game-minute window;
+``neorl-torch plot`` redraws them all (:func:`plot_command`).
 """
 
 from __future__ import annotations
@@ -21,6 +24,16 @@ from typing import Any
 import numpy as np
 
 from neorl_torch.config import ConfigError
+from neorl_torch.studies.arm_statistics import (
+    IMPROVEMENT_NOTE,
+    ArmScores,
+    arm_iqm,
+    arm_scores,
+    improvement_csv,
+    improvement_markdown,
+    improvement_matrix,
+    iqm_cell,
+)
 from neorl_torch.studies.grid import grid_tables
 from neorl_torch.studies.runs import (
     arm_fingerprint,
@@ -31,6 +44,7 @@ from neorl_torch.studies.runs import (
     unmatched_reason,
 )
 from neorl_torch.studies.spec import ArmSpec, StudySpec
+from neorl_torch.studies.stats import Estimate
 from neorl_torch.train.metrics import (
     BIN_SECONDS,
     mean_interval,
@@ -55,16 +69,17 @@ def load_arm_runs(study: StudySpec, out: Path, arm: ArmSpec) -> list[dict[str, A
 def write_summary(
     study: StudySpec, out: Path, runs_by_arm: dict[str, list[dict[str, Any]]] | None = None
 ) -> list[dict[str, Any]]:
-    """Write summary.csv, summary.md and proficiency.png from the saved runs.
+    """Write summary.csv, summary.md, proficiency.png, improvement.csv and statistics.png.
 
     On the water maze, also escape_latency.png (escape latency by trial number) from the arms
     whose runs kept their trials.
 
     ``runs_by_arm`` (arm name -> :func:`load_arm_runs`) saves reading the files again.
     """
+    from neorl_torch.studies.arm_statistics import plot_arm_statistics
     from neorl_torch.studies.plots import plot_escape_latency_by_trial, plot_proficiency
 
-    rows, curves, trials = [], {}, {}
+    rows, curves, trials, scored = [], {}, {}, []
     for arm in study.arms:
         runs = (runs_by_arm[arm.name] if runs_by_arm is not None
                 else load_arm_runs(study, out, arm))
@@ -77,6 +92,8 @@ def write_summary(
                 trials[arm.name] = [np.asarray(r["meta"]["trials"], float) for r in runs]
             summary = summarize(rewards, BIN_SECONDS)
             chunks = {r["meta"]["chunk"]: r["meta"] for r in runs}
+            scored.append(arm_scores(arm.name, arm.name, arm.kind, rewards))
+            iqm = arm_iqm(scored[-1])
             row.update(
                 final_proficiency=summary.final_mean,
                 interval95=summary.final_half_width,
@@ -85,6 +102,7 @@ def write_summary(
                     np.mean([m["agent_steps_per_second"] for m in chunks.values()])
                 ),
                 wall_seconds=float(sum(m["chunk_wall_seconds"] for m in chunks.values())),
+                iqm=iqm.value, iqm_low95=iqm.low, iqm_high95=iqm.high,
             )
             for name in sorted({k for r in runs for k in r["meta"].get("metrics", {})}):
                 values = np.array([r["meta"]["metrics"].get(name, np.nan) for r in runs], float)
@@ -94,13 +112,19 @@ def write_summary(
                     row[name] = interval.mean
                     row[f"{name}_interval95"] = interval.half_width
         rows.append(row)
+    matrix = improvement_matrix(scored)
     write_text(out / "summary.csv", _csv(rows))
-    write_text(out / "summary.md", _markdown(study, rows))
+    write_text(out / "summary.md", _markdown(study, rows, improvement_section(scored, matrix)))
+    if matrix:
+        write_text(out / "improvement.csv", improvement_csv(scored, matrix))
+    else:  # fewer than two learning arms with runs: no pairs (and no stale table)
+        (out / "improvement.csv").unlink(missing_ok=True)
     grids = grid_tables(rows, study.arms)
     if grids:
         write_text(out / "grid.md", grids)
     if curves:
         plot_proficiency(curves, BIN_SECONDS, out / "proficiency.png", title=study.name)
+        plot_arm_statistics(scored, out / "statistics.png", title=study.name)
     if trials:
         timeout = study.world().trial_timeout_seconds if study.task == "watermaze" else None
         plot_escape_latency_by_trial(trials, out / "escape_latency.png", title=study.name,
@@ -108,8 +132,19 @@ def write_summary(
     return rows
 
 
+#: summary.csv's first columns, in order (task metrics follow, sorted). The IQM's came last, so
+#: that the columns before them kept their places.
 _COLUMNS = ("arm", "kind", "runs", "minutes", "final_proficiency", "interval95", "minutes_to_90",
-            "agent_steps_per_s", "wall_seconds")
+            "agent_steps_per_s", "wall_seconds", "iqm", "iqm_low95", "iqm_high95")
+
+
+def improvement_section(scored: list[ArmScores], matrix: dict, what: str = "final R/s"
+                        ) -> list[str]:
+    """Markdown lines: the probability-of-improvement matrix under a heading (none if < 2)."""
+    table = improvement_markdown(scored, matrix)
+    if not table:
+        return []
+    return [f"## Probability of improvement ({what})", "", *table, "", IMPROVEMENT_NOTE, ""]
 
 
 def _csv(rows: list[dict[str, Any]]) -> str:
@@ -123,15 +158,15 @@ def _csv(rows: list[dict[str, Any]]) -> str:
     return buffer.getvalue()
 
 
-def _markdown(study: StudySpec, rows: list[dict[str, Any]]) -> str:
+def _markdown(study: StudySpec, rows: list[dict[str, Any]], improvement: list[str]) -> str:
     lines = [
         f"# {study.name}",
         "",
         study.description.strip() if study.description else "",
         "",
-        "| arm | runs | game min | final R/s (last 10 %) | 95 % interval | min to 90 % "
-        "| agent-steps/s | wall s |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| arm | runs | game min | final R/s (last 10 %) | 95 % interval | IQM | IQM 95 % interval "
+        "| min to 90 % | agent-steps/s | wall s |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     extra = sorted({k for row in rows for k in row if k.endswith("_interval95")})
     extra = [k[: -len("_interval95")] for k in extra]
@@ -141,13 +176,14 @@ def _markdown(study: StudySpec, rows: list[dict[str, Any]]) -> str:
     for row in rows:
         if "final_proficiency" not in row:
             lines.append(f"| {row['arm']} | 0/{row['runs_planned']} | {row['minutes']:g} "
-                         "| | | | | |")
+                         "| | | | | | | |")
             continue
         runs = f"{row['runs']}" + ("" if row["runs"] == row["runs_planned"]
                                    else f"/{row['runs_planned']}")
+        iqm, iqm_interval = iqm_cell(Estimate(row["iqm"], row["iqm_low95"], row["iqm_high95"]))
         lines.append(
             f"| {row['arm']} | {runs} | {row['minutes']:g} | {row['final_proficiency']:.3f} | "
-            f"± {row['interval95']:.3f} | {row['minutes_to_90']:.2f} | "
+            f"± {row['interval95']:.3f} | {iqm} | {iqm_interval} | {row['minutes_to_90']:.2f} | "
             f"{row['agent_steps_per_s']:,.0f} | {row['wall_seconds']:,.0f} |"
             + "".join(
                 f" {row[name]:.2f} ± {row[name + '_interval95']:.2f} |" if name in row else " |"
@@ -155,9 +191,12 @@ def _markdown(study: StudySpec, rows: list[dict[str, Any]]) -> str:
             )
         )
     lines += ["", "Final proficiency: mean over runs of each run's reward rate over the last 10 % "
-              "of its game time; interval: 95 % Student-t over runs; min to 90 %: game minutes "
+              "of its game time; interval: 95 % Student-t over runs; IQM: interquartile mean of "
+              "the same per-run values (the mean of the middle 50 % of runs) with its 95 % "
+              "stratified-bootstrap interval (docs/statistics.md); min to 90 %: game minutes "
               "until the smoothed mean curve first reaches 90 % of the final proficiency; "
               "agent-steps/s: per worker process (env step + action + learning).", ""]
+    lines += improvement
     return "\n".join(lines)
 
 
@@ -175,8 +214,10 @@ def print_outputs(study: StudySpec, out: Path, rows: list[dict[str, Any]]) -> No
     if grids:
         print((out / "grid.md").read_text())
     print(f"table:  {out / 'summary.md'}  {out / 'summary.csv'}"
+          + (f"  {out / 'improvement.csv'}" if (out / "improvement.csv").exists() else "")
           + (f"  grids: {out / 'grid.md'}" if grids else ""))
-    print(f"figure: {out / 'proficiency.png'}")
+    print(f"figure: {out / 'proficiency.png'}"
+          + (f"  {out / 'statistics.png'}" if (out / "statistics.png").exists() else ""))
     from neorl_torch.train.logs import LOG_FOLDERS
 
     logs = out / LOG_FOLDERS[study.logger]
@@ -227,7 +268,11 @@ def parse_window(text: str) -> tuple[float, float]:
 
 def window_table(study: StudySpec, runs_by_arm: dict[str, list[dict[str, Any]]],
                  windows: list[tuple[float, float]]) -> str:
-    """Markdown table: per arm, mean R/s over each game-minute window with its 95 % interval.
+    """Markdown: per arm, mean R/s and its IQM over each game-minute window, with intervals.
+
+    After the means with their 95 % Student-t intervals, the IQM of each window with its
+    stratified-bootstrap interval, and each window's probabilities of improvement
+    (docs/statistics.md).
 
     ``runs_by_arm`` maps each arm's name to its finished runs (:func:`load_arm_runs`).
 
@@ -263,4 +308,35 @@ def window_table(study: StudySpec, runs_by_arm: dict[str, list[dict[str, Any]]],
                      + "".join(f" {c} |" for c in cells))
     lines += ["", "Per run, the mean reward rate over the window's 0.2 s bins; then the mean "
               "over runs with a 95 % Student-t interval.", ""]
+    lines += _window_statistics(study, runs_by_arm, windows)
     return "\n".join(lines)
+
+
+def _window_statistics(study: StudySpec, runs_by_arm: dict[str, list[dict[str, Any]]],
+                       windows: list[tuple[float, float]]) -> list[str]:
+    """The IQM of each window (a table) and each window's probabilities of improvement."""
+    head = "| arm | runs |" + "".join(f" IQM {a:g}-{b:g} | 95 % interval |" for a, b in windows)
+    lines = ["## IQM of R/s per game-minute window", "", head,
+             "|---|---:|" + "---:|---:|" * len(windows)]
+    # Per window, the arms that ran past its end, scored by their mean R/s over it.
+    scored = [{arm.name: arm_scores(arm.name, arm.name, arm.kind,
+                                    np.stack([r["rewards"] for r in runs_by_arm[arm.name]]),
+                                    (start, end))
+               for arm in study.arms if runs_by_arm[arm.name] and end <= study.arm_minutes(arm)}
+              for start, end in windows]
+    for arm in study.arms:
+        cells = []
+        for window in scored:
+            if arm.name in window:
+                cells += list(iqm_cell(arm_iqm(window[arm.name])))
+            else:  # no run, or the arm ended before the window did
+                cells += ["-" if runs_by_arm[arm.name] else "", ""]
+        lines.append(f"| {arm.name} | {len(runs_by_arm[arm.name])} |"
+                     + "".join(f" {c} |" for c in cells))
+    lines += ["", "IQM: the mean of the middle 50 % of the runs' window R/s, with its 95 % "
+              "stratified-bootstrap interval (docs/statistics.md).", ""]
+    for (start, end), window in zip(windows, scored, strict=True):
+        arms = list(window.values())
+        lines += improvement_section(arms, improvement_matrix(arms),
+                                     f"R/s over minutes {start:g}-{end:g}")
+    return lines
