@@ -17,7 +17,10 @@ together). Everything lands under one output folder:
   (neoRL, DQN, linear Q) knew at its end (docs/agent-files.md), for ``neorl-torch eval`` and
   ``neorl-torch watch``.
 - ``summary.csv``, ``summary.md`` and ``proficiency.png``: per arm, final proficiency with a 95 %
-  interval over runs, time to 90 % of it, agent-steps per second; the figure in the paper's style.
+  interval over runs, its IQM with a stratified-bootstrap interval, time to 90 % of it,
+  agent-steps per second; the figure in the paper's style. ``improvement.csv`` and
+  ``statistics.png``: probabilities of improvement, performance profiles and sample-efficiency
+  curves (docs/statistics.md).
 
 ``neorl-torch plot <folder>`` redraws the figure and the tables from the saved runs alone.
 """
