@@ -34,11 +34,11 @@ from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from neorl_torch.agent._ovf_kernels import _FAST
+from neorl_torch.kernel_flags import NO_NAN_INF as _FAST
 
 #: Digest of the package modules these kernels compile in (numba's cache sees only this file):
 #: tests/test_kernel_cache.py holds it to their sources, so an edit there recompiles these.
-KERNEL_DEPENDENCIES_SHA256 = "0e8ab3e18871c72c"
+KERNEL_DEPENDENCIES_SHA256 = "395bf1cdd383937c"
 
 #: Adam's defaults (``torch.optim.Adam`` and ``SparseAdam``), which the DQN baseline uses.
 BETAS = (0.9, 0.999)

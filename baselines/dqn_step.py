@@ -36,9 +36,9 @@ import torch
 from numba import njit
 from numba.typed import List
 
-from neorl_torch.agent._ovf_kernels import _FAST as _NO_NAN_INF
 from neorl_torch.baselines._sgemm import sgemm
 from neorl_torch.baselines.dqn_lazy import BETAS, EPS, _prefetch, catch_up_all, rows_forward
+from neorl_torch.kernel_flags import NO_NAN_INF as _NO_NAN_INF
 
 #: The floats' shortcuts: neoRL's kernels' (no NaN, no inf, no signed zeros) and fused multiply-add.
 _FAST = _NO_NAN_INF | {"contract"}
@@ -46,7 +46,7 @@ _FAST = _NO_NAN_INF | {"contract"}
 AHEAD = 1
 #: Digest of the package modules these kernels compile in (numba's cache sees only this file):
 #: tests/test_kernel_cache.py holds it to their sources, so an edit there recompiles these.
-KERNEL_DEPENDENCIES_SHA256 = "e4a2c19d1cc120b9"
+KERNEL_DEPENDENCIES_SHA256 = "7c9904e7f9021a0c"
 
 
 @njit(inline="always", fastmath=_FAST, error_model="numpy")

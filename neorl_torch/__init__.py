@@ -4,7 +4,9 @@ The package is built in layers; a module imports only from its own layer's packa
 layers below it (``tests/test_layers.py`` checks every import):
 
 0. base: :mod:`neorl_torch.keys` (TensorDict keys), :mod:`neorl_torch.config` (strict typed
-   configs, ``ConfigError``), :mod:`neorl_torch.threads` (thread-pool sizes);
+   configs, ``ConfigError``), :mod:`neorl_torch.threads` (thread-pool sizes),
+   :mod:`neorl_torch.compiled` (the one switch between reference code and compiled twins) and
+   :mod:`neorl_torch.kernel_flags` (the compiled kernels' fast-math flags);
 1. :mod:`neorl_torch.envs` (WaterWorld and the water maze, Gymnasium and torchrl faces) and
    :mod:`neorl_torch.nres` (tile maps, modalities), independent of each other;
 2. :mod:`neorl_torch.agent`: the OVF layer, its kernels and the neoRL agent;

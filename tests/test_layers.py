@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: its own unit and from units of a lower rank only; units of one rank are independent.
 LAYERS = [
     ("base", ("neorl_torch", "neorl_torch.keys", "neorl_torch.config", "neorl_torch.threads",
-              "neorl_torch.configs")),
+              "neorl_torch.compiled", "neorl_torch.kernel_flags", "neorl_torch.configs")),
     ("envs", ("neorl_torch.envs",)),
     ("nres", ("neorl_torch.nres",)),
     ("agent", ("neorl_torch.agent",)),

@@ -15,11 +15,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-# No NaN or inf ever enters the weights, so max and min may be vectorised freely; nothing is
-# reassociated. Where every OVF reads one block (per-map without extra maps) each weight gets
-# bit-for-bit the arithmetic of the torch reference; where OVFs sum several blocks the order of
-# the sums differs and results agree to float32 rounding (about 1e-7).
-_FAST = {"nnan", "ninf", "nsz"}
+from neorl_torch.kernel_flags import NO_NAN_INF
+
+#: Digest of the package modules these kernels compile in (numba's cache sees only this file):
+#: tests/test_kernel_cache.py holds it to their sources, so an edit there recompiles these.
+KERNEL_DEPENDENCIES_SHA256 = "395bf1cdd383937c"
+
+# The shared fast-math flags (kernel_flags.NO_NAN_INF says why the torch reference's bits hold).
+_FAST = NO_NAN_INF
 
 
 @njit(inline="always", fastmath=_FAST)

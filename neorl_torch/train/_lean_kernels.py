@@ -26,11 +26,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from neorl_torch.agent._ovf_kernels import _FAST
+from neorl_torch.kernel_flags import NO_NAN_INF as _FAST
 
 #: Digest of the package modules these kernels compile in (numba's cache sees only this file):
 #: tests/test_kernel_cache.py holds it to their sources, so an edit there recompiles these.
-KERNEL_DEPENDENCIES_SHA256 = "0e8ab3e18871c72c"
+KERNEL_DEPENDENCIES_SHA256 = "395bf1cdd383937c"
 
 _M32 = np.uint64(0xFFFFFFFF)
 
