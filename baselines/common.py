@@ -16,8 +16,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from neorl_torch.compiled import from_alias, note_fallback, resolve
 from neorl_torch.config import field_docs
 from neorl_torch.envs.tasks import world_config
+from neorl_torch.threads import use_threads
 from neorl_torch.train.chunks import ArmResult, ChunkRequest
 from neorl_torch.train.metrics import (
     BIN_SECONDS,
@@ -120,6 +122,26 @@ def args_from_request(args_cls: type, request: ChunkRequest) -> Any:
 
 
 # ---------------------------------------------------------------------------- seeds
+def runs_compiled_loop(
+    request: ChunkRequest, implementation: str | None, lean: bool | None, arm: str
+) -> bool:
+    """Whether a chunk of a cheap arm runs its compiled loop (:mod:`neorl_torch.compiled`).
+
+    ``implementation`` (None: the process default) decides; ``lean`` is its deprecated alias
+    (False: the reference loop). The compiled loops run on the CPU only: on another device the
+    reference loop runs, and a warning says so once.
+    """
+    implementation = resolve(from_alias(
+        implementation, "lean", lean, {True: "compiled", False: "reference"}, stacklevel=4))
+    if implementation == "reference":
+        return False
+    if (request.device or "cpu") != "cpu":
+        note_fallback(f"{arm} (the torchrl loop, not the compiled loop)",
+                      f"the chunk's device is {request.device}, the compiled loop runs on the CPU")
+        return False
+    return True
+
+
 def torch_seed(seed: int, purpose: str) -> int:
     """A seed for ``torch.manual_seed`` from the arm's seed and a purpose.
 
@@ -202,6 +224,7 @@ def run_script(
         world=world,
         task=task,
     )
+    use_threads(request.threads)
     result = run(request)
     rate = reward_rate(result.rewards)  # [R, nbins] R/s
     final = final_proficiency(rate)

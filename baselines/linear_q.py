@@ -21,34 +21,9 @@ tensor; there is no Python loop over runs.
 Unlike neoRL, this learner has one value function for the one task the reward defines: it must
 learn from reward what neoRL's desire supplies, and it cannot be re-targeted without relearning.
 
-Tuning search (4 runs x 10 game minutes, seed 1; R/s = mean over runs in game minutes 8-10;
-``python -m neorl_torch.baselines.linear_q --runs 4 --minutes 10 [--key value ...]``):
-
-| alpha | gamma | epsilon | share_ovc | R/s, min 8-10 | R/s per game minute 1..10                  |
-|-------|-------|---------|-----------|---------------|--------------------------------------------|
-| 0.05  | 0.98  | 0.05    | yes       | 0.05          | .01 .01 .01 .00 .01 .01 .00 .05 .05 .05    |
-| 0.1   | 0.98  | 0.05    | yes       | 0.10          | .03 .08 .05 .05 .05 .10 .07 .04 .12 .08    |
-| 0.2   | 0.98  | 0.05    | yes       | 0.31          | .02 .02 .07 .19 .13 .17 .22 .23 .33 .28    |
-| 0.4   | 0.98  | 0.05    | yes       | **0.53**      | .02 .10 .19 .28 .21 .30 .36 .50 .50 .55    |
-| 0.8   | 0.98  | 0.05    | yes       | 0.50          | .07 .15 .24 .26 .33 .28 .44 .45 .50 .50    |
-| 0.4   | 0.99  | 0.05    | yes       | 0.40          | .04 .09 .06 .23 .20 .30 .22 .32 .27 .52    |
-| 0.4   | 0.95  | 0.05    | yes       | 0.48          | .02 .07 .12 .15 .20 .40 .32 .50 .42 .53    |
-| 0.4   | 0.98  | 0.05    | no        | 0.21          | .03 .04 .06 .12 .08 .15 .12 .20 .22 .19    |
-| 0.4   | 0.98  | 0.02    | yes       | 0.40          | .06 .08 .08 .20 .24 .21 .40 .27 .35 .44    |
-
-Chosen: alpha 0.4, gamma 0.98, epsilon 0.05, shared OVC block (per-slot blocks learn each slot
-from a third of the data and reach half the rate). Runs differ by about +-0.15 R/s at 4 runs, so
-alpha 0.4 vs 0.8 or gamma 0.98 vs 0.95 are not told apart; the small alphas are clearly slower.
-
-With the defaults, 10 runs x 15 game minutes, seed 1
-(``python -m neorl_torch.baselines.linear_q --runs 10``): 0.62 +- 0.15 R/s over the last 10 %
-(green 0.47/s, red 0.08/s over the whole run); per game minute .04 .08 .13 .22 .25 .28 .41 .52
-.55 .50 .46 .63 .58 .61 .64.
-
-Speed: 7 817 agent-steps/s at R = 10 and 15 530 at R = 20 with the Collector loop (2-minute
-chunks, 1 thread, while the 2-core machine ran about 4 other jobs). On the CPU a chunk runs in a
-lean loop on the engine (:func:`_run_lean`, the same bits), 14 to 19 times faster
-(docs/results.md, "The cheap arms").
+Its tuning search, its figures with the defaults and its speed are in docs/baselines.md. On the
+CPU a chunk runs in a lean loop on the engine (:func:`_run_lean`, the compiled twin of the
+Collector loop below, the same bits).
 """
 
 from __future__ import annotations
@@ -71,12 +46,13 @@ from neorl_torch.baselines.common import (
     common,
     parse_args,
     run_script,
+    runs_compiled_loop,
 )
 from neorl_torch.baselines.nres_features import NRESFeatures
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
 from neorl_torch.train.chunks import ArmResult, ChunkRequest, check_task
-from neorl_torch.train.clock import steps_per_batch, total_steps
-from neorl_torch.train.recorder import BATCH_SECONDS, Recorder
+from neorl_torch.train.clock import BATCH_SECONDS, steps_per_batch, total_steps
+from neorl_torch.train.recorder import Recorder
 from neorl_torch.train.saved_agent import SavedAgent
 
 
@@ -223,18 +199,21 @@ class LinearQ(TensorDictModuleBase):
 
 
 # ---------------------------------------------------------------------------- LOOP
-def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
+def run(
+    request: ChunkRequest, implementation: str | None = None, lean: bool | None = None
+) -> ArmResult:
     """Run a chunk of R = len(run_ids) independent linear Q-learners for ``request.minutes``.
 
-    On the CPU the chunk runs in :func:`_run_lean`, the same numbers without the torchrl
-    plumbing; ``lean=False`` (and any other device) runs the Collector loop below.
+    On the CPU the chunk runs in :func:`_run_lean`, its compiled twin, the same numbers without
+    the torchrl plumbing; ``implementation="reference"`` (and any other device) runs the
+    Collector loop below (:func:`~neorl_torch.baselines.common.runs_compiled_loop`; ``lean`` is
+    its deprecated alias).
     """
     from torchrl.collectors import Collector
 
     validate_linear_q(request.params, request.arm, request.task)
     args = args_from_request(Args, request)
-    torch.set_num_threads(request.threads)
-    if lean and (request.device or "cpu") == "cpu":
+    if runs_compiled_loop(request, implementation, lean, "linear-q"):
         return _run_lean(request, args)
     world, R = request.world, len(request.run_ids)
     T = steps_per_batch(BATCH_SECONDS, world.steps_per_second)  # game steps per batch

@@ -4,7 +4,7 @@
 Neither learns. Both act on all R worlds of a chunk at once with tensor ops and step the batched
 env directly, 0.2 s of game time (10 steps) per batch. On the CPU a chunk runs in a lean loop on
 the engine instead (compiled kernels of the same float32 arithmetic, the same bits;
-``lean=False`` runs the env loop). ``random`` also runs on the water maze
+``implementation="reference"`` runs the env loop). ``random`` also runs on the water maze
 (``task: watermaze``; it reports the platform reaches as "green" and the escape latency metric);
 ``chase`` reads the creeps on WaterWorld; on the water maze it steers at the platform (the maze
 reports the platform's position for analysis; no learner reads it), the maze's ceiling.
@@ -19,35 +19,8 @@ reports the platform's position for analysis; no learner reads it), the maze's c
   agent's velocity closest to the desired one: ``argmin_a |v + acc * e_a - v_desired|``.
   On the water maze the target is the platform, which stands still (no lead, nothing to avoid).
 
-Measured with the defaults (250 x 250, 50 steps/s, 3 creeps; 10 runs x 15 game minutes, seed 1;
-``python -m neorl_torch.baselines.scripted --policy random --runs 10 --minutes 15``, and
-``--policy chase``):
-
-| policy | R/s, last 10 % | green/s | red/s | R/s per game minute, 1..15               |
-|--------|----------------|---------|-------|------------------------------------------|
-| random | 0.08 +- 0.05   | 0.25    | 0.17  | between 0.04 and 0.12                    |
-| chase  | 3.22 +- 0.14   | 3.63    | 0.45  | between 3.08 and 3.25 (no learning)      |
-
-On the water maze (defaults, 4 runs x 8 game minutes, seed 1;
-``python -m neorl_torch.baselines.scripted --policy random --task watermaze --runs 4 --minutes 8``)
-random actions reach the platform 0.12 +- 0.09 times per second over the last 10 % (0.11-0.17
-per game minute), with an escape latency of 9.3 s (mean over runs of the found trials ending in the
-last 10 %; per run 16.0, 5.8, 9.8, 5.7); 24 000 agent-steps/s at R = 10.
-
-Random matches DESIGN.md's reference for disc contact (0.25 green/s, 0.16 red/s). Speed
-(2-minute chunks, 1 thread, 2-core machine running about 4 other jobs), with the env loop:
-random 26 111 agent-steps/s at R = 10 and 47 587 at R = 20; chase 18 320 and 26 766. The lean
-loop is about 7 to 13 times faster (docs/results.md, "The cheap arms").
-
-DESIGN.md section 8 expects the chase controller near 3 R/s, far above the paper's 0.55.
-Tuning of the chase controller, one setting changed at a time from speed 1000, gain 8, lead 1,
-avoid 1, avoid_radius 50 (8 runs x 1 game minute, seed 1; R/s, then red catches/s):
-speed 300: 2.83, 600: 3.14, 1000: 3.04 (0.34), 1500: 3.04, 2400: 2.86; gain 2: 1.00, 4: 1.98,
-16: 2.96 (0.52); lead 0: 3.03, 0.5: 3.07, 2: 3.16; avoid 0: 3.08 (0.62), 0.5: 3.16 (0.47),
-2: 2.85 (0.23); avoid_radius 30: 3.12, 80: 1.94. Then 8 runs x 2 game minutes, seed 2: the
-starting point 2.99, speed 600: 3.12, speed 600 + avoid 0.5: 3.19, speed 600 + lead 2: 3.13,
-speed 1000 + avoid 0.5 + lead 2: 3.22, speed 600 + gain 12: 3.11. Differences of 0.1 R/s are
-within the noise; the defaults are speed 600, gain 8, lead 1, avoid 0.5, avoid_radius 50.
+Their figures with the defaults (on WaterWorld and the water maze), their speed and the chase
+controller's tuning are in docs/baselines.md.
 """
 
 from __future__ import annotations
@@ -71,14 +44,15 @@ from neorl_torch.baselines.common import (
     common,
     parse_args,
     run_script,
+    runs_compiled_loop,
 )
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.envs.engine import ACTION_DIRECTIONS, KIND_GREEN, KIND_RED
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
 from neorl_torch.envs.watermaze import REACHED, TRIAL_STEPS, WaterMazeTorchEnv
 from neorl_torch.train.chunks import TASKS, ArmResult, ChunkRequest, check_task
-from neorl_torch.train.clock import steps_per_batch, total_steps
-from neorl_torch.train.recorder import BATCH_SECONDS, Recorder
+from neorl_torch.train.clock import BATCH_SECONDS, steps_per_batch, total_steps
+from neorl_torch.train.recorder import Recorder
 
 
 @dataclass
@@ -229,7 +203,6 @@ class ChasePolicy:
 
 # ---------------------------------------------------------------------------- LOOP
 def _run(request: ChunkRequest, policy: Any, hyperparameters: dict[str, Any]) -> ArmResult:
-    torch.set_num_threads(request.threads)
     env = make_env(request)
     batch_steps = steps_per_batch(BATCH_SECONDS, request.world.steps_per_second)
     steps = total_steps(request.minutes, request.world.steps_per_second, batch_steps)
@@ -260,7 +233,6 @@ def _run_lean(request: ChunkRequest, policy: Any, hyperparameters: dict[str, Any
     rendered on the maze (no scripted policy reads them). The same reset, draws and float32
     arithmetic as the env loop (``tests/baselines/test_lean_arms.py`` runs both).
     """
-    torch.set_num_threads(request.threads)
     env = make_env(request)
     maze = env.maze if request.task == "watermaze" else None
     engine = maze.engine if maze is not None else env.engine
@@ -300,33 +272,34 @@ def _run_lean(request: ChunkRequest, policy: Any, hyperparameters: dict[str, Any
     return recorder.result()
 
 
-def _lean_supported(request: ChunkRequest) -> bool:
-    """The lean loop covers both tasks on the CPU."""
-    return (request.device or "cpu") == "cpu"
-
-
-def run_random(request: ChunkRequest, lean: bool = True) -> ArmResult:
+def run_random(
+    request: ChunkRequest, implementation: str | None = None, lean: bool | None = None
+) -> ArmResult:
     """Run a chunk of the uniform random controller (WaterWorld or the water maze).
 
-    On the CPU the chunk runs in :func:`_run_lean` (``lean=False``: the env loop).
+    On the CPU the chunk runs in :func:`_run_lean`, its compiled twin, on both tasks
+    (``implementation="reference"``: the env loop; ``lean`` is its deprecated alias).
     """
     validate_random(request.params, request.arm, request.task)
     policy = RandomPolicy(request.seed, request.run_ids)
-    if lean and _lean_supported(request):
+    if runs_compiled_loop(request, implementation, lean, "random"):
         return _run_lean(request, policy, {})
     return _run(request, policy, {})
 
 
-def run_chase(request: ChunkRequest, lean: bool = True) -> ArmResult:
+def run_chase(
+    request: ChunkRequest, implementation: str | None = None, lean: bool | None = None
+) -> ArmResult:
     """Run a chunk of the chase controller (nearest green creep; the maze's platform).
 
-    On the CPU the chunk runs in :func:`_run_lean` (``lean=False``: the env loop).
+    On the CPU the chunk runs in :func:`_run_lean`, its compiled twin, on both tasks
+    (``implementation="reference"``: the env loop; ``lean`` is its deprecated alias).
     """
     validate_chase(request.params, request.arm, request.task)
     args = args_from_request(Args, request)
     params = {name: getattr(args, name) for name in CHASE_PARAMS}
     policy = ChasePolicy(args, request.world)
-    if lean and _lean_supported(request):
+    if runs_compiled_loop(request, implementation, lean, "chase"):
         return _run_lean(request, policy, params)
     return _run(request, policy, params)
 

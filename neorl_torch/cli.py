@@ -14,6 +14,7 @@ Examples:
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -21,8 +22,13 @@ from typing import Any
 import numpy as np
 
 from neorl_torch import __version__
+from neorl_torch.compiled import ENVIRONMENT_VARIABLE, IMPLEMENTATIONS
 
 _DEVICE_HELP = "torch device of DQN and of neoRL's torch backend (default cpu), e.g. cuda"
+_IMPLEMENTATION_HELP = (
+    f"compiled: numba twins where the setup has them (the default); reference: the torch, "
+    f"torchrl and pymunk code only, the same results, slower (sets {ENVIRONMENT_VARIABLE})"
+)
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -40,6 +46,8 @@ def _train(args: argparse.Namespace) -> int:
         overrides["seed"] = args.seed
     if args.device is not None:
         overrides["agent"] = {**read_yaml(args.config).get("agent", {}), "device": args.device}
+    if args.implementation is not None:
+        overrides["implementation"] = args.implementation
     config = load_train_config(args.config, overrides)
     out = Path(args.out) if args.out else Path("runs") / config.name
     trainer = NeoRLTrainer(config, out, progress=not args.no_progress)
@@ -198,7 +206,13 @@ def main(argv: list[str] | None = None) -> int:
     show.add_argument("--device", default="cpu", help=_DEVICE_HELP)
     show.set_defaults(func=_watch)
 
+    for command in (train, study, evaluate, show):
+        command.add_argument("--implementation", choices=IMPLEMENTATIONS,
+                             help=_IMPLEMENTATION_HELP)
     args = parser.parse_args(argv)
+    if getattr(args, "implementation", None) is not None:
+        # The process default, which the worker processes a study starts inherit.
+        os.environ[ENVIRONMENT_VARIABLE] = args.implementation
     from neorl_torch.config import CheckpointError, ConfigError
     from neorl_torch.train.agent_file import AgentFileError
 

@@ -7,7 +7,14 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from neorl_torch.agent.ovf import BACKENDS, COUPLINGS, STEP_SIZES
+from neorl_torch.agent.ovf import (
+    BACKEND_IMPLEMENTATIONS,
+    BACKENDS,
+    COUPLINGS,
+    STEP_SIZES,
+    check_device,
+    check_numba_backend,
+)
 from neorl_torch.agent.policy import ANTICIPATIONS, NeoRLAgent
 from neorl_torch.config import (
     ConfigError,
@@ -25,7 +32,7 @@ MODALITY_NAMES = ("pc", "ovc")
 
 @dataclass
 class AgentConfig:
-    """The neoRL agent (DESIGN.md sections 3-6)."""
+    """The neoRL agent (docs/design.md, "NRES tile maps" to "Behaviour from desire")."""
 
     modalities: list[str] = field(default_factory=lambda: ["pc", "ovc"])
     """NRES modalities the agent navigates by: any of "pc" (place cells), "ovc" (object vector)"""
@@ -51,7 +58,8 @@ class AgentConfig:
     velocity_range: float = 1000.0
     """the velocity maps cover [-velocity_range, velocity_range]^2 (px/s)"""
     backend: str = "auto"
-    """OVF kernels: auto (numba if installed, on the CPU), numba or torch"""
+    """deprecated (the training config's implementation, or NEORL_TORCH_IMPLEMENTATION, picks
+    the OVF kernels): auto (the default), numba (the compiled twin) or torch (the reference)"""
     resolution_weights: list[float] | None = None
     """weight of each resolution's OVFs in the desire-weighted sum, in the order of resolutions
     (None: 1 each, the paper's sum)"""
@@ -65,8 +73,8 @@ class AgentConfig:
     """after each batch, learn the last this many batches again, newest first and each backwards
     in time (Dyna-style replay of real transitions; 0: none, the paper's agent)"""
     device: str = "cpu"
-    """where the OVF weights live and learn: cpu, or a CUDA device (cuda, cuda:1) with the torch
-    backend"""
+    """where the OVF weights live and learn: cpu, or a CUDA device (cuda, cuda:1), where the
+    torch reference runs"""
     velocity_tiles: int | None = None
     """option: add a conjunctive map, position tiles crossed with V x V velocity tiles (the OVFs
     still target position tiles; their input tells rest from speed); None: off"""
@@ -173,6 +181,7 @@ def build_agent(
     seed: int,
     world: WaterWorldConfig | None = None,
     modalities: Sequence[Modality] | None = None,
+    implementation: str | None = None,
 ) -> NeoRLAgent:
     """R = len(run_ids) neoRL agents as the config describes: the one place agents are built.
 
@@ -183,7 +192,13 @@ def build_agent(
         world: the WaterWorld the config's ``modalities`` are sized for.
         modalities: modalities to navigate by instead of the config's (e.g. the water maze's
             place cells or latent maps); then ``world`` is not read.
+        implementation: ``"compiled"`` or ``"reference"`` (:mod:`neorl_torch.compiled`; None:
+            the process default); the config's deprecated ``backend``, where it is not "auto",
+            decides instead.
     """
+    if agent.backend != "auto":
+        check_numba_backend(agent.backend, check_device(agent.device))
+        implementation = BACKEND_IMPLEMENTATIONS[agent.backend]
     if modalities is None:
         if world is None:
             raise ValueError("build_agent needs a world to size the config's modalities, got none")
@@ -198,7 +213,7 @@ def build_agent(
         desire=agent.desire,
         seed=seed,
         run_ids=list(run_ids),
-        backend=agent.backend,
+        implementation=implementation,
         resolution_weights=agent.resolution_weights,
         aversion_radius=agent.aversion_radius,
         replay_batches=agent.replay_batches,

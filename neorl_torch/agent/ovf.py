@@ -18,10 +18,13 @@ actions, OVFs ``k0_j .. k0_j + width_j``). A lookup for one point reads one row 
 per active feature; a TD update adds into one row ``[width_j]`` per active feature. Nothing dense
 in the number of features is ever built.
 
-Learning is closed-form off-policy Q-learning (semi-gradient), no autograd: DESIGN.md section 5.
-Two backends compute the same thing: fused numba kernels (``"numba"``, the default where numba is
-installed; see ``neorl_torch.agent._ovf_kernels``) and plain torch tensor code (``"torch"``),
-which is the readable reference the tests hold the kernels to.
+Learning is closed-form off-policy Q-learning (semi-gradient), no autograd (docs/design.md, "TD
+learning of the OVFs").
+Two implementations compute the same thing (:mod:`neorl_torch.compiled` picks one): plain torch
+tensor code, the readable reference, and its compiled twin, fused numba kernels
+(:mod:`neorl_torch.agent._ovf_kernels`, the default on the CPU where numba is installed), which
+the tests hold to the reference. ``layer.backend`` names the one a layer runs (``"torch"`` or
+``"numba"``).
 """
 
 from __future__ import annotations
@@ -33,13 +36,43 @@ import numpy as np
 import torch
 from torch import nn
 
+from neorl_torch.compiled import from_alias, note_fallback, resolve
 from neorl_torch.nres.tile_map import MultiResolutionMap
 
 COUPLINGS = ("per-map", "all-maps")
 #: Step sizes of the TD update: ``"constant"`` (alpha) or ``"count"`` (``max(alpha, 1 / n)`` at a
 #: (feature, action) row's n-th update: sample averages while a row is new, then alpha).
 STEP_SIZES = ("constant", "count")
+#: The deprecated ``backend`` names and the implementation each means (None: the default).
 BACKENDS = ("auto", "numba", "torch")
+BACKEND_IMPLEMENTATIONS = {"auto": None, "numba": "compiled", "torch": "reference"}
+
+
+def check_numba_backend(backend: str | None, device: torch.device) -> None:
+    """Raise for ``backend="numba"`` (the kernels, no fallback) where they cannot run."""
+    if backend == "numba" and not numba_available():
+        raise ValueError("backend='numba' needs numba: pip install numba")
+    if backend == "numba" and device.type != "cpu":
+        raise ValueError(
+            f"backend='numba' runs on the CPU; device={str(device)!r} needs backend='torch'"
+        )
+
+
+def ovf_backend(implementation: str | None, device: torch.device) -> str:
+    """``"numba"`` or ``"torch"``: the OVF kernels an implementation gets on ``device``.
+
+    The compiled twin needs numba and the CPU; elsewhere the torch reference runs, and
+    :func:`~neorl_torch.compiled.note_fallback` says why.
+    """
+    if resolve(implementation) == "reference":
+        return "torch"
+    if not numba_available():
+        note_fallback("OVF layer", "numba is not installed")
+        return "torch"
+    if device.type != "cpu":
+        note_fallback("OVF layer", f"its weights are on {device}, the numba kernels run on the CPU")
+        return "torch"
+    return "numba"
 
 
 def check_device(device: str | torch.device) -> torch.device:
@@ -91,11 +124,16 @@ class OVFLayer(nn.Module):
         coupling (str): ``"per-map"`` or ``"all-maps"``.
         num_runs (int): R, independent agents; each has its own weights.
         num_actions (int): A.
-        backend (str): ``"auto"`` (numba if installed and the device is the CPU), ``"numba"``
-            or ``"torch"``.
-        device (str or torch.device): where the weights live and the torch backend computes
-            (``"cpu"``; a CUDA device needs the torch backend). Inputs may be on the CPU; the
+        backend (str, optional): deprecated alias of ``implementation``: ``"auto"`` (the
+            default), ``"numba"`` (the compiled twin, an error where it cannot run) or
+            ``"torch"`` (the reference).
+        device (str or torch.device): where the weights live and the torch reference computes
+            (``"cpu"``; a CUDA device runs the reference). Inputs may be on the CPU; the
             results come back to the CPU, where the env and the features are.
+        step_size (str): ``"constant"`` or ``"count"`` (:data:`STEP_SIZES`).
+        implementation (str, optional): ``"compiled"`` (numba kernels on the CPU, the torch
+            reference elsewhere, said once) or ``"reference"``; None: the process default
+            (:mod:`neorl_torch.compiled`).
 
     A stream's active features ``phi`` are a LongTensor ``[..., n]``, n the number of resolutions
     summed over the maps; entry j is the active feature of block j in the stream's feature space
@@ -116,9 +154,10 @@ class OVFLayer(nn.Module):
         coupling: str = "per-map",
         num_runs: int = 1,
         num_actions: int = 4,
-        backend: str = "auto",
+        backend: str | None = None,
         device: str | torch.device = "cpu",
         step_size: str = "constant",
+        implementation: str | None = None,
     ) -> None:
         super().__init__()
         device = check_device(device)
@@ -130,18 +169,9 @@ class OVFLayer(nn.Module):
         for name, value in (("num_runs", num_runs), ("num_actions", num_actions)):
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {name}={value!r}")
-        if backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {BACKENDS}, got backend={backend!r}")
-        if backend == "numba" and not numba_available():
-            raise ValueError("backend='numba' needs numba: pip install numba")
-        if backend == "numba" and device.type != "cpu":
-            raise ValueError(
-                f"backend='numba' runs on the CPU; device={str(device)!r} needs backend='torch'"
-            )
-        on_cpu = device.type == "cpu"
-        self.backend = (
-            ("numba" if numba_available() and on_cpu else "torch") if backend == "auto" else backend
-        )
+        implementation = from_alias(implementation, "backend", backend, BACKEND_IMPLEMENTATIONS)
+        check_numba_backend(backend, device)
+        self.backend = ovf_backend(implementation, device)
         M = target_map.num_resolutions
         if coupling == "per-map":
             for m in extra_maps:

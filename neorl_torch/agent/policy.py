@@ -1,11 +1,11 @@
 """The neoRL agent: desire-weighted OVFs over NRES modalities, for R independent runs at once.
 
-Behaviour (DESIGN.md section 6): each modality makes its streams; each stream's desire over tiles
-weights the OVFs of those tiles; the agent acts greedily on the sum over modalities, streams,
-resolutions and tiles, ties broken at random, with a small exploration rate. Learning (section 5):
-every OVF of a modality learns off-policy from every transition of every stream of that modality,
-whatever the agent was doing; reward plays no part in it. Desire is an input and can be replaced at
-any moment without touching the OVFs.
+Behaviour (docs/design.md, "Behaviour from desire"): each modality makes its streams; each stream's
+desire over tiles weights the OVFs of those tiles; the agent acts greedily on the sum over
+modalities, streams, resolutions and tiles, ties broken at random, with a small exploration rate.
+Learning ("TD learning of the OVFs"): every OVF of a modality learns off-policy from every
+transition of every stream of that modality, whatever the agent was doing; reward plays no part in
+it. Desire is an input and can be replaced at any moment without touching the OVFs.
 
 Randomness is counter-based per run (:mod:`neorl_torch.agent.random`): a run behaves the same
 whichever runs share its batch.
@@ -24,7 +24,13 @@ from torch import nn
 
 from neorl_torch import keys
 from neorl_torch.agent import random as counter_random
-from neorl_torch.agent.ovf import OVFLayer
+from neorl_torch.agent.ovf import (
+    BACKEND_IMPLEMENTATIONS,
+    OVFLayer,
+    check_device,
+    check_numba_backend,
+)
+from neorl_torch.compiled import from_alias
 from neorl_torch.nres.modalities import Modality
 
 #: Tensordict key of the agent's action values [R, A] (written by forward, for logging).
@@ -66,7 +72,8 @@ class NeoRLAgent(TensorDictModuleBase):
         seed (int): seed of the agents' randomness; run r draws from (seed, run_ids[r]).
         run_ids (sequence of int, optional): run indices, default ``0..R-1``.
         num_actions (int): A.
-        backend (str): OVF backend, ``"auto"``, ``"numba"`` or ``"torch"``.
+        backend (str, optional): deprecated alias of ``implementation`` (``"auto"``,
+            ``"numba"`` or ``"torch"``, as :class:`~neorl_torch.agent.ovf.OVFLayer` takes it).
         device (str): where the OVF weights live and compute: ``"cpu"``, or a CUDA device with
             the torch backend (features, desire and actions stay on the CPU, with the env).
         anticipation (str): how a learned anticipated reward becomes desire: ``"raw"`` (the
@@ -95,6 +102,8 @@ class NeoRLAgent(TensorDictModuleBase):
             plus ``b / sqrt(1 + n)`` per action, n the TD updates so far of the state's
             (feature, action) rows (averaged over them; needs ``step_size="count"``, which
             keeps the counts); 0 (the paper's agent) adds nothing.
+        implementation (str, optional): ``"compiled"`` or ``"reference"`` OVF layers
+            (:mod:`neorl_torch.compiled`); None: the process default.
 
     Reads the world-state keys its modalities need and writes ``"action"`` (LongTensor [R]),
     ``"action_value"`` ([R, A]) and ``("features", <modality>)`` ([R, S, n]).
@@ -112,7 +121,7 @@ class NeoRLAgent(TensorDictModuleBase):
         seed: int = 0,
         run_ids: Sequence[int] | None = None,
         num_actions: int = 4,
-        backend: str = "auto",
+        backend: str | None = None,
         anticipation: str = "raw",
         resolution_weights: Sequence[float] | None = None,
         aversion_radius: float | None = None,
@@ -121,8 +130,12 @@ class NeoRLAgent(TensorDictModuleBase):
         device: str = "cpu",
         step_size: str = "constant",
         exploration_bonus: float = 0.0,
+        implementation: str | None = None,
     ) -> None:
         super().__init__()
+        implementation = from_alias(implementation, "backend", backend, BACKEND_IMPLEMENTATIONS)
+        if backend == "numba":
+            check_numba_backend(backend, check_device(device))
         if not modalities:
             raise ValueError("modalities must name at least one modality, got none")
         names = [m.name for m in modalities]
@@ -177,8 +190,8 @@ class NeoRLAgent(TensorDictModuleBase):
             {
                 m.name: OVFLayer(
                     m.navigation_map, m.extra_maps, coupling=coupling, num_runs=num_runs,
-                    num_actions=num_actions, backend=backend, device=device,
-                    step_size=step_size,
+                    num_actions=num_actions, device=device, step_size=step_size,
+                    implementation=implementation,
                 )
                 for m in modalities
             }

@@ -9,7 +9,8 @@ with ``pymunk.batch`` and applies WaterWorld's responses (wall clamp, creep refl
 catch and respawn) as array operations. No Python code runs per body and step, only per event
 (a catch or a board reset), which is rare.
 
-By default (``physics="numba"``) the same rules run in two compiled loops that do pymunk's
+That pymunk space is the readable reference. By default (``implementation="compiled"``, see
+:mod:`neorl_torch.compiled`) the same rules run in its compiled twin, two loops that do pymunk's
 arithmetic for this setup exactly (positions ``p + v dt``, the disc and wall-capsule overlap
 tests), so no pymunk space is built or stepped; the result is the same to the bit, which the tests
 check by stepping both side by side (:mod:`neorl_torch.envs._engine_kernels`).
@@ -26,6 +27,7 @@ import numpy as np
 import pymunk
 import pymunk.batch as pmb
 
+from neorl_torch.compiled import from_alias, resolve
 from neorl_torch.envs import _engine_kernels as _kernels
 from neorl_torch.envs import render
 from neorl_torch.envs.config import WaterWorldConfig
@@ -37,6 +39,8 @@ ACTION_NAMES = ("N", "S", "E", "W")
 
 #: How the engine integrates and detects contacts (see ``WaterWorldEngine``).
 PHYSICS = ("numba", "pymunk")
+#: The deprecated ``physics`` names and the implementation each means.
+_PHYSICS_MEANS = {"numba": "compiled", "pymunk": "reference"}
 
 _SQRT2 = math.sqrt(2.0)
 
@@ -88,7 +92,7 @@ class StepEvents:
 
 
 class WaterWorldEngine:
-    """B independent allocentric WaterWorlds, stepped together (rules: DESIGN.md section 2).
+    """B independent allocentric WaterWorlds, stepped together (rules: docs/design.md).
 
     Args:
         config (WaterWorldConfig): the world's parameters, shared by all worlds.
@@ -97,10 +101,13 @@ class WaterWorldEngine:
             spawn_key=(world_ids[b],))``. ``None`` draws fresh entropy.
         world_ids (sequence of int, optional): the id of each world, defaults to ``0..B-1``. World b
             of a batch equals a single world (B = 1) whose id is ``world_ids[b]``, bit for bit.
-        physics (str): ``"numba"`` (default) steps the worlds in compiled loops that do pymunk's
-            arithmetic exactly (:mod:`neorl_torch.envs._engine_kernels`); ``"pymunk"`` runs the
-            same rules on a pymunk space, the reference the tests hold the loops to. Both give the
-            same bits.
+        implementation (str, optional): ``"compiled"`` steps the worlds in compiled loops that
+            do pymunk's arithmetic exactly (:mod:`neorl_torch.envs._engine_kernels`);
+            ``"reference"`` runs the same rules on a pymunk space, the reference the tests hold
+            the loops to. Both give the same bits. None: the process default
+            (:mod:`neorl_torch.compiled`, ``"compiled"`` unless set otherwise).
+        physics (str, optional): deprecated alias: ``"numba"`` (compiled) or ``"pymunk"``
+            (reference). ``engine.physics`` names the one the engine runs.
 
     State (all float64, local pixel coordinates): ``agent_position`` [B, 2], ``agent_velocity``
     [B, 2] (px/s), ``creep_position`` [B, C, 2], ``creep_velocity`` [B, C, 2] (px/s),
@@ -113,12 +120,13 @@ class WaterWorldEngine:
         num_worlds: int = 1,
         seed: int | None = None,
         world_ids: np.ndarray | list[int] | None = None,
-        physics: str = "numba",
+        physics: str | None = None,
+        implementation: str | None = None,
     ) -> None:
         self.config = config if config is not None else WaterWorldConfig()
-        if physics not in PHYSICS:
-            raise ValueError(f"physics must be one of {PHYSICS}, got physics={physics!r}")
-        self.physics = physics
+        implementation = resolve(from_alias(implementation, "physics", physics, _PHYSICS_MEANS))
+        self.implementation = implementation
+        self.physics = physics = "numba" if implementation == "compiled" else "pymunk"
         if not isinstance(num_worlds, (int, np.integer)) or isinstance(num_worlds, bool) \
                 or num_worlds < 1:
             raise ValueError(f"num_worlds must be an integer >= 1, got num_worlds={num_worlds!r}")

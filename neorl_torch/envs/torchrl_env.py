@@ -57,10 +57,12 @@ class WaterWorldTorchEnv(BatchedTaskEnv):
         seed: int | None = None,
         world_ids: Any = None,
         device: str | torch.device = "cpu",
+        implementation: str | None = None,
         **params: Any,
     ) -> None:
         self.config = _make_config(config, params)
-        self.engine = WaterWorldEngine(self.config, num_worlds, seed=seed, world_ids=world_ids)
+        self.engine = WaterWorldEngine(self.config, num_worlds, seed=seed, world_ids=world_ids,
+                                       implementation=implementation)
         super().__init__(device=device, batch_size=torch.Size([num_worlds]))
         self._make_specs()
 

@@ -17,11 +17,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from neorl_torch.train.clock import steps_per_batch, total_steps
+from neorl_torch.train.clock import BATCH_SECONDS, steps_per_batch, total_steps
 from neorl_torch.train.saved_agent import SavedAgent
-
-#: Game seconds per collector batch (as in training).
-BATCH_SECONDS = 0.2
 
 
 @dataclass

@@ -16,6 +16,7 @@ from typing import Any
 
 from neorl_torch.baselines import dqn, linear_q, scripted
 from neorl_torch.studies import neorl_arm
+from neorl_torch.threads import use_threads
 from neorl_torch.train.chunks import ArmResult, ChunkRequest
 
 
@@ -72,18 +73,8 @@ class ChunkCost:
         return minutes * (self.fixed + runs * self.per_run)
 
 
-#: kind -> its chunk cost, fitted to one-thread chunks of 25, 50 and 100 runs x 1 game minute on
-#: a quiet 2-core machine (``python benchmarks/chunk_costs.py configs/neorl-vs-dqn.yaml --fit
-#: 25,50,100``); the water-maze kinds from the agent-steps/s per worker of their 10-run chunks in
-#: configs/latent-watermaze.yaml (neoRL latent 2,076, DQN pixels 649; 3,000 steps a minute).
-#: neorl (PC+OVC, per-map: ``--fit 25,50,100 --minutes 4 --arms "neoRL PC+OVC"``, load 2.6),
-#: linear-q, random and chase since their lean loops: the mean of two fits of 4-minute chunks
-#: (``--fit 25,50,100 --minutes 4 --arms "linear Q NRES,random,chase"``, load average 1.3-1.4).
-#: DQN (vector, nres): fitted to one-thread chunks of 10, 25 and 50 runs x 6 game minutes
-#: (``--fit 10,25,50 --minutes 6 --arms "DQN NRES,DQN vector"``, with MKL's sgemm); learning
-#: starts at 20 s, and the replay's growth makes long chunks dearer: a chunk of 50 NRES runs x
-#: 80 minutes cost 15 % more per game minute than 3-minute fits had said; these 6-minute fits
-#: were within 2 % of a chunk of 50 NRES runs x 160 minutes (3,171 s).
+#: kind -> its chunk cost, fitted to one-thread chunks on a quiet 2-core machine
+#: (``python benchmarks/chunk_costs.py CONFIG --fit ...``; each kind's fit: docs/baselines.md).
 CHUNK_COSTS: dict[str, ChunkCost] = {
     "neorl": ChunkCost(fixed=0.25, per_run=0.015, max_runs=50),
     "neorl-latent": ChunkCost(fixed=0.0, per_run=1.45, max_runs=25),
@@ -137,5 +128,6 @@ def validate_params(
 
 
 def run_chunk(request: ChunkRequest) -> ArmResult:
-    """Run one chunk of an arm."""
+    """Run one chunk of an arm, on ``request.threads`` threads (the one place a study sets them)."""
+    use_threads(request.threads)
     return runner(request.kind)(request)

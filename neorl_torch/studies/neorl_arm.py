@@ -22,6 +22,7 @@ from neorl_torch.config import (
     require_range,
 )
 from neorl_torch.train.chunks import TASKS, ArmResult, ChunkRequest, check_task
+from neorl_torch.train.clock import BATCH_SECONDS
 
 #: Where studies keep the encoder they train for the water maze (written, never downloaded).
 DEFAULT_ENCODER = "artifacts/watermaze_encoder.pt"
@@ -40,7 +41,7 @@ class NeoRLArmParams:
 
     agent: AgentConfig = field(default_factory=AgentConfig)
     """the neoRL agent (AgentConfig fields)"""
-    batch_seconds: float = 0.2
+    batch_seconds: float = BATCH_SECONDS
     """game seconds per collector batch; the OVFs learn from each batch as it arrives"""
     desire_after_minutes: float | None = None
     """latent learning: desire nothing (act at random, keep learning) until this game minute;
@@ -246,7 +247,6 @@ def _maze_parts(request: ChunkRequest, arm: NeoRLArmParams, seed: int) -> tuple[
         # draw from torch's global generator, whose state in a study worker depends on the
         # chunks that ran there before, and the tile bounds (so every run after desire switches
         # on) came out different from one study to the next.
-        torch.set_num_threads(request.threads)
         frames, _ = collect_frames(
             maze, CALIBRATION_MAZES, arm.calibration_steps, 1, seed=CALIBRATION_SEED
         )

@@ -13,16 +13,18 @@ from pathlib import Path
 from typing import Any
 
 from neorl_torch.agent.config import AgentConfig
+from neorl_torch.compiled import IMPLEMENTATIONS
 from neorl_torch.config import (
     ConfigError,
     from_dict,
     read_yaml,
+    require_choice,
     require_integer,
     require_range,
 )
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.envs.tasks import world_config
-from neorl_torch.train.clock import steps_per_batch, total_steps
+from neorl_torch.train.clock import BATCH_SECONDS, steps_per_batch, total_steps
 
 
 @dataclass
@@ -37,10 +39,10 @@ class TrainConfig:
     """game minutes per run"""
     seed: int = 0
     """seed; run r's world and agent draw from (seed, r)"""
-    batch_seconds: float = 0.2
+    batch_seconds: float = BATCH_SECONDS
     """game seconds per collector batch; the OVFs learn from each batch as it arrives"""
     env: dict[str, Any] = field(default_factory=dict)
-    """WaterWorld parameters (WaterWorldConfig fields); empty for the DESIGN defaults"""
+    """WaterWorld parameters (WaterWorldConfig fields); empty for the defaults"""
     agent: AgentConfig = field(default_factory=AgentConfig)
     """the neoRL agent"""
     log_every_seconds: float = 0.2
@@ -53,6 +55,10 @@ class TrainConfig:
     """CPU threads for torch and the OVF kernels"""
     logger: str = "tensorboard"
     """torchrl logger of the run's logs: tensorboard, csv or wandb (offline)"""
+    implementation: str | None = None
+    """compiled (numba twins where the setup has them, the default) or reference (torch, torchrl
+    and pymunk code only; the same results, slower); null: the process default
+    (NEORL_TORCH_IMPLEMENTATION, else compiled)"""
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` for a bad value."""
@@ -64,6 +70,8 @@ class TrainConfig:
         from neorl_torch.train.logs import check_logger
 
         check_logger(self.logger)
+        if self.implementation is not None:
+            require_choice("implementation", self.implementation, IMPLEMENTATIONS)
         require_range("minutes", self.minutes, 0, math.inf, low_open=True)
         require_range("batch_seconds", self.batch_seconds, 0, math.inf, low_open=True)
         require_range("log_every_seconds", self.log_every_seconds, 0, math.inf, low_open=True)

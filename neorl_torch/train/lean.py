@@ -28,31 +28,45 @@ _PC, _OVC = 0, 1
 
 
 def lean_supported(env: Any, agent: Any) -> bool:
-    """Whether :class:`LeanLoop` can stand in for the Collector loop with these parts.
+    """Whether :class:`LeanLoop` can stand in for the Collector loop with these parts."""
+    return lean_unsupported_reason(env, agent) is None
+
+
+def lean_unsupported_reason(env: Any, agent: Any) -> str | None:
+    """Why :class:`LeanLoop` cannot stand in for the Collector loop with these parts (None: it can).
 
     It needs the WaterWorld torchrl env on the CPU and a neoRL agent whose modalities are place
     cells and/or object vector cells with element desire on the numba backend; their extra
     feature maps, if any, are the velocity maps of ``velocity_resolutions`` and
     ``velocity_tiles``. An exploration bonus is supported.
     """
-    if type(env) is not WaterWorldTorchEnv or env.device.type != "cpu":
-        return False
-    if type(agent) is not NeoRLAgent or env.engine.physics != "numba":
-        return False
+    if type(env) is not WaterWorldTorchEnv:
+        return f"the env is a {type(env).__name__}, the kernels know WaterWorldTorchEnv only"
+    if env.device.type != "cpu":
+        return f"the env's outputs are on {env.device}, the kernels run on the CPU"
+    if type(agent) is not NeoRLAgent:
+        return f"the agent is a {type(agent).__name__}, the kernels know NeoRLAgent only"
+    if env.engine.physics != "numba":
+        return "the env's engine runs the pymunk reference"
     kinds = [type(m) for m in agent.modalities]
     if len(kinds) > 2 or len(set(kinds)) != len(kinds):
-        return False
+        return "the kernels know one place-cell and one object-vector modality at most"
     for m in agent.modalities:
         if type(m) not in (PlaceCells, ObjectVectorCells):
-            return False
+            return f"modality {m.name!r} is a {type(m).__name__}, the kernels know place cells " \
+                   f"and object vector cells only"
         if any(not _velocity_map(x, m) for x in m.extra_maps):
-            return False
+            return f"modality {m.name!r} has an extra map the kernels do not know"
         streams = 1 if type(m) is PlaceCells else m.num_streams
         if agent.exploration_bonus and streams * agent.layers[m.name].num_slots >= 256:
-            return False  # the kernel sums novelties in torch's order only below 256 terms
-        if m.desire_source != "elements" or agent.layers[m.name].backend != "numba":
-            return False
-    return True
+            # the kernel sums novelties in torch's order only below 256 terms
+            return f"modality {m.name!r}'s exploration bonus sums 256 terms or more"
+        if m.desire_source != "elements":
+            return f"modality {m.name!r} desires {m.desire_source!r}, the kernels know element " \
+                   f"desire only"
+        if agent.layers[m.name].backend != "numba":
+            return f"modality {m.name!r}'s OVF layer runs the torch reference"
+    return None
 
 
 def _velocity_map(extra: Any, modality: Any) -> bool:

@@ -1,12 +1,12 @@
 """Proficiency as the paper measures it: reward per 0.2 s bin, R/s, smoothing, intervals.
 
-The measure (DESIGN.md section 7): every run is one fresh agent in one fresh world. The reward it
-receives is summed in consecutive bins of game time (the paper uses 0.2 s, which is 10 steps at
-50 steps/s), divided by the bin length to give a reward rate in R/s, averaged over runs, and
-smoothed for plotting with a zero-phase Butterworth low-pass filter. Each arm is summarised by its
-final proficiency (per run, the mean rate over the last 10 % of the bins; then the mean over runs
-with a 95 % Student-t interval) and by the game time at which the smoothed mean curve first reaches
-90 % of that final proficiency.
+The measure (docs/design.md, "How proficiency is measured"): every run is one fresh agent in one
+fresh world. The reward it receives is summed in consecutive bins of game time (the paper uses
+0.2 s, which is 10 steps at 50 steps/s), divided by the bin length to give a reward rate in R/s,
+averaged over runs, and smoothed for plotting with a zero-phase Butterworth low-pass filter. Each
+arm is summarised by its final proficiency (per run, the mean rate over the last 10 % of the bins;
+then the mean over runs with a 95 % Student-t interval) and by the game time at which the smoothed
+mean curve first reaches 90 % of that final proficiency.
 
 Everything here is plain numpy and scipy; arrays may be numpy arrays, anything ``np.asarray``
 accepts, or torch tensors (moved to the CPU and detached). Shapes use R for runs, T for game steps
@@ -32,8 +32,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-#: The paper's bin length (game seconds): 10 steps at 50 steps/s.
-BIN_SECONDS = 0.2
+from neorl_torch.train.clock import BIN_SECONDS  # the paper's 0.2 s bins, defined there
+
 #: Default Butterworth cutoff (cycles per game-minute). With the default order 2, run forwards and
 #: backwards (so the gain is squared), a fluctuation with a period of 2 minutes keeps 94 % of its
 #: amplitude, one of 1 minute half of it, one of 30 s 6 %: trends over about half a minute to a

@@ -29,12 +29,11 @@ from neorl_torch import keys
 from neorl_torch.envs.engine import KIND_GREEN, KIND_RED
 from neorl_torch.envs.watermaze import REACHED, TRIAL_STEPS, EscapeLog
 from neorl_torch.train.chunks import ArmResult, ChunkRequest
+from neorl_torch.train.clock import BATCH_SECONDS as BATCH_SECONDS  # the baselines' batch
 from neorl_torch.train.metrics import BIN_SECONDS, RewardBinner, steps_per_bin_for
 
 #: Game minutes between two progress reports.
 PROGRESS_EVERY_MINUTES = 0.05
-#: Game seconds per collector batch and between two TensorBoard points (the trainer's defaults).
-BATCH_SECONDS = 0.2
 
 
 def batch_outcome(next_td: TensorDictBase) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -29,13 +29,15 @@ from tensordict import TensorDictBase
 from neorl_torch import keys
 from neorl_torch.agent.config import build_agent
 from neorl_torch.agent.policy import NeoRLAgent
+from neorl_torch.compiled import from_alias, note_fallback, resolve
 from neorl_torch.config import CheckpointError, to_dict
 from neorl_torch.envs.base import BatchedTaskEnv
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
 from neorl_torch.envs.watermaze import TRIAL_STEPS
+from neorl_torch.threads import use_threads
 from neorl_torch.train.clock import steps_per_batch, total_steps
 from neorl_torch.train.config import TrainConfig
-from neorl_torch.train.lean import LeanLoop, lean_supported
+from neorl_torch.train.lean import LeanLoop, lean_unsupported_reason
 from neorl_torch.train.recorder import Recorder, batch_outcome
 
 CHECKPOINT = "checkpoint.pt"
@@ -160,10 +162,15 @@ class NeoRLTrainer:
         on_batch (callable, optional): ``on_batch(trainer, batch)`` after each batch is learned,
             for task metrics; it may keep its data in ``trainer.extra_state`` (a dict of plain
             values), which checkpoints save and restore.
-        lean (bool): where the setup allows (:func:`~neorl_torch.train.lean.lean_supported`, no
-            ``on_batch``), drive the env's engine directly instead of through a Collector: the
-            same data to the bit, several times faster (:mod:`neorl_torch.train.lean`). False always
-            uses the Collector.
+        implementation (str, optional): ``"compiled"`` (the default): where the setup allows
+            (:func:`~neorl_torch.train.lean.lean_unsupported_reason`, no ``on_batch``), drive
+            the env's engine directly instead of through a Collector: the same data to the bit,
+            several times faster (:mod:`neorl_torch.train.lean`); where it does not, the
+            Collector loop runs and a warning says why, once. ``"reference"``: the Collector
+            loop, and the env and agents the trainer builds run their reference code too. None:
+            ``config.implementation``, else the process default (:mod:`neorl_torch.compiled`).
+        lean (bool, optional): deprecated: False runs the Collector loop (the env and agents
+            as ``implementation`` says).
         on_progress (callable, optional): ``on_progress(minutes_done)`` about every 0.05 game
             minutes (a study's progress report).
         discard_damaged_checkpoint (bool): a checkpoint that cannot be read back (cut short,
@@ -189,10 +196,11 @@ class NeoRLTrainer:
         env: BatchedTaskEnv | None = None,
         agent: NeoRLAgent | None = None,
         on_batch: Callable[[NeoRLTrainer, TensorDictBase], None] | None = None,
-        lean: bool = True,
+        lean: bool | None = None,
         on_progress: Callable[[float], None] | None = None,
         discard_damaged_checkpoint: bool = False,
         keep_logs: bool = False,
+        implementation: str | None = None,
     ) -> None:
         if not isinstance(config, TrainConfig):
             raise ValueError(
@@ -201,7 +209,10 @@ class NeoRLTrainer:
             )
         config.validate()
         self.discard_damaged_checkpoint = discard_damaged_checkpoint
-        self.lean = lean
+        loop = from_alias(None, "lean", lean, {True: "compiled", False: "reference"})
+        self.implementation = resolve(
+            implementation if implementation is not None else config.implementation)
+        self.lean = loop != "reference" and self.implementation == "compiled"
         self.config = config
         self.world = config.world_config()
         self.run_ids = list(range(config.runs)) if run_ids is None else list(run_ids)
@@ -216,15 +227,16 @@ class NeoRLTrainer:
         self.on_phase = on_phase
         self.on_batch = on_batch
         self.extra_state: dict[str, Any] = {}
-        torch.set_num_threads(config.threads)
-        _set_numba_threads(config.threads)
+        use_threads(config.threads)
         R = len(self.run_ids)
         if env is None:
-            env = WaterWorldTorchEnv(R, self.world, seed=config.seed, world_ids=self.run_ids)
+            env = WaterWorldTorchEnv(R, self.world, seed=config.seed, world_ids=self.run_ids,
+                                     implementation=self.implementation)
         if env.batch_size != torch.Size([R]):
             raise ValueError(f"env must hold R={R} worlds, got batch_size {tuple(env.batch_size)}")
         self.env = env
-        self.agent = agent or build_agent(config.agent, self.run_ids, config.seed, self.world)
+        self.agent = agent or build_agent(config.agent, self.run_ids, config.seed, self.world,
+                                          implementation=self.implementation)
         if self.agent.num_runs != R:
             raise ValueError(f"agent must hold R={R} runs, got {self.agent.num_runs}")
         _check_world_size(self.agent, env)
@@ -306,9 +318,13 @@ class NeoRLTrainer:
             # The collector's first reset hands out the restored worlds.
             self.env.load_world_state(state["world"])
         R, T = len(self.run_ids), self.steps_per_batch
-        if self.lean and self.on_batch is None and lean_supported(self.env, self.agent):
+        reason = "an on_batch callback reads every batch's TensorDict" \
+            if self.on_batch is not None else lean_unsupported_reason(self.env, self.agent)
+        if self.lean and reason is None:
             source: Any = LeanLoop(self.env, self.agent, T)
         else:
+            if self.lean:
+                note_fallback("NeoRLTrainer (the Collector loop, not the lean loop)", reason)
             source = _CollectorLoop(self.env, self.agent, T, self.on_batch, self)
         # The collector ran the policy once to learn its outputs: restore the agent after that,
         # so a resumed run draws exactly what the uninterrupted one would have.
@@ -393,10 +409,10 @@ class NeoRLTrainer:
 
 
 def _results_config(config: Any) -> Any:
-    """A config without what cannot change a run's results (its logger, the agent's device)."""
+    """A config without what cannot change a run's results (logger, implementation, device)."""
     if not isinstance(config, dict):
         return config
-    config = {k: v for k, v in config.items() if k != "logger"}
+    config = {k: v for k, v in config.items() if k not in ("logger", "implementation")}
     config["agent"] = {k: v for k, v in config.get("agent", {}).items() if k != "device"}
     return config
 
@@ -452,10 +468,3 @@ def _progress(total_minutes: float, done_minutes: float, enabled: bool, name: st
         "[{elapsed}<{remaining}]",
     )
 
-
-def _set_numba_threads(threads: int) -> None:
-    try:
-        import numba
-    except ImportError:
-        return
-    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))

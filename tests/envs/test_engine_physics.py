@@ -1,4 +1,4 @@
-"""The compiled step (``physics="numba"``, the default) against pymunk: the same bits, always."""
+"""The compiled physics (the default) against its pymunk reference: the same bits, always."""
 
 from __future__ import annotations
 
@@ -32,9 +32,10 @@ def _assert_same_step(a, b, ea, eb, where):
 )
 def test_compiled_step_equals_pymunk_bit_for_bit(config):
     B, T = 24, 600
-    numba_engine = WaterWorldEngine(config, B, seed=5, world_ids=np.arange(B) * 7 + 3)
+    numba_engine = WaterWorldEngine(config, B, seed=5, world_ids=np.arange(B) * 7 + 3,
+                                    implementation="compiled")
     pymunk_engine = WaterWorldEngine(
-        config, B, seed=5, world_ids=np.arange(B) * 7 + 3, physics="pymunk"
+        config, B, seed=5, world_ids=np.arange(B) * 7 + 3, implementation="reference"
     )
     numba_engine.reset()
     pymunk_engine.reset()
@@ -58,7 +59,8 @@ def test_compiled_step_equals_pymunk_on_exact_boundaries():
     config = WaterWorldConfig()
     r, hi = config.radius, config.world_size - config.radius
     step = config.agent_acceleration * config.dt
-    engines = [WaterWorldEngine(config, 6, seed=1, physics=p) for p in ("numba", "pymunk")]
+    engines = [WaterWorldEngine(config, 6, seed=1, implementation=i)
+               for i in ("compiled", "reference")]
     for e in engines:
         e.reset()
         e.set_agent(0, (hi - step, 125.0))
