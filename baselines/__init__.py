@@ -1,4 +1,4 @@
-"""Baselines for the neoRL comparison studies on WaterWorld (DESIGN.md section 8).
+"""Baselines for the neoRL comparison studies on WaterWorld (docs/design.md, "Baselines").
 
 This is the repository's top-level ``baselines/`` folder, installed as ``neorl_torch.baselines``
 (layer 4: it builds on envs, nres, agent and train, and knows nothing of studies). One

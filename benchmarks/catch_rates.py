@@ -1,4 +1,4 @@
-"""Catch rates of uniform-random actions in WaterWorld (DESIGN.md section 2's reference figures).
+"""Catch rates of uniform-random actions in WaterWorld (docs/design.md's reference figures).
 
     python benchmarks/catch_rates.py [--worlds 100] [--minutes 5] [--seed 0]
 """

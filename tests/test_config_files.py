@@ -1,5 +1,5 @@
-"""Issue 11: config files that are not what they should be give one clear line and exit 2 (defect
-5 and the weak answers about binary files, duplicate keys and empty configs)."""
+"""Config files that are not what they should be (binary, duplicate keys, empty, malformed) give
+one clear line naming the file and exit 2."""
 
 from __future__ import annotations
 

@@ -344,10 +344,10 @@ class WaterMazeTorchEnv(BatchedTaskEnv):
     """B independent water mazes as one torchrl env with ``batch_size=[B]``.
 
     ## Description
-    A Morris water maze in WaterWorld's arena and physics (DESIGN.md section 2): a hidden platform
-    of radius r sits at a fixed point. Reaching it (disc contact, centres closer than 2 r) gives
-    a reward and restarts the agent at rest on a uniformly drawn point of the arena's edge; the
-    platform stays where it is, so the agent can learn where it is from the cues on the walls.
+    A Morris water maze in WaterWorld's arena and physics (docs/design.md, "WaterWorld"): a hidden
+    platform of radius r sits at a fixed point. Reaching it (disc contact, centres closer than 2 r)
+    gives a reward and restarts the agent at rest on a uniformly drawn point of the arena's edge;
+    the platform stays where it is, so the agent can learn where it is from the cues on the walls.
 
     ## Action Space
     ``Categorical(4)`` per maze: 0=N (-y), 1=S (+y), 2=E (+x), 3=W (-x).

@@ -74,7 +74,8 @@ class WaterWorldEnv(gym.Env):
     The agent (a blue disc) accelerates in four directions inside a closed square. Creeps (green
     or red discs) drift at constant speed and bounce off the walls with a random jitter. Touching
     a creep catches it: +1 for green, -1 for red, and the creep is replaced by a fresh one at a
-    random place. When no green creep is left, the board resets. Rules in full: DESIGN.md §2.
+    random place. When no green creep is left, the board resets. Rules in full: docs/design.md,
+    "WaterWorld".
 
     ## Action Space
     ``Discrete(4)``: 0 = N (-y), 1 = S (+y), 2 = E (+x), 3 = W (-x). Each adds

@@ -1,4 +1,4 @@
-"""Modalities: how a world state becomes NRES streams (DESIGN.md section 4).
+"""Modalities: how a world state becomes NRES streams (docs/design.md, "Modalities and streams").
 
 A modality turns a batch of world states into *streams*. A stream has a navigation point ``x``
 (which moves when the agent acts) and elements, points with an anticipated reward that make up the

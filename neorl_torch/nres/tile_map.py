@@ -151,7 +151,7 @@ class MultiResolutionMap:
 
         They are [..., M] with share 1 when no point lies on an interior grid line (the usual
         case), else :meth:`corner_tiles` flattened to [..., 4 M]. Both spread every point's desire
-        exactly as DESIGN section 6 says.
+        exactly as docs/design.md says ("Behaviour from desire").
         """
         u = self._scaled(points)
         floor = u.floor()

@@ -1,5 +1,6 @@
-"""The sparse OVF layer (DESIGN.md section 5) against dense references, across backends, and
-learning the discounted steps to every tile of a small deterministic world."""
+"""The sparse OVF layer against dense references, in both implementations, and learning the
+discounted steps to every tile of a small deterministic world (docs/design.md, "TD learning of the
+OVFs")."""
 
 from __future__ import annotations
 
@@ -74,7 +75,7 @@ def dense_values(dense: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
 
 
 def reference_td(dense, mask, phi, actions, next_phi, valid, alpha, gamma):
-    """Dense Q-learning of every OVF, written from DESIGN.md section 5, in float64.
+    """Dense Q-learning of every OVF, written from docs/design.md ("TD learning"), in float64.
 
     Per step: c_k = 1 if x' lies in tile k; delta_k = c_k + gamma (1 - c_k) max_b Q_k(x', b) -
     Q_k(x, a); W[k, a, f] += alpha / n_k delta_k for every active f that OVF k reads, n_k being how

@@ -1,5 +1,6 @@
-"""The neoRL agent (DESIGN.md sections 5 and 6) as a torchrl policy on WaterWorld: reproducible
-per run, greedy on desire-weighted OVFs, learning without reward, and desire switched at once."""
+"""The neoRL agent (docs/design.md, "TD learning of the OVFs", "Behaviour from desire") as a torchrl
+policy on WaterWorld: reproducible per run, greedy on desire-weighted OVFs, learning without reward,
+and desire switched at once."""
 
 from __future__ import annotations
 

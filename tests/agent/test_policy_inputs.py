@@ -1,5 +1,5 @@
-"""Issue 11, defect 1 and the agent's weak answers: no public call of the agent or the OVF layer
-reaches memory it does not own, and bad inputs are refused naming them."""
+"""Bad inputs to the agent and the OVF layer: no public call reaches memory it does not own, and
+bad inputs are refused naming them."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The WaterWorld rules (DESIGN.md section 2) as the engine plays them.
+"""The WaterWorld rules (docs/design.md, "WaterWorld") as the engine plays them.
 
 Expected values are derived here from the written rules, never copied from a run of the engine.
 """
@@ -485,7 +485,8 @@ def test_board_does_not_reset_while_a_green_remains():
 
 # ---------------------------------------------------------------- against a transcription of DESIGN
 def _reference_step(agent_p, agent_v, creep_p, creep_dir, creep_speed, creep_jitter, action):
-    """DESIGN section 2, written out directly (no pymunk), for B worlds; no respawns."""
+    """docs/design.md's WaterWorld rules, written out directly (no pymunk), for B worlds; no
+    respawns."""
     v = agent_v + np.array([DIRECTIONS[int(a)] for a in action]) * THRUST
     q = agent_p + v * DT
     hi, lo = q >= HI, q <= LO

@@ -1,4 +1,4 @@
-"""Catch rates under uniform-random actions against DESIGN's reference figures (section 2)."""
+"""Catch rates under uniform-random actions against docs/design.md's reference figures."""
 
 from __future__ import annotations
 
@@ -8,13 +8,13 @@ import numpy as np
 
 from neorl_torch.envs import KIND_GREEN, KIND_RED, WaterWorldEngine
 
-# Reference rates (catches per game second) for uniform-random actions on the default world.
-# DESIGN: "with disc contact expect about 0.25 and 0.16"; PLE's box contact gives 0.30 and 0.21.
-# Measured with this engine, B = 100 worlds x 30 game minutes (3000 world-minutes, engine seed
-# 12345, actions from default_rng(12345)): 0.2514 +- 0.0012 green/s, 0.1668 +- 0.0009 red/s.
-# An independent numpy transcription of DESIGN section 2 (no pymunk; 400 worlds x 5 minutes) gave
-# 0.2499 and 0.1671 with disc contact, 0.300 and 0.199 with box contact (|dx|, |dy| < 2r) and
-# 0.129 and 0.085 with contact radius r instead of 2r.
+# Reference rates (catches per game second) for uniform-random actions on the default world. DESIGN:
+# "with disc contact expect about 0.25 and 0.16"; PLE's box contact gives 0.30 and 0.21. Measured
+# with this engine, B = 100 worlds x 30 game minutes (3000 world-minutes, engine seed 12345, actions
+# from default_rng(12345)): 0.2514 +- 0.0012 green/s, 0.1668 +- 0.0009 red/s. An independent numpy
+# transcription of docs/design.md's rules (no pymunk; 400 worlds x 5 minutes) gave 0.2499 and 0.1671
+# with disc contact, 0.300 and 0.199 with box contact (|dx|, |dy| < 2r) and 0.129 and 0.085 with
+# contact radius r instead of 2r.
 GREEN_PER_S = 0.251
 RED_PER_S = 0.167
 

@@ -196,7 +196,7 @@ def test_rollout_keeps_the_tensors_of_every_step_apart():
 
 
 def test_two_worlds_with_one_id_are_refused_not_overlaid():
-    # Issue 11, defect 2: world ids place worlds in one pymunk space; two worlds with one id were
+    # World ids place worlds in one pymunk space; two worlds with one id were
     # laid on top of each other and touched each other's bodies.
     with pytest.raises(ValueError, match=re.escape(
             "world_ids must be distinct (each id is one place in the shared space), got [0, 0] "

@@ -1,4 +1,5 @@
-"""Modalities (DESIGN.md sections 4 and 6): world states -> navigation points, features, desire."""
+"""Modalities: world states -> navigation points, features, desire (docs/design.md, "Modalities
+and streams", "Behaviour from desire")."""
 
 from __future__ import annotations
 

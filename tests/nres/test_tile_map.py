@@ -1,4 +1,4 @@
-"""NRES tile maps (DESIGN.md section 3): the index formula, offsets, borders, errors, corners."""
+"""NRES tile maps (docs/design.md): the index formula, offsets, borders, errors, corners."""
 
 from __future__ import annotations
 

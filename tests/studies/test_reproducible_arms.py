@@ -1,4 +1,4 @@
-"""Issue 11, defect 9: every arm kind gives the same runs for a given seed, whatever ran before in
+"""Every arm kind gives the same runs for a given seed, whatever ran before in
 the process (study workers run chunks of other arms before, which move torch's, numpy's and
 Python's global generators)."""
 

@@ -1,5 +1,5 @@
-"""Issue 11, defects 3, 4 and 6 and the study's weak answers: every bad input is one line naming
-it, with exit 2, before any chunk runs; output folders that cannot be written are named."""
+"""Bad study inputs: each is one line naming it, with exit 2, before any chunk runs; output
+folders that cannot be written are named."""
 
 from __future__ import annotations
 

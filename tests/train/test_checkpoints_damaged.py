@@ -1,4 +1,4 @@
-"""Issue 11, defects 7 and 8: a damaged checkpoint is named; ``train`` says that ``--fresh`` starts
+"""Damaged checkpoints: each is named; ``train`` says that ``--fresh`` starts
 over, and a study sets a damaged chunk checkpoint aside and redoes its runs (else every rerun
 failed on it the same way)."""
 

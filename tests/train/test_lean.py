@@ -71,8 +71,8 @@ def test_lean_loop_follows_desire_changes_between_batches():
 @pytest.mark.parametrize("options", [False, True], ids=["paper", "options"])
 def test_lean_loop_equals_collector_loop_with_creeps_on_grid_lines(options):
     # A creep exactly on an interior grid line switches every run's PC desire to corner tiles
-    # (DESIGN section 6): the lean kernel must make the same switch. Weights are random so that
-    # the desire-weighted values, not ties, choose the actions.
+    # (docs/design.md, "Behaviour from desire"): the lean kernel must make the same switch. Weights
+    # are random so that the desire-weighted values, not ties, choose the actions.
     results = []
     for lean in (True, False):
         config = _config(AgentConfig(modalities=["pc", "ovc"]), runs=4, minutes=0.02)
