@@ -210,7 +210,8 @@ def main(argv: list[str] | None = None) -> int:
     except AgentFileError as error:
         print(f"neorl-torch: {error}", file=sys.stderr)
     except CheckpointError as error:
-        hint = "; --fresh starts over" if args.command == "train" else ""
+        hint = "; --fresh starts over" if args.command == "train" \
+            and "--fresh" not in str(error) else ""
         print(f"neorl-torch: {error}{hint}", file=sys.stderr)
         return 2
     except OSError as error:

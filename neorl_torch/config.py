@@ -17,6 +17,7 @@ import dataclasses
 import inspect
 import itertools
 import math
+import reprlib
 import textwrap
 import types
 import typing
@@ -198,6 +199,19 @@ def to_dict(config: Any) -> dict[str, Any]:
 def is_number(value: Any) -> bool:
     """A finite int or float (not a bool)."""
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+_SHOWN = reprlib.Repr()
+_SHOWN.maxlevel, _SHOWN.maxdict, _SHOWN.maxlist, _SHOWN.maxtuple = 3, 4, 6, 6
+_SHOWN.maxstring, _SHOWN.maxlong, _SHOWN.maxother = 60, 40, 60
+
+
+def shown(value: Any) -> str:
+    """``repr(value)`` cut short for an error message (a YAML alias bomb stays a line).
+
+    Built by :mod:`reprlib`, which never writes out more than it shows.
+    """
+    return _SHOWN.repr(value)
 
 
 def _coerce(name: str, value: Any, hint: Any) -> Any:

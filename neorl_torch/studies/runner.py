@@ -55,6 +55,7 @@ from neorl_torch.studies.runs import (
 )
 from neorl_torch.studies.spec import ArmSpec, StudySpec, describe_changes, load_study
 from neorl_torch.studies.worker import init_worker, run_in_worker
+from neorl_torch.train.checkpoint import CHECKPOINT, refuse_pickled_checkpoints
 from neorl_torch.train.chunks import ArmResult, ChunkRequest
 from neorl_torch.train.logs import LOG_FOLDERS
 
@@ -240,6 +241,8 @@ def run_study(
             workers = cluster.cpus
         workers = workers or os.cpu_count() or 1
         jobs, done = plan_jobs(study, out, workers, device)
+        refuse_pickled_checkpoints([job.request.work_dir / CHECKPOINT for job in jobs
+                                    if job.request.work_dir is not None])
         total_runs = sum(study.arm_runs(a) for a in study.arms)
         total = sum(study.arm_runs(a) * study.arm_minutes(a) for a in study.arms)
         finished = sum(

@@ -11,13 +11,12 @@ interrupted one was and gives the same results.
 
 from __future__ import annotations
 
-import hashlib
-import io
+import contextlib
 import math
 import os
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,26 +28,23 @@ from tensordict import TensorDictBase
 from neorl_torch import keys
 from neorl_torch.agent.config import build_agent
 from neorl_torch.agent.policy import NeoRLAgent
-from neorl_torch.config import CheckpointError, to_dict
+from neorl_torch.config import CheckpointError, shown, to_dict
 from neorl_torch.envs.base import BatchedTaskEnv
 from neorl_torch.envs.torchrl_env import WaterWorldTorchEnv
 from neorl_torch.envs.watermaze import TRIAL_STEPS
+from neorl_torch.train.checkpoint import (
+    CHECKPOINT,
+    CHECKPOINT_VERSION,
+    PickledCheckpointError,
+    check_like,
+    checksum_path,
+    read_checkpoint_file,
+    write_checkpoint_file,
+)
 from neorl_torch.train.clock import steps_per_batch, total_steps
 from neorl_torch.train.config import TrainConfig
 from neorl_torch.train.lean import LeanLoop, lean_supported
 from neorl_torch.train.recorder import Recorder, batch_outcome
-
-CHECKPOINT = "checkpoint.pt"
-CHECKPOINT_VERSION = 1
-#: Beside each checkpoint, ``checkpoint.pt.sha256`` holds the SHA-256 of its bytes, so that a
-#: file cut short or overwritten anywhere is told from a good one (torch.load checks no
-#: checksum: an overwritten tensor loads with other values). The checkpoint itself stays a
-#: plain ``torch.save`` file; one without a checksum file (written before) is read unchecked.
-CHECKSUM_SUFFIX = ".sha256"
-
-
-def _checksum_path(path: Path) -> Path:
-    return path.with_name(path.name + CHECKSUM_SUFFIX)
 
 
 def _check_world_size(agent: NeoRLAgent, env: Any) -> None:
@@ -66,57 +62,6 @@ def _check_world_size(agent: NeoRLAgent, env: Any) -> None:
                     f"modality {m.name!r} is sized for a world of {size:g} px, the env's world "
                     f"is {world:g} px: build it with world_size={world:g}"
                 )
-
-
-def write_checkpoint_file(path: Path, state: dict[str, Any]) -> None:
-    """Write ``state`` to ``path`` atomically, with its checksum file."""
-    buffer = io.BytesIO()
-    torch.save(state, buffer)
-    payload = buffer.getvalue()
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp_sum = _checksum_path(tmp)
-    try:
-        for target, data in ((tmp, payload), (tmp_sum, hashlib.sha256(payload).hexdigest())):
-            with open(target, "wb") as handle:
-                handle.write(data if isinstance(data, bytes) else data.encode())
-                handle.flush()
-                os.fsync(handle.fileno())
-        # Checksum first: a crash between the two renames leaves a pair that does not match,
-        # which reads as damaged (and a study redoes the chunk) rather than as a good file.
-        os.replace(tmp_sum, _checksum_path(path))
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        tmp_sum.unlink(missing_ok=True)
-        raise
-
-
-def read_checkpoint_file(path: Path) -> dict[str, Any]:
-    """The state in a checkpoint file; :class:`CheckpointError` names a damaged one."""
-    path = Path(path)
-    try:
-        raw = path.read_bytes()
-        checksum = _checksum_path(path)
-        expected = checksum.read_text().strip() if checksum.is_file() else None
-    except (OSError, UnicodeDecodeError) as error:
-        cause = getattr(error, "strerror", None) or str(error)
-        raise CheckpointError(f"checkpoint {path} cannot be read: {cause}") from None
-    if expected is not None and hashlib.sha256(raw).hexdigest() != expected:
-        raise CheckpointError(
-            f"checkpoint {path} is damaged: its bytes do not match {checksum.name} "
-            f"({len(raw)} bytes; cut short or overwritten)"
-        )
-    try:
-        state = torch.load(io.BytesIO(raw), weights_only=False)
-    except Exception as error:
-        cause = str(error).strip().splitlines()[0][:120] if str(error).strip() else ""
-        raise CheckpointError(
-            f"checkpoint {path} is damaged: it does not load ({type(error).__name__}"
-            f"{': ' + cause if cause else ''})"
-        ) from None
-    if not isinstance(state, dict) or "version" not in state:
-        raise CheckpointError(f"checkpoint {path} is damaged: it holds no neorl-torch state")
-    return state
 
 
 @dataclass
@@ -276,27 +221,67 @@ class NeoRLTrainer:
             return None
         try:
             state = read_checkpoint_file(path)
+        except PickledCheckpointError:
+            raise  # never set aside unread as merely damaged: the user is told what it is
         except CheckpointError as error:
             if not self.discard_damaged_checkpoint:
                 raise
             aside = path.with_name(path.name + ".damaged")
             os.replace(path, aside)
-            _checksum_path(path).unlink(missing_ok=True)
+            checksum_path(path).unlink(missing_ok=True)
             print(f"neorl-torch: {error}; set aside as {aside}, its runs start over",
                   file=sys.stderr)
             return None
-        if state.get("version") != CHECKPOINT_VERSION:
-            raise CheckpointError(
-                f"checkpoint {path} has version {state.get('version')!r}, expected "
-                f"{CHECKPOINT_VERSION}"
-            )
         if _results_config(state.get("config")) != _results_config(to_dict(self.config)) \
                 or state.get("run_ids") != self.run_ids:
             raise CheckpointError(
                 f"checkpoint {path} was written for another config or other runs; remove it or "
                 f"use another output folder"
             )
+        self._check_checkpoint(path, state)
         return state
+
+    def _check_checkpoint(self, path: Path, state: dict[str, Any]) -> None:
+        """Hold a loaded checkpoint to what this trainer builds, before any of it is used."""
+        template = self._checkpoint_state()
+        check_like(path, "its state", sorted(state), sorted(template))
+        step = state["step"]
+        if isinstance(step, bool) or not isinstance(step, int) or not (
+                0 <= step <= self.total_steps and step % self.steps_per_batch == 0):
+            raise CheckpointError(
+                f"checkpoint {path} does not fit this setup: step {shown(step)} is not a "
+                f"whole number of batches of {self.steps_per_batch} in [0, {self.total_steps}]"
+            )
+        agent = dict(template["agent"])
+        extra = agent.pop("_extra_state", None)
+        check_like(path, "agent", sorted(state["agent"]), sorted(template["agent"]))
+        check_like(path, "agent", {k: state["agent"][k] for k in agent}, agent)
+        if extra is not None:
+            check_like(path, "agent._extra_state", state["agent"]["_extra_state"], extra,
+                       free_shape=True)
+        check_like(path, "world", state["world"], template["world"])
+        R, batches = len(self.run_ids), step // self.steps_per_batch
+        binner = self.recorder.binner
+        bins = template["binner"]
+        check_like(path, "binner", state["binner"], bins, free_shape=True)
+        got = state["binner"]
+        nbins, pending = got["bins"].shape[-1] if got["bins"].ndim == 2 else -1, got["pending"]
+        if got["bins"].ndim != 2 or got["bins"].shape[0] != R or got["partial"].shape != (R,) \
+                or nbins * binner.steps_per_bin + pending != step:
+            raise CheckpointError(
+                f"checkpoint {path} does not fit this setup: its reward bins "
+                f"{list(got['bins'].shape)} (+ {str(pending)[:20]} steps) do not make "
+                f"step {step} of R={R} runs"
+            )
+        for name in ("green", "red"):
+            value = state[name]
+            if step == 0 and value is None:
+                continue
+            want = np.zeros((R, batches), dtype=np.int64)
+            check_like(path, name, value, want)
+        if not isinstance(state["extra"], dict):
+            raise CheckpointError(f"checkpoint {path} does not fit this setup: extra is "
+                                  f"{type(state['extra']).__name__}, expected a dict")
 
     # ------------------------------------------------------------------ the loop
     def train(self, resume: bool = True) -> TrainResult:
@@ -304,7 +289,8 @@ class NeoRLTrainer:
         state = self._load_checkpoint() if resume else None
         if state is not None:
             # The collector's first reset hands out the restored worlds.
-            self.env.load_world_state(state["world"])
+            with _refused_as(self.checkpoint_path, "world"):
+                self.env.load_world_state(state["world"])
         R, T = len(self.run_ids), self.steps_per_batch
         if self.lean and self.on_batch is None and lean_supported(self.env, self.agent):
             source: Any = LeanLoop(self.env, self.agent, T)
@@ -314,14 +300,16 @@ class NeoRLTrainer:
         # so a resumed run draws exactly what the uninterrupted one would have.
         start_step = 0
         if state is not None:
-            self.agent.load_state_dict(state["agent"])
+            with _refused_as(self.checkpoint_path, "agent"):
+                self.agent.load_state_dict(state["agent"])
             start_step = self.step = state["step"]
             self.extra_state = dict(state.get("extra", {}))
             escapes = self.extra_state.pop("escapes", None)
-            self.recorder.load_state_dict({
-                "step": start_step, "batches": start_step // T, "binner": state["binner"],
-                "green": state["green"], "red": state["red"], "escapes": escapes,
-            })
+            with _refused_as(self.checkpoint_path, "recorded results"):
+                self.recorder.load_state_dict({
+                    "step": start_step, "batches": start_step // T, "binner": state["binner"],
+                    "green": state["green"], "red": state["red"], "escapes": escapes,
+                })
         recorder = self.recorder
         if self.keep_logs:
             recorder.keep_log(None if start_step else to_dict(self.config))
@@ -392,12 +380,27 @@ class NeoRLTrainer:
         logger.image(f"value_map/run{self.run_ids[0]}", image, self.step)
 
 
+@contextlib.contextmanager
+def _refused_as(path: Path | None, part: str) -> Iterator[None]:
+    """Turn what restoring ``part`` of a checked checkpoint still refuses into CheckpointError."""
+    try:
+        yield
+    except (ValueError, TypeError, KeyError, IndexError, RuntimeError) as error:
+        cause = str(error).strip().splitlines()[0][:200] if str(error).strip() else ""
+        raise CheckpointError(
+            f"checkpoint {path} does not fit this setup: its {part} cannot be restored "
+            f"({type(error).__name__}: {cause}); delete it, or rerun with --fresh"
+        ) from None
+
+
 def _results_config(config: Any) -> Any:
     """A config without what cannot change a run's results (its logger, the agent's device)."""
     if not isinstance(config, dict):
         return config
     config = {k: v for k, v in config.items() if k != "logger"}
-    config["agent"] = {k: v for k, v in config.get("agent", {}).items() if k != "device"}
+    agent = config.get("agent", {})
+    if isinstance(agent, dict):
+        config["agent"] = {k: v for k, v in agent.items() if k != "device"}
     return config
 
 

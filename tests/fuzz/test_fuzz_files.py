@@ -166,7 +166,7 @@ _CKPT = {}
 def _checkpoint() -> tuple[bytes, str, dict]:
     if not _CKPT:
         path = Path(tempfile.mkdtemp(prefix="fuzz-")) / "checkpoint.pt"
-        state = {"version": 1, "step": 7, "w": torch.arange(200, dtype=torch.float32),
+        state = {"version": 2, "step": 7, "w": torch.arange(200, dtype=torch.float32),
                  "rng": np.random.default_rng(1).bit_generator.state}
         write_checkpoint_file(path, state)
         _CKPT.update(raw=path.read_bytes(), digest=(path.parent / "checkpoint.pt.sha256")

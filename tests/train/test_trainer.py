@@ -70,7 +70,7 @@ def test_stopped_run_resumes_from_checkpoint_with_the_same_results(tmp_path):
     assert resumed.resumed_from_step == 170
     np.testing.assert_array_equal(resumed.rewards, full.rewards)
     np.testing.assert_array_equal(resumed.green, full.green)
-    full_state = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=False)["agent"]
+    full_state = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)["agent"]
     for key, value in resumed_trainer.agent.state_dict().items():
         assert torch.equal(value, full_state[key]), key
 
