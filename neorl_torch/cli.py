@@ -88,19 +88,68 @@ def _plot(args: argparse.Namespace) -> int:
     return plot_command(args)
 
 
+#: Bounds of the playback flags: past them a command would run for days or fill the memory.
+MAX_EVAL_MINUTES = 100_000.0
+MAX_FPS = 1000.0
+MAX_FRAMES = 100_000
+MAX_GRID = 200
+
+
+def _check_playback_args(args: argparse.Namespace) -> None:
+    """Refuse a bad ``eval`` / ``watch`` flag before any agent file is read."""
+    from neorl_torch.config import ConfigError, is_number, require_device, require_integer, shown
+
+    if args.desire is not None and not all(is_number(d) for d in args.desire):
+        raise ConfigError(f"--desire must be two finite numbers (green, red), got "
+                          f"{' '.join(map(shown, args.desire))}")
+    if args.seed is not None:
+        require_integer("--seed", args.seed, 0)
+    for run in args.run if isinstance(args.run, list) else [args.run]:
+        if run is not None:
+            require_integer("--run", run, 0)
+    require_device("--device", args.device)
+
+
+def _check_range(flag: str, value: float, high: float) -> None:
+    from neorl_torch.config import ConfigError, is_number, shown
+
+    if not (is_number(value) and 0 < value <= high):
+        raise ConfigError(f"{flag} must be a number in (0, {high:g}], got {flag} {shown(value)}")
+
+
 def _eval(args: argparse.Namespace) -> int:
     from neorl_torch.playback.evaluate import eval_command
 
+    _check_playback_args(args)
+    _check_range("--minutes", args.minutes, MAX_EVAL_MINUTES)
     eval_command(args.path, args.minutes, args.seed, not args.no_learning, args.desire,
                  runs=args.run, device=args.device)
     return 0
 
 
 def _watch(args: argparse.Namespace) -> int:
+    from neorl_torch.config import ConfigError, require_integer
     from neorl_torch.playback import load_agent
     from neorl_torch.playback.watch import watch
 
+    _check_playback_args(args)
+    _check_range("--seconds", args.seconds, MAX_FRAMES)
+    _check_range("--fps", args.fps, MAX_FPS)
+    if round(args.seconds * args.fps) > MAX_FRAMES:
+        raise ConfigError(
+            f"--seconds {args.seconds:g} at --fps {args.fps:g} makes "
+            f"{round(args.seconds * args.fps):,} frames; at most {MAX_FRAMES:,}"
+        )
+    require_integer("--grid", args.grid, 1)
+    if args.grid > MAX_GRID:
+        raise ConfigError(f"--grid must be an integer in [1, {MAX_GRID}] (value-map cells per "
+                          f"side), got --grid {args.grid}")
     agent = load_agent(args.path, runs=[args.run], device=args.device)
+    if args.desire is not None and agent.kind != "neorl":
+        raise ConfigError(
+            f"--desire re-values neoRL agents only; {agent.paths[0]} holds a {agent.kind} "
+            f"agent, which learned its values from reward"
+        )
     frames = watch(agent, args.out, seconds=args.seconds, fps=args.fps, seed=args.seed,
                    learning=not args.no_learning, desire=args.desire, grid=args.grid)
     print(f"{args.out}: {frames} frames ({args.seconds:g} game s at {args.fps:g} fps) of run "
@@ -209,6 +258,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except AgentFileError as error:
         print(f"neorl-torch: {error}", file=sys.stderr)
+        return 2
     except CheckpointError as error:
         hint = "; --fresh starts over" if args.command == "train" \
             and "--fresh" not in str(error) else ""

@@ -263,3 +263,26 @@ def require_range(
     if not ok:
         interval = f"{'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
         raise ConfigError(f"{name} must be a number in {interval}, got {name}={value!r}")
+
+
+def require_device(name: str, value: Any) -> None:
+    """Raise :class:`ConfigError` unless ``value`` names a torch device this machine has.
+
+    Allowed: ``"cpu"``, ``"cuda"`` and ``"cuda:N"`` for a CUDA device N that is present, so a
+    mistyped or absent device is refused before any work starts rather than inside it.
+    """
+    import re
+
+    if not isinstance(value, str) or not (value == "cpu" or re.fullmatch(r"cuda(:\d+)?", value)):
+        raise ConfigError(f"{name} must be 'cpu' or a CUDA device ('cuda', 'cuda:1'), got "
+                          f"{shown(value)}")
+    if value == "cpu":
+        return
+    import torch
+
+    count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    index = int(value.split(":")[1]) if ":" in value else 0
+    if index >= count:
+        have = f"{count} CUDA device(s) (cuda:0 to cuda:{count - 1})" if count else \
+            "no CUDA device (torch.cuda.is_available() is False)"
+        raise ConfigError(f"{name} {value}: this machine has {have}; use --device cpu")

@@ -16,6 +16,8 @@ studies: it builds on train and the baselines.
 
 from __future__ import annotations
 
+import dataclasses
+import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -36,6 +38,80 @@ def saved_agent_class(kind: str) -> type[SavedAgent]:
     return classes[kind]
 
 
+#: The keys of a saved config (``encoder`` only for latent neoRL agents).
+CONFIG_KEYS = ("kind", "arm", "task", "params", "world", "seed", "minutes")
+#: Most pixels a side of a saved encoder's images (the maze renders 64).
+MAX_IMAGE_SIZE = 1024
+
+
+def check_saved_config(payload: dict[str, Any]) -> None:
+    """Hold a saved agent's config to the checks a study config passes (digests prove nothing).
+
+    Whoever edits a file can recompute its digests, so the config is checked as a config file
+    is: its keys, the arm's params by the kind's own validator, the world by its config class
+    (size limits included), the seed and minutes; the run id and steps too.
+
+    Raises:
+        AgentFileError: naming the file, the field, its value and what is allowed.
+    """
+    from neorl_torch.config import ConfigError, is_number, shown
+    from neorl_torch.envs.tasks import TASKS, world_config
+
+    path, config = payload["path"], payload["config"]
+
+    def refuse(message: str) -> AgentFileError:
+        return AgentFileError(f"agent file {path!r}: {message}")
+
+    missing = [k for k in CONFIG_KEYS if k not in config]
+    unknown = sorted(set(config) - {*CONFIG_KEYS, "encoder"}, key=str)
+    if missing or unknown:
+        raise refuse(f"config lacks {missing[0]!r}" if missing else
+                     f"config has an unknown key {shown(unknown[0])}; allowed: {list(CONFIG_KEYS)}")
+    for name, value in (("run", payload["run"]), ("steps", payload["steps"]),
+                        ("config.seed", config["seed"])):
+        if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+            raise refuse(f"{name} must be an integer >= 0, got {shown(value)}")
+    if not (is_number(config["minutes"]) and config["minutes"] > 0):
+        raise refuse(f"config.minutes must be a number > 0, got {shown(config['minutes'])}")
+    if not isinstance(config["arm"], str) or not config["arm"].strip():
+        raise refuse(f"config.arm must be non-empty text, got {shown(config['arm'])}")
+    if config["task"] not in TASKS:
+        raise refuse(f"config.task must be one of {list(TASKS)}, got {shown(config['task'])}")
+    task, params, world = config["task"], config["params"], config["world"]
+    if not isinstance(params, dict) or not isinstance(world, dict):
+        bad = "params" if not isinstance(params, dict) else "world"
+        raise refuse(f"config.{bad} must be a mapping, got {shown(config[bad])}")
+    try:
+        built = world_config(task, world, "config.world")
+        if json.loads(json.dumps(dataclasses.asdict(built))) != world:
+            raise ConfigError("config.world must give every field of the world as saved")
+        _validator(config["kind"])(params, "config.params", task)
+    except (ConfigError, ValueError, TypeError) as error:
+        raise refuse(str(error)) from None
+    encoder = config.get("encoder")
+    if encoder is not None:
+        ok = isinstance(encoder, dict) and set(encoder) == {"image_size", "latent_dim",
+                                                            "channels"}
+        ok = ok and all(isinstance(v, int) and not isinstance(v, bool) and 1 <= v
+                        for v in (encoder["image_size"], encoder["latent_dim"]))
+        ok = ok and encoder["image_size"] <= MAX_IMAGE_SIZE and isinstance(
+            encoder["channels"], list) and 1 <= len(encoder["channels"]) <= 8 and all(
+            isinstance(c, int) and not isinstance(c, bool) and 1 <= c <= 1024
+            for c in encoder["channels"])
+        if not ok:
+            raise refuse(f"config.encoder must be {{image_size: 1..{MAX_IMAGE_SIZE}, latent_dim: "
+                         f">= 1, channels: 1 to 8 integers in 1..1024}}, got {shown(encoder)}")
+
+
+def _validator(kind: str) -> Any:
+    """The params check of a saved kind (the one its study arm passes)."""
+    from neorl_torch.baselines.dqn import validate_dqn
+    from neorl_torch.baselines.linear_q import validate_linear_q
+    from neorl_torch.train.neorl_params import validate_neorl
+
+    return {"neorl": validate_neorl, "dqn": validate_dqn, "linear-q": validate_linear_q}[kind]
+
+
 def read_agents(path: str | Path | Sequence[str | Path], runs: Sequence[int] | None = None
                 ) -> list[list[dict[str, Any]]]:
     """The checked payloads at ``path``, grouped by config (one group per arm), runs in order.
@@ -51,6 +127,7 @@ def read_agents(path: str | Path | Sequence[str | Path], runs: Sequence[int] | N
     groups: dict[str, list[dict[str, Any]]] = {}
     for f in files:
         payload = read_agent_file(f)
+        check_saved_config(payload)
         if runs is not None and payload["run"] not in runs:
             continue
         groups.setdefault(payload["config_sha256"], []).append(payload)

@@ -27,11 +27,14 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import pickle
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import torch
+
+from neorl_torch.config import shown
 
 #: The ``format`` entry of every saved agent.
 FORMAT = "neorl-torch agent"
@@ -127,10 +130,20 @@ def read_agent_file(path: str | Path) -> dict[str, Any]:
         raise AgentFileError(f"agent file {str(path)!r} does not exist")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as error:
+        # torch's advice (load with weights_only=False) is not relayed: that runs the file's code.
+        detail = next((line.strip() for line in str(error).splitlines()
+                       if "Unsupported" in line), "").split(" was not an allowed global")[0]
+        detail = detail[:120] or "not plain tensors"
+        raise AgentFileError(
+            f"agent file {str(path)!r} holds pickled Python objects ({detail}), not an agent "
+            f"file: it is not opened, since unpickling it could run any code"
+        ) from None
     except Exception as error:
+        cause = str(error).strip().splitlines()[0][:160] if str(error).strip() else ""
         raise AgentFileError(
             f"agent file {str(path)!r} is damaged or not an agent file (torch.load: "
-            f"{type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''})"
+            f"{type(error).__name__}: {cause})"
         ) from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise AgentFileError(
@@ -159,8 +172,17 @@ def read_agent_file(path: str | Path) -> dict[str, Any]:
         )
     if config.get("kind") not in KINDS:
         raise AgentFileError(
-            f"agent file {str(path)!r} holds kind {config.get('kind')!r}; allowed: {list(KINDS)}"
+            f"agent file {str(path)!r} holds kind {shown(config.get('kind'))}; allowed: "
+            f"{list(KINDS)}"
         )
+    for part, tensors in (("state", state), ("shared", shared)):
+        for name, tensor in tensors.items():
+            if (tensor.is_floating_point() or tensor.is_complex()) \
+                    and not bool(torch.isfinite(tensor).all()):
+                raise AgentFileError(
+                    f"agent file {str(path)!r} is damaged: {part} tensor {shown(name)} holds "
+                    f"NaN or infinite values; every learned value is a finite number"
+                )
     payload["path"] = str(path)
     return payload
 

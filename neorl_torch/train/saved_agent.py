@@ -14,7 +14,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from neorl_torch.train.agent_file import check_fits, stack_runs
+from neorl_torch.train.agent_file import AgentFileError, check_fits, stack_runs
 
 
 class SavedAgent(TensorDictModuleBase):
@@ -46,7 +46,17 @@ class SavedAgent(TensorDictModuleBase):
         self.paths = [p["path"] for p in payloads]
         self.device = torch.device(device)
         state, shared = stack_runs(payloads)
-        self.policy = self.build(state, shared)
+        try:
+            self.policy = self.build(state, shared)
+        except AgentFileError:
+            raise
+        except (KeyError, TypeError, ValueError, IndexError, RuntimeError) as error:
+            # A config and state that passed their checks and still do not build together.
+            cause = str(error).strip().splitlines()[0][:200] if str(error).strip() else ""
+            raise AgentFileError(
+                f"agent file {self.paths[0]!r} does not fit its config: building its "
+                f"{self.kind} agent failed ({type(error).__name__}: {cause})"
+            ) from None
         self.in_keys = list(self.policy.in_keys)
         self.out_keys = list(self.policy.out_keys)
 
