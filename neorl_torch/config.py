@@ -26,6 +26,11 @@ from typing import Any
 
 import yaml
 
+#: Most runs of one arm or training, and most game minutes a run: past them a config passes
+#: every other check and then runs for years (10**12 runs hung listing their files).
+MAX_RUNS = 100_000
+MAX_MINUTES = 1_000_000.0
+
 
 class ConfigError(ValueError):
     """A configuration key or value is not allowed."""

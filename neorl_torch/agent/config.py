@@ -15,6 +15,7 @@ from neorl_torch.config import (
     require_choice,
     require_integer,
     require_range,
+    shown,
 )
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.nres.modalities import Modality, ObjectVectorCells, PlaceCells
@@ -123,6 +124,16 @@ class AgentConfig:
         require_choice(f"{where}.anticipation", self.anticipation, ANTICIPATIONS)
         if self.velocity_tiles is not None:
             require_integer(f"{where}.velocity_tiles", self.velocity_tiles, 1)
+            if self.velocity_tiles > MAX_VELOCITY_TILES:
+                raise ConfigError(f"{where}.velocity_tiles must be at most {MAX_VELOCITY_TILES}, "
+                                  f"got {self.velocity_tiles}")
+        bound = weight_bytes_bound(self)
+        if bound > MAX_WEIGHT_BYTES_PER_RUN:
+            raise ConfigError(
+                f"{where}: resolutions {self.resolutions} with {len(self.modalities)} "
+                f"modalities would hold up to {bound / 1e9:,.3g} GB of OVF weights a run; at most "
+                f"{MAX_WEIGHT_BYTES_PER_RUN / 1e9:.3g} GB (fewer or coarser resolutions)"
+            )
         require_choice(f"{where}.step_size", self.step_size, STEP_SIZES)
         require_range(f"{where}.exploration_bonus", self.exploration_bonus, 0, math.inf,
                       high_open=True)
@@ -137,10 +148,38 @@ class AgentConfig:
             )
 
 
+#: Most tiles a side of one resolution: a map of n x n tiles holds n^4 x 4 OVF weights a run
+#: (per-map coupling; 64: 268 MB), and past 64 a tile of the 250 px world is narrower than 4 px.
+MAX_RESOLUTION = 64
+#: Most velocity tiles a side of the conjunctive map (5: 38.5 MB of weights a run).
+MAX_VELOCITY_TILES = 16
+#: Most bytes of OVF weights one run may hold, by :func:`weight_bytes_bound`.
+MAX_WEIGHT_BYTES_PER_RUN = 8 * 2**30
+
+
 def _check_resolutions(name: str, values: list[int]) -> None:
-    if not values or any(not isinstance(n, int) or n < 1 for n in values) \
-            or len(set(values)) != len(values):
-        raise ConfigError(f"{name} must be distinct positive integers, got {values!r}")
+    if not values or any(not isinstance(n, int) or isinstance(n, bool) or n < 1
+                         for n in values) or len(set(values)) != len(values):
+        raise ConfigError(f"{name} must be distinct positive integers, got {shown(values)}")
+    if max(values) > MAX_RESOLUTION:
+        n = max(values)
+        raise ConfigError(
+            f"{name} must be at most {MAX_RESOLUTION} tiles a side, got {n} (its map alone "
+            f"would hold {n**4 * 4 * 4 / 1e9:,.3g} GB of weights a run)"
+        )
+
+
+def weight_bytes_bound(agent: AgentConfig) -> int:
+    """An upper bound of one run's OVF weight bytes, without building anything.
+
+    Every modality's features (its maps' tiles, with the conjunctive velocity map V^2 times
+    its position tiles and the velocity maps) times the navigation map's OVFs (the tiles of its
+    resolutions), times 4 actions and 4 bytes: per-map coupling holds less.
+    """
+    tiles = sum(n * n for n in agent.resolutions)
+    features = tiles * (1 + (agent.velocity_tiles or 0) ** 2)
+    features += sum(n * n for n in agent.velocity_resolutions or [])
+    return len(agent.modalities) * features * tiles * 4 * 4
 
 
 def self_motion(agent: AgentConfig) -> dict[str, object]:

@@ -14,6 +14,15 @@ from typing import Any
 
 import numpy as np
 
+#: Bounds past which a world passes every other check and then cannot run: the side of the world
+#: in px (a frame is drawn at one pixel per px), game steps a second, creeps a world (each adds
+#: 5 entries to the observation and a pairwise contact test a step).
+MAX_WORLD_SIZE = 10_000.0
+MAX_STEPS_PER_SECOND = 10_000
+MAX_CREEPS = 1000
+#: Most pixels a side of the water maze's observation image.
+MAX_IMAGE_SIZE = 1024
+
 
 @dataclass(frozen=True)
 class WaterWorldConfig:
@@ -47,13 +56,16 @@ class WaterWorldConfig:
     """reward for catching a red creep"""
 
     def __post_init__(self) -> None:
-        _require(self, "world_size", lambda v: v > 0, "a finite number > 0")
+        _require(self, "world_size", lambda v: 0 < v <= MAX_WORLD_SIZE,
+                 f"a number in (0, {MAX_WORLD_SIZE}] (px)")
         if not isinstance(self.steps_per_second, int) or isinstance(self.steps_per_second, bool):
             _fail("steps_per_second", self.steps_per_second, "an integer >= 1")
-        _require(self, "steps_per_second", lambda v: v >= 1, "an integer >= 1")
+        _require(self, "steps_per_second", lambda v: 1 <= v <= MAX_STEPS_PER_SECOND,
+                 f"an integer in [1, {MAX_STEPS_PER_SECOND}]")
         if not isinstance(self.num_creeps, int) or isinstance(self.num_creeps, bool):
             _fail("num_creeps", self.num_creeps, "an integer >= 1")
-        _require(self, "num_creeps", lambda v: v >= 1, "an integer >= 1")
+        _require(self, "num_creeps", lambda v: 1 <= v <= MAX_CREEPS,
+                 f"an integer in [1, {MAX_CREEPS}]")
         # Derived defaults; object.__setattr__ because the dataclass is frozen.
         if self.radius is None:
             object.__setattr__(self, "radius", float(round(0.047 * self.world_size)))
@@ -150,8 +162,11 @@ class WaterMazeConfig:
     """reward for reaching the platform"""
 
     def __post_init__(self) -> None:
-        _maze_number(self, "world_size", lambda v: v > 0, "a finite number > 0")
+        _maze_number(self, "world_size", lambda v: 0 < v <= MAX_WORLD_SIZE,
+                     f"a number in (0, {MAX_WORLD_SIZE}] (px)")
         _maze_int(self, "steps_per_second", 1)
+        _maze_number(self, "steps_per_second", lambda v: v <= MAX_STEPS_PER_SECOND,
+                     f"an integer in [1, {MAX_STEPS_PER_SECOND}]")
         if self.platform_radius is None:
             object.__setattr__(self, "platform_radius", float(round(0.047 * self.world_size)))
         if self.agent_acceleration is None:
@@ -175,6 +190,8 @@ class WaterMazeConfig:
                   f"[{r:g}, {W - r:g}] (px)")
         object.__setattr__(self, "platform_position", point)
         _maze_int(self, "image_size", 8)
+        _maze_number(self, "image_size", lambda v: v <= MAX_IMAGE_SIZE,
+                     f"an integer in [8, {MAX_IMAGE_SIZE}] (image pixels a side)")
         if self.trial_timeout_seconds is not None:
             _maze_number(
                 self, "trial_timeout_seconds", lambda v: v * self.steps_per_second >= 1,

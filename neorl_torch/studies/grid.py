@@ -35,6 +35,9 @@ from typing import Any
 from neorl_torch.config import ConfigError
 from neorl_torch.studies.arms import ARM_KINDS, validate_params
 
+#: Most arms one grid expands into (each arm has its own runs, files and table row).
+MAX_GRID_ARMS = 10_000
+
 
 def format_value(value: Any) -> str:
     """A grid value as it appears in an arm's generated name."""
@@ -108,6 +111,13 @@ def expand_arm(arm: dict[str, Any], where: str, task: str) -> list[dict[str, Any
             except (ConfigError, ValueError) as error:
                 raise ConfigError(f"{where}: grid option {key!r} is refused: {error}") from None
     keys = list(grid)
+    combinations = math.prod(len(grid[key]) for key in keys)
+    if combinations > MAX_GRID_ARMS:
+        raise ConfigError(
+            f"{where}: grid makes {combinations:,} arms ("
+            + " x ".join(str(len(grid[key])) for key in keys)
+            + f"); at most {MAX_GRID_ARMS:,} per study"
+        )
     short = _short_names(keys)
     arms = []
     for combination in itertools.product(*(grid[key] for key in keys)):

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from neorl_torch.config import ConfigError, read_yaml
+from neorl_torch.config import MAX_MINUTES, MAX_RUNS, ConfigError, read_yaml, shown
 from neorl_torch.envs.tasks import TASKS, WorldConfig, world_config
 from neorl_torch.studies.arms import ARM_KINDS, validate_params
 from neorl_torch.studies.grid import expand_arm
@@ -194,7 +194,9 @@ def validate_study(study: StudySpec) -> None:
     for key, value, low in (("runs", study.runs, 1), ("seed", study.seed, 0),
                             ("chunk_runs", study.chunk_runs, 0)):
         if not isinstance(value, int) or isinstance(value, bool) or value < low:
-            raise ConfigError(f"{key} must be an integer >= {low}, got {key}={value!r}")
+            raise ConfigError(f"{key} must be an integer >= {low}, got {key}={shown(value)}")
+    if study.runs > MAX_RUNS:
+        raise ConfigError(f"runs must be an integer in [1, {MAX_RUNS:,}], got runs={study.runs}")
     if not isinstance(study.save_agents, bool):
         raise ConfigError(f"save_agents must be true or false, got {study.save_agents!r}")
     if not isinstance(study.save_replay, bool):
@@ -207,8 +209,9 @@ def validate_study(study: StudySpec) -> None:
     from neorl_torch.train.logs import check_logger
 
     check_logger(study.logger)
-    if not (_is_number(study.minutes) and study.minutes > 0):
-        raise ConfigError(f"minutes must be a number > 0 (finite), got minutes={study.minutes!r}")
+    if not (_is_number(study.minutes) and 0 < study.minutes <= MAX_MINUTES):
+        raise ConfigError(f"minutes must be a number in (0, {MAX_MINUTES:g}] (game minutes a "
+                          f"run), got minutes={shown(study.minutes)}")
     if not isinstance(study.description, str):
         raise ConfigError(
             f"description must be text (quote it in YAML), got description={study.description!r}"
@@ -245,15 +248,16 @@ def validate_study(study: StudySpec) -> None:
             raise ConfigError(f"{where}: kind must be one of {sorted(ARM_KINDS)}, got {arm.kind!r}")
         if not isinstance(arm.params, dict):
             raise ConfigError(f"{where}: params must be a mapping, got {arm.params!r}")
-        if not isinstance(arm.runs, int) or isinstance(arm.runs, bool) or arm.runs < 0:
+        if not isinstance(arm.runs, int) or isinstance(arm.runs, bool) or not (
+                0 <= arm.runs <= MAX_RUNS):
             raise ConfigError(
-                f"{where}: runs must be an integer >= 1 (or 0 for the study's), got "
-                f"runs={arm.runs!r}"
+                f"{where}: runs must be an integer in [1, {MAX_RUNS:,}] (or 0 for the study's), "
+                f"got runs={shown(arm.runs)}"
             )
-        if not _is_number(arm.minutes) or arm.minutes < 0:
+        if not _is_number(arm.minutes) or not 0 <= arm.minutes <= MAX_MINUTES:
             raise ConfigError(
-                f"{where}: minutes must be a number > 0 (finite; 0 for the study's), got "
-                f"minutes={arm.minutes!r}"
+                f"{where}: minutes must be a number in (0, {MAX_MINUTES:g}] (0 for the "
+                f"study's), got minutes={shown(arm.minutes)}"
             )
         try:
             validate_params(arm.kind, arm.params, f"{where} params", study.task)

@@ -128,6 +128,8 @@ def read_agent_file(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise AgentFileError(f"agent file {str(path)!r} does not exist")
+    if path.stat().st_size == 0:
+        raise AgentFileError(f"agent file {str(path)!r} is empty (0 bytes), not an agent file")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as error:

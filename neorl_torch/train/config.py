@@ -14,6 +14,8 @@ from typing import Any
 
 from neorl_torch.agent.config import AgentConfig
 from neorl_torch.config import (
+    MAX_MINUTES,
+    MAX_RUNS,
     ConfigError,
     from_dict,
     read_yaml,
@@ -59,12 +61,14 @@ class TrainConfig:
         if not isinstance(self.name, str) or not self.name or "/" in self.name:
             raise ConfigError(f"name must be a non-empty string without '/', got {self.name!r}")
         require_integer("runs", self.runs, 1)
+        if self.runs > MAX_RUNS:
+            raise ConfigError(f"runs must be an integer in [1, {MAX_RUNS:,}], got runs={self.runs}")
         require_integer("seed", self.seed, 0)
         require_integer("threads", self.threads, 1)
         from neorl_torch.train.logs import check_logger
 
         check_logger(self.logger)
-        require_range("minutes", self.minutes, 0, math.inf, low_open=True)
+        require_range("minutes", self.minutes, 0, MAX_MINUTES, low_open=True)
         require_range("batch_seconds", self.batch_seconds, 0, math.inf, low_open=True)
         require_range("log_every_seconds", self.log_every_seconds, 0, math.inf, low_open=True)
         require_range("value_map_every_minutes", self.value_map_every_minutes, 0, math.inf)

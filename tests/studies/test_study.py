@@ -256,7 +256,8 @@ def test_plot_refuses_a_window_past_every_arm_before_writing(tmp_path):
          "arm names must be distinct"),
         ("name: s\narms: [{name: A, kind: neorl, params: {agent: {gama: 0.9}}}]\n",
          "unknown key arm 'A' params.agent.gama"),
-        ("name: s\nminutes: -1\narms: [{name: A, kind: fake}]\n", "minutes must be a number > 0"),
+        ("name: s\nminutes: -1\narms: [{name: A, kind: fake}]\n",
+         "minutes must be a number in (0, 1e+06]"),
         # An arm that cannot run on the study's task is refused before any run starts.
         ("name: s\ntask: watermaze\narms: [{name: A, kind: linear-q}]\n",
          "arm 'A' params: kind 'linear-q' (its NRES features read the creeps) runs on task"),
