@@ -32,7 +32,7 @@ DEFAULT_EPISODE_STEPS = 15 * 60 * 50
 if "neorl_torch/WaterWorld-v0" not in registry:
     register(
         id="neorl_torch/WaterWorld-v0",
-        entry_point="neorl_torch.envs.waterworld:WaterWorldEnv",
+        entry_point="neorl_torch.envs.waterworld:make_waterworld",
         vector_entry_point="neorl_torch.envs.waterworld:WaterWorldVectorEnv",
         max_episode_steps=DEFAULT_EPISODE_STEPS,
     )

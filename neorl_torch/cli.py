@@ -14,6 +14,8 @@ Examples:
 from __future__ import annotations
 
 import argparse
+import errno
+import io
 import sys
 from pathlib import Path
 from typing import Any
@@ -26,7 +28,8 @@ _DEVICE_HELP = "torch device of DQN and of neoRL's torch backend (default cpu), 
 
 
 def _train(args: argparse.Namespace) -> int:
-    from neorl_torch.config import read_yaml
+    from neorl_torch.config import ConfigError, read_yaml, require_device
+    from neorl_torch.files import write_atomically
     from neorl_torch.train.config import load_train_config
     from neorl_torch.train.metrics import BIN_SECONDS, summarize
     from neorl_torch.train.trainer import NeoRLTrainer
@@ -39,19 +42,28 @@ def _train(args: argparse.Namespace) -> int:
     if args.seed is not None:
         overrides["seed"] = args.seed
     if args.device is not None:
-        overrides["agent"] = {**read_yaml(args.config).get("agent", {}), "device": args.device}
+        require_device("--device", args.device)
+        agent = read_yaml(args.config).get("agent", {})
+        overrides["agent"] = {**(agent if isinstance(agent, dict) else {}), "device": args.device}
     config = load_train_config(args.config, overrides)
     out = Path(args.out) if args.out else Path("runs") / config.name
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} is a file; train writes a folder (its checkpoint, "
+                          f"rewards, logs and agents)")
     trainer = NeoRLTrainer(config, out, progress=not args.no_progress)
     result = trainer.train(resume=not args.fresh)
-    np.savez(out / "rewards.npz", rewards=result.rewards, green=result.green, red=result.red)
+    buffer = io.BytesIO()
+    np.savez(buffer, rewards=result.rewards, green=result.green, red=result.red)
+    write_atomically(out / "rewards.npz", buffer.getvalue())
     agents = save_train_agents(trainer, out / "agents")
     summary = summarize(result.rewards, BIN_SECONDS)
+    speed = (f"{result.agent_steps_per_second:,.0f} agent-steps/s"
+             if result.resumed_from_step < trainer.total_steps else
+             "already trained (its checkpoint is at the end; --fresh trains again)")
     print(
         f"{config.name}: {config.runs} runs x {config.minutes:g} game-min; final proficiency "
         f"{summary.final_mean:.3f} +- {summary.final_half_width:.3f} R/s (95 % interval), "
-        f"90 % of it after {summary.minutes_to_fraction:.2f} game-min; "
-        f"{result.agent_steps_per_second:,.0f} agent-steps/s"
+        f"90 % of it after {summary.minutes_to_fraction:.2f} game-min; {speed}"
     )
     logs = trainer.tb_dir
     print(f"results: {out}   logs: " + (f"tensorboard --logdir {logs}"
@@ -250,6 +262,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from neorl_torch.config import CheckpointError, ConfigError
     from neorl_torch.train.agent_file import AgentFileError
+    from neorl_torch.train.chunks import ChunksFailedError
 
     try:
         return args.func(args)
@@ -268,7 +281,12 @@ def main(argv: list[str] | None = None) -> int:
         # A read-only or full output folder, an --out that is a file, ...: the path and the
         # cause, not a traceback.
         where = f"{error.filename}: " if error.filename is not None else ""
-        print(f"neorl-torch: {where}{error.strerror or error}", file=sys.stderr)
+        hint = ("; every run finished before it is kept: free some space and run the same "
+                "command to resume") if error.errno == errno.ENOSPC else ""
+        print(f"neorl-torch: {where}{error.strerror or error}{hint}", file=sys.stderr)
+        return 2
+    except ChunksFailedError as error:
+        print(f"neorl-torch: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("neorl-torch: interrupted; finished work is saved, run the same command to resume",

@@ -17,6 +17,7 @@ import dataclasses
 import inspect
 import itertools
 import math
+import re
 import reprlib
 import textwrap
 import types
@@ -49,8 +50,10 @@ def from_dict(cls: type, data: dict[str, Any], where: str = "") -> Any:
     unknown = [k for k in data if k not in fields]
     if unknown:
         prefix = f"{where}." if where else ""
+        key = unknown[0] if isinstance(unknown[0], str) and len(unknown[0]) <= 60 \
+            else shown(unknown[0])
         raise ConfigError(
-            f"unknown key {prefix}{unknown[0]!s}; allowed keys{' in ' + where if where else ''}: "
+            f"unknown key {prefix}{key}; allowed keys{' in ' + where if where else ''}: "
             f"{sorted(fields)}"
         )
     values = {}
@@ -86,6 +89,9 @@ def config_path(name_or_path: str | Path) -> Path:
     if path.is_file():
         return path
     text = str(name_or_path)
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"config file {text!r} is not a regular file (a device, a pipe or a "
+                          f"socket); a config is a YAML text file")
     if path.suffix == "" and "/" not in text and "\\" not in text:
         from importlib import resources
 
@@ -126,6 +132,9 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"config file {where!r} holds NUL bytes; a config is a YAML text file")
     try:
         data = yaml.load(text, Loader=_StrictLoader)  # a SafeLoader subclass
+    except RecursionError:
+        raise ConfigError(f"{where}: the document nests more than {MAX_YAML_DEPTH} levels "
+                          f"deep; a config nests a few") from None
     except yaml.MarkedYAMLError as error:
         mark = error.problem_mark or error.context_mark
         problem = error.problem or error.context or "invalid YAML"
@@ -137,6 +146,7 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"{where}: invalid YAML: {error}") from None
     if data is None:
         raise ConfigError(f"config file {where!r} is empty; it must hold a mapping of keys")
+    _check_yaml_size(data, where)
     if not isinstance(data, dict):
         raise ConfigError(
             f"config file {where!r} must hold a mapping of keys, got a {type(data).__name__}"
@@ -164,8 +174,51 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
+#: Most levels of nesting and most values (aliases expanded) a config may hold: a config nests
+#: a few levels and holds hundreds of values; a YAML alias bomb ("billion laughs") holds a few
+#: lines that expand to billions.
+MAX_YAML_DEPTH = 50
+MAX_YAML_VALUES = 100_000
+
+
+def _check_yaml_size(data: Any, where: str) -> None:
+    """Refuse a document nested deeper than MAX_YAML_DEPTH or of more than MAX_YAML_VALUES values.
+
+    Aliases are counted once per use (as everything that reads the config would expand them);
+    the walk stops at the limit, so a bomb costs no more than a config of that size.
+    """
+    count = 0
+    stack: list[tuple[Any, int]] = [(data, 1)]
+    while stack:
+        node, depth = stack.pop()
+        count += 1
+        if count > MAX_YAML_VALUES:
+            raise ConfigError(
+                f"{where}: the document holds more than {MAX_YAML_VALUES:,} values once its "
+                f"aliases (*name) are expanded; a config holds far fewer"
+            )
+        if depth > MAX_YAML_DEPTH:
+            raise ConfigError(f"{where}: the document nests more than {MAX_YAML_DEPTH} levels "
+                              f"deep; a config nests a few")
+        if isinstance(node, dict):
+            stack.extend((v, depth + 1) for v in node.values())
+            count += len(node)
+        elif isinstance(node, list):
+            stack.extend((v, depth + 1) for v in node)
+
+
 class _StrictLoader(yaml.SafeLoader):
-    """PyYAML's safe loader, refusing a key given twice in one mapping."""
+    """PyYAML's safe loader, refusing a key given twice in one mapping.
+
+    It also reads ``1e30`` and ``1e-9`` as floats (YAML 1.1, PyYAML's, needs a dot: ``1.0e30``),
+    as YAML 1.2 and people do.
+    """
+
+
+_StrictLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float", re.compile(r"^[-+]?[0-9][0-9_]*(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
 
 
 def _strict_mapping(loader: _StrictLoader, node: yaml.MappingNode) -> dict[Any, Any]:
@@ -228,8 +281,8 @@ def _coerce(name: str, value: Any, hint: Any) -> Any:
             return None
         hint = next(a for a in args if a is not type(None))
         origin, args = typing.get_origin(hint), typing.get_args(hint)
-    if hint is float and is_number(value):
-        return float(value)
+    if hint is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)  # NaN and inf too: each field's range check names what is allowed
     if hint is int and isinstance(value, int) and not isinstance(value, bool):
         return value
     if hint is bool and isinstance(value, bool):
@@ -243,19 +296,19 @@ def _coerce(name: str, value: Any, hint: Any) -> Any:
     if origin is dict and isinstance(value, dict):
         return dict(value)
     wanted = getattr(hint, "__name__", str(hint))
-    raise ConfigError(f"{name} must be {wanted}, got {value!r}")
+    raise ConfigError(f"{name} must be {wanted}, got {shown(value)}")
 
 
 def require_choice(name: str, value: Any, allowed: tuple[str, ...]) -> None:
     """Raise :class:`ConfigError` unless ``value`` is one of ``allowed``."""
     if value not in allowed:
-        raise ConfigError(f"{name} must be one of {list(allowed)}, got {value!r}")
+        raise ConfigError(f"{name} must be one of {list(allowed)}, got {shown(value)}")
 
 
 def require_integer(name: str, value: Any, low: int) -> None:
     """Raise :class:`ConfigError` unless ``value`` is an integer >= ``low``."""
     if not isinstance(value, int) or isinstance(value, bool) or value < low:
-        raise ConfigError(f"{name} must be an integer >= {low}, got {name}={value!r}")
+        raise ConfigError(f"{name} must be an integer >= {low}, got {name}={shown(value)}")
 
 
 def require_range(
@@ -267,7 +320,7 @@ def require_range(
     ok = ok and (value < high if high_open else value <= high)
     if not ok:
         interval = f"{'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
-        raise ConfigError(f"{name} must be a number in {interval}, got {name}={value!r}")
+        raise ConfigError(f"{name} must be a number in {interval}, got {name}={shown(value)}")
 
 
 def require_device(name: str, value: Any) -> None:

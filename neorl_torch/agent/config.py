@@ -85,7 +85,7 @@ class AgentConfig:
                 or len(set(self.modalities)) != len(self.modalities):
             raise ConfigError(
                 f"{where}.modalities must be distinct names from {list(MODALITY_NAMES)}, "
-                f"got {self.modalities!r}"
+                f"got {shown(self.modalities)}"
             )
         _check_resolutions(f"{where}.resolutions", self.resolutions)
         if self.velocity_resolutions is not None:
@@ -115,7 +115,7 @@ class AgentConfig:
             raise ConfigError(
                 f"{where}.resolution_weights must be one number >= 0 per resolution "
                 f"({len(self.resolutions)} for resolutions={self.resolutions}), got "
-                f"{self.resolution_weights!r}"
+                f"{shown(self.resolution_weights)}"
             )
         require_integer(f"{where}.replay_batches", self.replay_batches, 0)
         if self.aversion_radius is not None:
@@ -144,7 +144,7 @@ class AgentConfig:
             )
         if len(self.desire) != 2 or not all(is_number(d) for d in self.desire):
             raise ConfigError(
-                f"{where}.desire must be two numbers (green, red), got {self.desire!r}"
+                f"{where}.desire must be two numbers (green, red), got {shown(self.desire)}"
             )
 
 

@@ -44,6 +44,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from neorl_torch.config import shown
 from neorl_torch.envs.watermaze import WaterMaze, WaterMazeConfig
 
 #: Version of the saved file's layout.
@@ -509,15 +510,32 @@ def load_encoder(path: str | Path) -> tuple[PixelEncoder, dict[str, Any]]:
         metadata (dict): ``config`` (:class:`EncoderConfig`), ``stats`` (dict), ``autoencoder``
             (the whole :class:`ConvAutoencoder`, decoder included) and ``format_version``.
     """
-    saved = torch.load(path, map_location="cpu", weights_only=True)
-    if saved.get("format_version") != FORMAT_VERSION:
+    if not Path(path).is_file():
+        raise ValueError(f"encoder file {str(path)!r} does not exist or is not a regular file")
+    try:
+        saved = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # cut short, not a torch file, pickled objects: named, not raw
+        cause = str(error).strip().splitlines()[0][:120] if str(error).strip() else ""
         raise ValueError(
-            f"{path} has format_version {saved.get('format_version')!r}, this code reads "
+            f"encoder file {str(path)!r} is damaged or not an encoder file (torch.load: "
+            f"{type(error).__name__}{': ' + cause if cause else ''}); delete it to train it again"
+        ) from None
+    if not isinstance(saved, dict) or saved.get("format_version") != FORMAT_VERSION:
+        version = saved.get("format_version") if isinstance(saved, dict) else None
+        raise ValueError(
+            f"encoder file {str(path)!r} has format_version {shown(version)}, this code reads "
             f"{FORMAT_VERSION}"
         )
-    config = EncoderConfig.from_dict(saved["config"])
-    model = ConvAutoencoder(config)
-    model.load_state_dict(saved["state_dict"])
+    try:
+        config = EncoderConfig.from_dict(saved["config"])
+        model = ConvAutoencoder(config)
+        model.load_state_dict(saved["state_dict"])
+    except (KeyError, TypeError, ValueError, AttributeError, RuntimeError) as error:
+        cause = str(error).strip().splitlines()[0][:160] if str(error).strip() else ""
+        raise ValueError(
+            f"encoder file {str(path)!r} does not hold a sound encoder ({type(error).__name__}: "
+            f"{cause}); delete it to train it again"
+        ) from None
     model.eval()
     return model.encoder, {
         "config": config,

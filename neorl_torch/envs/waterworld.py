@@ -229,6 +229,21 @@ class WaterWorldEnv(gym.Env):
         super().close()
 
 
+def make_waterworld(**kwargs: Any) -> WaterWorldEnv:
+    """``gymnasium.make``'s entry point of ``neorl_torch/WaterWorld-v0``: a :class:`WaterWorldEnv`.
+
+    Its ``metadata`` always offers ``"human"``: where pygame is missing, Gymnasium would
+    otherwise wrap the env in its own HumanRendering, whose error names Gymnasium's extra
+    rather than this package's ``render`` extra, which :class:`~.render.HumanWindow` names.
+    """
+    return WaterWorldEnv(**kwargs)
+
+
+make_waterworld.metadata = {  # type: ignore[attr-defined]
+    **WaterWorldEnv.metadata, "render_modes": ["human", "rgb_array"],
+}
+
+
 class WaterWorldVectorEnv(VectorEnv):
     """B independent WaterWorlds in one engine, as a Gymnasium ``VectorEnv``.
 

@@ -12,7 +12,6 @@ import argparse
 import csv
 import io
 import math
-import os
 import re
 import sys
 from pathlib import Path
@@ -21,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from neorl_torch.config import ConfigError
+from neorl_torch.files import write_atomically
 from neorl_torch.studies.grid import grid_tables
 from neorl_torch.studies.runs import (
     arm_fingerprint,
@@ -163,9 +163,7 @@ def _markdown(study: StudySpec, rows: list[dict[str, Any]]) -> str:
 
 def write_text(path: Path, text: str) -> None:
     """Write a text file atomically (a temporary file, then a rename)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    write_atomically(path, text.encode())
 
 
 def print_outputs(study: StudySpec, out: Path, rows: list[dict[str, Any]]) -> None:

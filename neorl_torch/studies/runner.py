@@ -38,7 +38,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from neorl_torch.config import ConfigError
+from neorl_torch.config import ConfigError, require_device
+from neorl_torch.files import write_atomically
 from neorl_torch.studies.arms import chunk_cost, run_chunk
 from neorl_torch.studies.report import print_outputs, write_summary
 from neorl_torch.studies.runs import (
@@ -56,7 +57,7 @@ from neorl_torch.studies.runs import (
 from neorl_torch.studies.spec import ArmSpec, StudySpec, describe_changes, load_study
 from neorl_torch.studies.worker import init_worker, run_in_worker
 from neorl_torch.train.checkpoint import CHECKPOINT, refuse_pickled_checkpoints
-from neorl_torch.train.chunks import ArmResult, ChunkRequest
+from neorl_torch.train.chunks import ArmResult, ChunkRequest, ChunksFailedError
 from neorl_torch.train.logs import LOG_FOLDERS
 
 #: CPU seconds a chunk costs once (its process's setup: the env, the kernels' caches), in the
@@ -136,9 +137,12 @@ def longest_first_makespan(seconds: list[float], workers: int) -> float:
 RUN_OPTIONS = ("save_agents", "save_replay", "logger")
 
 
-def plan_jobs(study: StudySpec, out: Path, workers: int, device: str | None = None
-              ) -> tuple[list[_Job], int]:
+def plan_jobs(study: StudySpec, out: Path, workers: int, device: str | None = None,
+              report: bool = False) -> tuple[list[_Job], int]:
     """The chunks still to run, and how many runs are already done.
+
+    With ``report``, each run file or agent file that is there but damaged (or written for
+    another config) is named on stderr, as its run is done again.
 
     With ``save_agents``, a run of a learning arm is done only when its agent file is there too
     (and fits the arm's config). ``device`` is handed to the chunks (DQN, neoRL's torch backend).
@@ -156,11 +160,16 @@ def plan_jobs(study: StudySpec, out: Path, workers: int, device: str | None = No
                 raise ConfigError(
                     f"{path} is not a file, where arm {arm.name!r} keeps run {r}; move it away"
                 )
-        todo = [
-            r for r in range(runs)
-            if read_run(run_path(out, arm, r), fingerprint, nbins) is None
-            or not agent_file_ok(out, arm, r, expected)
-        ]
+        todo = []
+        for r in range(runs):
+            run_ok = read_run(run_path(out, arm, r), fingerprint, nbins) is not None
+            if run_ok and agent_file_ok(out, arm, r, expected):
+                continue
+            todo.append(r)
+            redo = run_path(out, arm, r) if not run_ok else agent_path(out, arm, r)
+            if report and redo.exists():
+                print(f"{redo} is damaged or from another config: run {r} of arm {arm.name!r} "
+                      f"is done again", file=sys.stderr)
         done += runs - len(todo)
         chunk = study.chunk_runs or chunk_plan[arm.name]
         for start in range(0, len(todo), chunk):
@@ -228,9 +237,23 @@ def run_study(
         isinstance(workers, bool) or not isinstance(workers, int) or workers < 1
     ):
         raise ConfigError(f"--workers must be an integer >= 1, got --workers {workers!r}")
+    if device is not None:
+        require_device("--device", device)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out} is a file; the study needs a folder")
+    for folder in (LOG_FOLDERS[study.logger], "runs", "work", "agents"):
+        for path in (out / folder, *(out / folder / arm.slug for arm in study.arms)):
+            if path.exists() and not path.is_dir():
+                raise ConfigError(f"{path} is a file, where the study keeps a folder of its "
+                                  f"{folder}/; move it away")
     out.mkdir(parents=True, exist_ok=True)
+    with _study_lock(out):
+        return _run_locked(study, out, workers, progress, ray, device, keep_work)
+
+
+def _run_locked(study: StudySpec, out: Path, workers: int | None, progress: bool, ray: Any,
+                device: str | None, keep_work: bool) -> list[dict[str, Any]]:
+    """:func:`run_study` once it holds the output folder's lock."""
     _check_or_store_config(study, out)
     with contextlib.ExitStack() as stack:
         cluster = None
@@ -240,7 +263,7 @@ def run_study(
             cluster = stack.enter_context(ray_backend.connect(ray, workers))
             workers = cluster.cpus
         workers = workers or os.cpu_count() or 1
-        jobs, done = plan_jobs(study, out, workers, device)
+        jobs, done = plan_jobs(study, out, workers, device, report=True)
         refuse_pickled_checkpoints([job.request.work_dir / CHECKPOINT for job in jobs
                                     if job.request.work_dir is not None])
         total_runs = sum(study.arm_runs(a) for a in study.arms)
@@ -263,8 +286,48 @@ def run_study(
     if failures:
         for key, error in failures:
             print(f"chunk {key} failed: {error}", file=sys.stderr)
-        raise RuntimeError(f"{len(failures)} chunk(s) failed; rerun the command to retry them")
+        full = all("No space left on device" in error for _, error in failures)
+        raise ChunksFailedError(
+            f"{len(failures)} chunk(s) failed" + (" (the disk is full)" if full else "")
+            + "; the runs of every other chunk are saved: "
+            + ("free some space and " if full else "") + "rerun the command to retry them")
     return rows
+
+
+#: The lock file a running study holds in its output folder.
+LOCK_FILE = ".study.lock"
+
+
+@contextlib.contextmanager
+def _study_lock(out: Path) -> Any:
+    """Hold ``out/.study.lock`` while the study runs; a second study on ``out`` is refused.
+
+    An advisory ``flock``: the system drops it when the process ends, however it ends, so a
+    killed study never leaves a stale lock behind.
+    """
+    try:
+        import fcntl
+    except ImportError:  # not on POSIX: no lock
+        yield
+        return
+    handle = open(out / LOCK_FILE, "a+")  # held for the whole study
+    try:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.seek(0)
+            holder = handle.read().strip() or "?"
+            raise ConfigError(
+                f"another neorl-torch study (process {holder}) is running on {out} (it holds "
+                f"{out / LOCK_FILE}); wait for it to end, or use another --out"
+            ) from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(str(os.getpid()))
+        handle.flush()
+        yield
+    finally:
+        handle.close()
 
 
 def _remove_work(study: StudySpec, out: Path, workers: int, device: str | None) -> None:
@@ -425,14 +488,14 @@ def _check_or_store_config(study: StudySpec, out: Path) -> None:
                 + "\nuse another --out folder, or restore the config"
             )
         return
-    tmp = path.with_name(".study.json.tmp")
-    tmp.write_text(json.dumps(resolved, indent=2, sort_keys=True))
-    os.replace(tmp, path)
+    write_atomically(path, json.dumps(resolved, indent=2, sort_keys=True).encode())
 
 
 # ---------------------------------------------------------------------- CLI glue
 def run_study_command(args: argparse.Namespace) -> int:
     """``neorl-torch study``."""
+    if getattr(args, "retries", 0) < 0:
+        raise ConfigError(f"--retries must be an integer >= 0, got --retries {args.retries}")
     study = load_study(args.config, {"runs": args.runs, "minutes": args.minutes})
     out = Path(args.out) if args.out else Path("results") / study.name
     ray = None
@@ -440,8 +503,6 @@ def run_study_command(args: argparse.Namespace) -> int:
         from neorl_torch.studies.arms import ARM_KINDS
         from neorl_torch.studies.ray_backend import RayOptions, parse_chunk_cpus
 
-        if args.retries < 0:
-            raise ConfigError(f"--retries must be an integer >= 0, got {args.retries}")
         ray = RayOptions(address=args.address,
                          chunk_cpus=parse_chunk_cpus(args.chunk_cpus, ARM_KINDS),
                          retries=args.retries)

@@ -25,8 +25,8 @@ and raises :class:`AgentFileError` naming the file and what is wrong.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
-import os
 import pickle
 from collections.abc import Mapping
 from pathlib import Path
@@ -35,6 +35,7 @@ from typing import Any
 import torch
 
 from neorl_torch.config import shown
+from neorl_torch.files import write_atomically
 
 #: The ``format`` entry of every saved agent.
 FORMAT = "neorl-torch agent"
@@ -107,15 +108,15 @@ def make_payload(
 
 
 def write_agent_file(path: str | Path, payload: Mapping[str, Any]) -> Path:
-    """Write a payload of :func:`make_payload` atomically (temporary file, then rename)."""
+    """Write a payload of :func:`make_payload` atomically (temporary file, then rename).
+
+    A failure (a full disk) leaves no temporary file and names ``path``.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    torch.save(dict(payload), tmp)
-    with open(tmp, "rb+") as handle:
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
-    return path
+    buffer = io.BytesIO()
+    torch.save(dict(payload), buffer)  # in memory: a full disk fails in the write below
+    return write_atomically(path, buffer.getvalue())
 
 
 def read_agent_file(path: str | Path) -> dict[str, Any]:
@@ -127,6 +128,9 @@ def read_agent_file(path: str | Path) -> dict[str, Any]:
     """
     path = Path(path)
     if not path.is_file():
+        if path.exists():
+            raise AgentFileError(f"agent file {str(path)!r} is not a regular file (a folder, a "
+                                 f"device or a pipe), not an agent file")
         raise AgentFileError(f"agent file {str(path)!r} does not exist")
     if path.stat().st_size == 0:
         raise AgentFileError(f"agent file {str(path)!r} is empty (0 bytes), not an agent file")
@@ -195,7 +199,9 @@ def agent_files(path: str | Path) -> list[Path]:
     if path.is_file():
         return [path]
     if not path.is_dir():
-        raise AgentFileError(f"agent path {str(path)!r} is neither an agent file nor a folder")
+        what = "is not a regular file (a device or a pipe)" if path.exists() else "does not exist"
+        raise AgentFileError(f"agent path {str(path)!r} {what}: give an agent file or a folder "
+                             f"of them")
     files = sorted(path.rglob("run_*.pt"))
     if not files:
         raise AgentFileError(f"folder {str(path)!r} holds no saved agents (run_*.pt files)")

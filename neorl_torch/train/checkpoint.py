@@ -99,6 +99,10 @@ def write_checkpoint_file(path: Path, state: dict[str, Any]) -> None:
         # which reads as damaged (and a study redoes the chunk) rather than as a good file.
         os.replace(tmp_sum, checksum_path(path))
         os.replace(tmp, path)
+    except OSError as error:
+        tmp.unlink(missing_ok=True)
+        tmp_sum.unlink(missing_ok=True)
+        raise OSError(error.errno, error.strerror, str(path)) from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         tmp_sum.unlink(missing_ok=True)

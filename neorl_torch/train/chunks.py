@@ -28,6 +28,10 @@ from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.envs.tasks import TASKS, WorldConfig
 
 
+class ChunksFailedError(RuntimeError):
+    """Chunks of a study failed (each named on stderr); the other chunks' runs are saved."""
+
+
 @dataclass
 class ChunkRequest:
     """What to run: R = len(run_ids) independent runs of one arm.

@@ -41,8 +41,8 @@ BAD_STUDIES = {
     "description 5": (f"name: s\ndescription: 5\narms: [{ARM}]\n",
                       "description must be text (quote it in YAML), got description=5"),
     "arm runs true": ("name: s\narms: [{name: A, kind: random, runs: true}]\n",
-                      "arm 'A': runs must be an integer in [1, 100,000] (or 0 for the study's), got "
-                      "runs=True"),
+                      "arm 'A': runs must be an integer in [1, 100,000] (or 0 for the study's), "
+                      "got runs=True"),
     "arm minutes nan": ("name: s\narms: [{name: A, kind: random, minutes: .nan}]\n",
                         "arm 'A': minutes must be a number in (0, 1e+06] (0 for the study's), got "
                         "minutes=nan"),

@@ -97,7 +97,7 @@ def test_config_file_with_unknown_key_is_an_error_naming_it(tmp_path):
         ("agent: {alpha: 1.5}", "agent.alpha must be a number in (0, 1], got agent.alpha=1.5"),
         ("agent: {coupling: dense}", "agent.coupling must be one of ['per-map', 'all-maps']"),
         ("agent: {modalities: [pc, gps]}", "agent.modalities must be distinct names"),
-        ("env: {world_size: -3}", "env: WaterWorldConfig.world_size must be a finite number > 0"),
+        ("env: {world_size: -3}", "env: WaterWorldConfig.world_size must be a number in (0, 10000"),
         ("env: {size: 3}", "unknown key(s) env.size"),
         ("batch_seconds: 0.21", "batch_seconds must be a whole number of game steps"),
         ("minutes: fast", "minutes must be float, got 'fast'"),

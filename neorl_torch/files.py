@@ -1,0 +1,34 @@
+"""Writing a file atomically: a temporary file beside it, flushed to disk, then a rename.
+
+A reader never sees a half-written file, and a failure (a full disk, a read-only folder) leaves
+no temporary file behind and names the file that was being written, not its temporary name.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+
+def write_atomically(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically; returns the path.
+
+    Raises:
+        OSError: naming ``path`` (with the cause, e.g. "No space left on device"); the
+            temporary file is removed first.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        with open(tmp, "wb") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except OSError as error:
+        tmp.unlink(missing_ok=True)
+        raise OSError(error.errno, error.strerror, str(path)) from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
