@@ -15,6 +15,8 @@ Examples:
 from __future__ import annotations
 
 import argparse
+import errno
+import io
 import os
 import sys
 from pathlib import Path
@@ -33,7 +35,8 @@ _IMPLEMENTATION_HELP = (
 
 
 def _train(args: argparse.Namespace) -> int:
-    from neorl_torch.config import read_yaml
+    from neorl_torch.config import ConfigError, read_yaml, require_device
+    from neorl_torch.files import write_atomically
     from neorl_torch.train.config import load_train_config
     from neorl_torch.train.metrics import BIN_SECONDS, summarize
     from neorl_torch.train.trainer import NeoRLTrainer
@@ -46,21 +49,30 @@ def _train(args: argparse.Namespace) -> int:
     if args.seed is not None:
         overrides["seed"] = args.seed
     if args.device is not None:
-        overrides["agent"] = {**read_yaml(args.config).get("agent", {}), "device": args.device}
+        require_device("--device", args.device)
+        agent = read_yaml(args.config).get("agent", {})
+        overrides["agent"] = {**(agent if isinstance(agent, dict) else {}), "device": args.device}
     if args.implementation is not None:
         overrides["implementation"] = args.implementation
     config = load_train_config(args.config, overrides)
     out = Path(args.out) if args.out else Path("runs") / config.name
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} is a file; train writes a folder (its checkpoint, "
+                          f"rewards, logs and agents)")
     trainer = NeoRLTrainer(config, out, progress=not args.no_progress)
     result = trainer.train(resume=not args.fresh)
-    np.savez(out / "rewards.npz", rewards=result.rewards, green=result.green, red=result.red)
+    buffer = io.BytesIO()
+    np.savez(buffer, rewards=result.rewards, green=result.green, red=result.red)
+    write_atomically(out / "rewards.npz", buffer.getvalue())
     agents = save_train_agents(trainer, out / "agents")
     summary = summarize(result.rewards, BIN_SECONDS)
+    speed = (f"{result.agent_steps_per_second:,.0f} agent-steps/s"
+             if result.resumed_from_step < trainer.total_steps else
+             "already trained (its checkpoint is at the end; --fresh trains again)")
     print(
         f"{config.name}: {config.runs} runs x {config.minutes:g} game-min; final proficiency "
         f"{summary.final_mean:.3f} +- {summary.final_half_width:.3f} R/s (95 % interval), "
-        f"90 % of it after {summary.minutes_to_fraction:.2f} game-min; "
-        f"{result.agent_steps_per_second:,.0f} agent-steps/s"
+        f"90 % of it after {summary.minutes_to_fraction:.2f} game-min; {speed}"
     )
     logs = trainer.tb_dir
     print(f"results: {out}   logs: " + (f"tensorboard --logdir {logs}"
@@ -103,19 +115,68 @@ def _compare(args: argparse.Namespace) -> int:
     return compare_command(args)
 
 
+#: Bounds of the playback flags: past them a command would run for days or fill the memory.
+MAX_EVAL_MINUTES = 100_000.0
+MAX_FPS = 1000.0
+MAX_FRAMES = 100_000
+MAX_GRID = 200
+
+
+def _check_playback_args(args: argparse.Namespace) -> None:
+    """Refuse a bad ``eval`` / ``watch`` flag before any agent file is read."""
+    from neorl_torch.config import ConfigError, is_number, require_device, require_integer, shown
+
+    if args.desire is not None and not all(is_number(d) for d in args.desire):
+        raise ConfigError(f"--desire must be two finite numbers (green, red), got "
+                          f"{' '.join(map(shown, args.desire))}")
+    if args.seed is not None:
+        require_integer("--seed", args.seed, 0)
+    for run in args.run if isinstance(args.run, list) else [args.run]:
+        if run is not None:
+            require_integer("--run", run, 0)
+    require_device("--device", args.device)
+
+
+def _check_range(flag: str, value: float, high: float) -> None:
+    from neorl_torch.config import ConfigError, is_number, shown
+
+    if not (is_number(value) and 0 < value <= high):
+        raise ConfigError(f"{flag} must be a number in (0, {high:g}], got {flag} {shown(value)}")
+
+
 def _eval(args: argparse.Namespace) -> int:
     from neorl_torch.playback.evaluate import eval_command
 
+    _check_playback_args(args)
+    _check_range("--minutes", args.minutes, MAX_EVAL_MINUTES)
     eval_command(args.path, args.minutes, args.seed, not args.no_learning, args.desire,
                  runs=args.run, device=args.device)
     return 0
 
 
 def _watch(args: argparse.Namespace) -> int:
+    from neorl_torch.config import ConfigError, require_integer
     from neorl_torch.playback import load_agent
     from neorl_torch.playback.watch import watch
 
+    _check_playback_args(args)
+    _check_range("--seconds", args.seconds, MAX_FRAMES)
+    _check_range("--fps", args.fps, MAX_FPS)
+    if round(args.seconds * args.fps) > MAX_FRAMES:
+        raise ConfigError(
+            f"--seconds {args.seconds:g} at --fps {args.fps:g} makes "
+            f"{round(args.seconds * args.fps):,} frames; at most {MAX_FRAMES:,}"
+        )
+    require_integer("--grid", args.grid, 1)
+    if args.grid > MAX_GRID:
+        raise ConfigError(f"--grid must be an integer in [1, {MAX_GRID}] (value-map cells per "
+                          f"side), got --grid {args.grid}")
     agent = load_agent(args.path, runs=[args.run], device=args.device)
+    if args.desire is not None and agent.kind != "neorl":
+        raise ConfigError(
+            f"--desire re-values neoRL agents only; {agent.paths[0]} holds a {agent.kind} "
+            f"agent, which learned its values from reward"
+        )
     frames = watch(agent, args.out, seconds=args.seconds, fps=args.fps, seed=args.seed,
                    learning=not args.no_learning, desire=args.desire, grid=args.grid)
     print(f"{args.out}: {frames} frames ({args.seconds:g} game s at {args.fps:g} fps) of run "
@@ -246,6 +307,7 @@ def main(argv: list[str] | None = None) -> int:
         os.environ[ENVIRONMENT_VARIABLE] = args.implementation
     from neorl_torch.config import CheckpointError, ConfigError
     from neorl_torch.train.agent_file import AgentFileError
+    from neorl_torch.train.chunks import ChunksFailedError
 
     try:
         return args.func(args)
@@ -254,15 +316,22 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except AgentFileError as error:
         print(f"neorl-torch: {error}", file=sys.stderr)
+        return 2
     except CheckpointError as error:
-        hint = "; --fresh starts over" if args.command == "train" else ""
+        hint = "; --fresh starts over" if args.command == "train" \
+            and "--fresh" not in str(error) else ""
         print(f"neorl-torch: {error}{hint}", file=sys.stderr)
         return 2
     except OSError as error:
         # A read-only or full output folder, an --out that is a file, ...: the path and the
         # cause, not a traceback.
         where = f"{error.filename}: " if error.filename is not None else ""
-        print(f"neorl-torch: {where}{error.strerror or error}", file=sys.stderr)
+        hint = ("; every run finished before it is kept: free some space and run the same "
+                "command to resume") if error.errno == errno.ENOSPC else ""
+        print(f"neorl-torch: {where}{error.strerror or error}{hint}", file=sys.stderr)
+        return 2
+    except ChunksFailedError as error:
+        print(f"neorl-torch: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("neorl-torch: interrupted; finished work is saved, run the same command to resume",

@@ -25,13 +25,17 @@ and raises :class:`AgentFileError` naming the file and what is wrong.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
-import os
+import pickle
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import torch
+
+from neorl_torch.config import shown
+from neorl_torch.files import write_atomically
 
 #: The ``format`` entry of every saved agent.
 FORMAT = "neorl-torch agent"
@@ -104,15 +108,15 @@ def make_payload(
 
 
 def write_agent_file(path: str | Path, payload: Mapping[str, Any]) -> Path:
-    """Write a payload of :func:`make_payload` atomically (temporary file, then rename)."""
+    """Write a payload of :func:`make_payload` atomically (temporary file, then rename).
+
+    A failure (a full disk) leaves no temporary file and names ``path``.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    torch.save(dict(payload), tmp)
-    with open(tmp, "rb+") as handle:
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
-    return path
+    buffer = io.BytesIO()
+    torch.save(dict(payload), buffer)  # in memory: a full disk fails in the write below
+    return write_atomically(path, buffer.getvalue())
 
 
 def read_agent_file(path: str | Path) -> dict[str, Any]:
@@ -124,13 +128,28 @@ def read_agent_file(path: str | Path) -> dict[str, Any]:
     """
     path = Path(path)
     if not path.is_file():
+        if path.exists():
+            raise AgentFileError(f"agent file {str(path)!r} is not a regular file (a folder, a "
+                                 f"device or a pipe), not an agent file")
         raise AgentFileError(f"agent file {str(path)!r} does not exist")
+    if path.stat().st_size == 0:
+        raise AgentFileError(f"agent file {str(path)!r} is empty (0 bytes), not an agent file")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as error:
+        # torch's advice (load with weights_only=False) is not relayed: that runs the file's code.
+        detail = next((line.strip() for line in str(error).splitlines()
+                       if "Unsupported" in line), "").split(" was not an allowed global")[0]
+        detail = detail[:120] or "not plain tensors"
+        raise AgentFileError(
+            f"agent file {str(path)!r} holds pickled Python objects ({detail}), not an agent "
+            f"file: it is not opened, since unpickling it could run any code"
+        ) from None
     except Exception as error:
+        cause = str(error).strip().splitlines()[0][:160] if str(error).strip() else ""
         raise AgentFileError(
             f"agent file {str(path)!r} is damaged or not an agent file (torch.load: "
-            f"{type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''})"
+            f"{type(error).__name__}: {cause})"
         ) from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise AgentFileError(
@@ -159,8 +178,17 @@ def read_agent_file(path: str | Path) -> dict[str, Any]:
         )
     if config.get("kind") not in KINDS:
         raise AgentFileError(
-            f"agent file {str(path)!r} holds kind {config.get('kind')!r}; allowed: {list(KINDS)}"
+            f"agent file {str(path)!r} holds kind {shown(config.get('kind'))}; allowed: "
+            f"{list(KINDS)}"
         )
+    for part, tensors in (("state", state), ("shared", shared)):
+        for name, tensor in tensors.items():
+            if (tensor.is_floating_point() or tensor.is_complex()) \
+                    and not bool(torch.isfinite(tensor).all()):
+                raise AgentFileError(
+                    f"agent file {str(path)!r} is damaged: {part} tensor {shown(name)} holds "
+                    f"NaN or infinite values; every learned value is a finite number"
+                )
     payload["path"] = str(path)
     return payload
 
@@ -171,7 +199,9 @@ def agent_files(path: str | Path) -> list[Path]:
     if path.is_file():
         return [path]
     if not path.is_dir():
-        raise AgentFileError(f"agent path {str(path)!r} is neither an agent file nor a folder")
+        what = "is not a regular file (a device or a pipe)" if path.exists() else "does not exist"
+        raise AgentFileError(f"agent path {str(path)!r} {what}: give an agent file or a folder "
+                             f"of them")
     files = sorted(path.rglob("run_*.pt"))
     if not files:
         raise AgentFileError(f"folder {str(path)!r} holds no saved agents (run_*.pt files)")
