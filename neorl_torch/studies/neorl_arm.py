@@ -103,6 +103,9 @@ class NeoRLArmParams:
         return arm
 
 
+#: Value maps a study logs per neoRL run (of its first few runs: trainer.VALUE_MAP_RUNS).
+VALUE_MAPS_PER_RUN = 5
+
 #: neoRL arm fields that only the water maze reads (its PC or latent navigation space).
 MAZE_ONLY_KEYS = ("modality", "encoder", "pairs", "calibration_steps")
 
@@ -134,7 +137,9 @@ def run_neorl(request: ChunkRequest) -> ArmResult:
         env={} if maze else dataclasses.asdict(request.world),
         agent=agent,
         threads=request.threads,
-        value_map_every_minutes=1.0,
+        # Five value maps per run, evenly over its game time (the last at its end): a study's
+        # chunk keeps them in memory until its driver writes them (docs/tensorboard.md).
+        value_map_every_minutes=request.minutes / VALUE_MAPS_PER_RUN,
         logger=request.logger,
     )
     desire = list(agent.desire)

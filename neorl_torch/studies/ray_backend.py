@@ -8,10 +8,10 @@ Every chunk is one Ray task with one CPU (``--chunk-cpus KIND=N`` gives an arm k
 chunk then also gets N threads). Workers need no shared filesystem: a task runs its chunk and
 hands back the chunk's result (reward bins, catches, metrics, speed) with its logs kept in
 memory (:class:`~neorl_torch.train.logs.MemoryLogger` records: scalars, images,
-hyperparameters; the chunk writes no file on its machine). The driver replays the logs into the
-study's logger (TensorBoard, CSV or W&B) under ``tb/<arm>/<chunk>/`` (``csv_logs/``,
-``wandb/``) and writes the run files under ``runs/<arm>/``, exactly as the local backend does,
-so resume works the same.
+hyperparameters; the chunk writes no file on its machine). The driver writes the run files under
+``runs/<arm>/`` and each run's logs with the study's logger (TensorBoard, CSV or W&B) under
+``tb/<arm>/run_0007/`` (``csv_logs/``, ``wandb/``), exactly as the local backend does, so
+resume works the same.
 
 Faults: a task whose worker process (or machine) dies, or that raises, is retried by Ray
 (``--retries``, default 3) from the start of its chunk; its runs are the same whichever machine
@@ -30,12 +30,10 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import shutil
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 
@@ -187,28 +185,10 @@ def run_chunk_task(payload: bytes, threads: int, key: str, progress: Any) -> Any
     if progress is not None:
         def report(minutes: float) -> None:
             progress.report.remote(key, minutes)
-    request = dataclasses.replace(request, work_dir=None, keep_logs=request.tb_dir is not None,
-                                  progress=report)
+    request = dataclasses.replace(request, work_dir=None,
+                                  keep_logs=request.keep_logs or request.tb_dir is not None,
+                                  tb_dir=None, progress=report)
     return runner(request)
-
-
-def write_chunk_logs(folder: Path, logger: str, records: list[Any]) -> None:
-    """Write a chunk's in-memory logs with the study's ``logger`` into its log folder.
-
-    A folder already there (a chunk retried after a crash of the driver) is replaced, so its
-    curves do not fold back.
-    """
-    from neorl_torch.train.logs import MemoryLogger, RunLogger
-
-    if folder.exists():
-        shutil.rmtree(folder)
-    target = RunLogger(logger, folder)
-    memory = MemoryLogger()
-    memory.records = records
-    try:
-        memory.replay(target)
-    finally:
-        target.close()
 
 
 def describe_failure(error: BaseException) -> str:

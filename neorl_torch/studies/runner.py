@@ -11,8 +11,9 @@ together). Everything lands under one output folder:
   file is detected and its run is done again. Ctrl-C leaves every finished run intact.
 - ``work/<arm>/<chunk>/``: checkpoints of chunks in progress (neoRL arms resume from them);
   removed once every run of the study is written (``--keep-work`` keeps them).
-- ``tb/<arm>/<chunk>/``: TensorBoard logs per arm (``csv_logs/`` or ``wandb/`` with
-  ``logger: csv`` or ``wandb``).
+- ``tb/<arm>/run_0007/``, ``tb/<arm>/mean/``, ``tb/study/``: TensorBoard logs, one run per study
+  run and one per arm, written by this driver (``csv_logs/`` or ``wandb/`` with ``logger: csv``
+  or ``wandb``; :mod:`neorl_torch.studies.study_logs`, docs/tensorboard.md).
 - ``agents/<arm>/run_0007.pt``: with ``save_agents: true``, what each run of a learning arm
   (neoRL, DQN, linear Q) knew at its end (docs/agent-files.md), for ``neorl-torch eval`` and
   ``neorl-torch watch``.
@@ -54,9 +55,13 @@ from neorl_torch.studies.runs import (
     write_run,
 )
 from neorl_torch.studies.spec import ArmSpec, StudySpec, describe_changes, load_study
+from neorl_torch.studies.study_logs import (
+    check_log_folder,
+    write_chunk_run_logs,
+    write_study_logs,
+)
 from neorl_torch.studies.worker import init_worker, run_in_worker
 from neorl_torch.train.chunks import ArmResult, ChunkRequest
-from neorl_torch.train.logs import LOG_FOLDERS
 
 #: CPU seconds a chunk costs once (its process's setup: the env, the kernels' caches), in the
 #: chunk plan's estimates.
@@ -132,7 +137,7 @@ def longest_first_makespan(seconds: list[float], workers: int) -> float:
 
 
 #: Study options that do not change any run's results: a study may be resumed with others.
-RUN_OPTIONS = ("save_agents", "save_replay", "logger")
+RUN_OPTIONS = ("save_agents", "save_replay", "logger", "log_window_seconds")
 
 
 def plan_jobs(study: StudySpec, out: Path, workers: int, device: str | None = None
@@ -169,7 +174,9 @@ def plan_jobs(study: StudySpec, out: Path, workers: int, device: str | None = No
                 arm=arm.name, kind=arm.kind, params=arm.params, run_ids=ids,
                 seed=study.arm_seed(arm), minutes=study.arm_minutes(arm), world=world,
                 work_dir=out / "work" / arm.slug / name,
-                tb_dir=out / LOG_FOLDERS[study.logger] / arm.slug / name,
+                # The chunk keeps its logs in memory; the driver writes them per run
+                # (study_logs), so they do not depend on the chunking.
+                keep_logs=True,
                 threads=1, task=study.task, logger=study.logger,
                 save_agents=expected is not None, device=device,
                 save_replay=study.save_replay and expected is not None,
@@ -231,6 +238,7 @@ def run_study(
         raise ConfigError(f"--out {out} is a file; the study needs a folder")
     out.mkdir(parents=True, exist_ok=True)
     _check_or_store_config(study, out)
+    check_log_folder(out, study.logger)
     with contextlib.ExitStack() as stack:
         cluster = None
         if ray is not None:
@@ -256,6 +264,7 @@ def run_study(
     if not failures and not keep_work:
         _remove_work(study, out, workers, device)
     rows = write_summary(study, out)
+    write_study_logs(study, out)
     print_outputs(study, out, rows)
     if failures:
         for key, error in failures:
@@ -313,11 +322,9 @@ def _execute(jobs: list[_Job], out: Path, study: StudySpec, workers: int, progre
 
     if cluster is not None:
         from neorl_torch.studies.arms import ARM_KINDS
-        from neorl_torch.studies.ray_backend import execute, write_chunk_logs
+        from neorl_torch.studies.ray_backend import execute
 
         def store(job: _Job, result: ArmResult) -> None:
-            if job.request.tb_dir is not None and result.logs is not None:
-                write_chunk_logs(job.request.tb_dir, study.logger, result.logs)
             _store_chunk(job, result, out, study)
 
         runners = {kind: entry.run for kind, entry in ARM_KINDS.items()}
@@ -403,6 +410,7 @@ def _store_chunk(job: _Job, result: ArmResult, out: Path, study: StudySpec) -> N
 
         for run, payload in zip(job.run_ids, result.agents, strict=True):
             write_agent_file(agent_path(out, job.arm, run), payload)
+    write_chunk_run_logs(out, study, job.arm, job.run_ids, result)
 
 
 def _check_or_store_config(study: StudySpec, out: Path) -> None:

@@ -83,7 +83,12 @@ class StudySpec:
     """with save_agents: DQN agents keep their replay too (continued learning exactly where
     the run stopped; larger files, docs/agent-files.md)"""
     logger: str = "tensorboard"
-    """torchrl logger of the chunks' logs: tensorboard, csv or wandb (offline)"""
+    """torchrl logger of the study's logs: tensorboard, csv or wandb (offline); one log run per
+    study run and one per arm (docs/tensorboard.md)"""
+    log_window_seconds: float = 30.0
+    """game seconds of the sliding window over which the logs' charts/proficiency (and
+    green/red per s) are rates, one point per game second (docs/tensorboard.md); the run files
+    keep the 0.2 s bins"""
 
     def world(self) -> WorldConfig:
         """The world of every arm: the task's config with the fields of ``env``."""
@@ -207,6 +212,12 @@ def validate_study(study: StudySpec) -> None:
     from neorl_torch.train.logs import check_logger
 
     check_logger(study.logger)
+    if not (_is_number(study.log_window_seconds)
+            and BIN_SECONDS <= study.log_window_seconds < math.inf):
+        raise ConfigError(
+            f"log_window_seconds must be a number of game seconds >= {BIN_SECONDS:g} (one bin), "
+            f"finite, got log_window_seconds={study.log_window_seconds!r}"
+        )
     if not (_is_number(study.minutes) and study.minutes > 0):
         raise ConfigError(f"minutes must be a number > 0 (finite), got minutes={study.minutes!r}")
     if not isinstance(study.description, str):

@@ -120,6 +120,39 @@ class RunLogger:
         else:
             self.logger.log_hparams(flat)
 
+    def hparams_session(self, values: dict[str, Any], metrics: dict[str, float],
+                        step: int) -> None:
+        """One row of the HParams table: this run's ``values``, and ``metrics`` at ``step``.
+
+        TensorBoard gets the session summaries only (the experiment, the columns, comes once
+        per log tree: :meth:`hparams_experiment`) and the metrics as scalars, which the HParams
+        plugin reads for the row; CSV and W&B get the values as hyperparameters and the metrics
+        as scalars. Non-finite metrics are left out (an empty cell).
+        """
+        flat = flat_hparams(values)
+        if self.kind == "tensorboard":
+            from torch.utils.tensorboard.summary import hparams
+
+            _, start, end = hparams(flat, dict.fromkeys(metrics, 0.0))
+            writer = self.logger.experiment._get_file_writer()
+            writer.add_summary(start)
+            writer.add_summary(end)
+        else:
+            self.logger.log_hparams(flat)
+        self.scalars(metrics, step)
+
+    def hparams_experiment(self, values: dict[str, Any], metrics: tuple[str, ...]) -> None:
+        """TensorBoard's HParams experiment: the columns (``values``' names) and ``metrics``.
+
+        Written in one run of a log tree; the sessions (:meth:`hparams_session`) are the rows.
+        Nothing for CSV and W&B, which have no such record.
+        """
+        if self.kind == "tensorboard":
+            from torch.utils.tensorboard.summary import hparams
+
+            experiment, _, _ = hparams(flat_hparams(values), dict.fromkeys(metrics, 0.0))
+            self.logger.experiment._get_file_writer().add_summary(experiment)
+
     def scalars(self, metrics: dict[str, float], step: int) -> None:
         """Log every (tag, value) pair at ``step``; non-finite values are skipped.
 

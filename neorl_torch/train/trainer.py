@@ -39,6 +39,8 @@ from neorl_torch.train.lean import LeanLoop, lean_supported
 from neorl_torch.train.recorder import Recorder, batch_outcome
 
 CHECKPOINT = "checkpoint.pt"
+#: Runs (by id) whose value maps a trainer logs: the first few of any study arm.
+VALUE_MAP_RUNS = 3
 CHECKPOINT_VERSION = 1
 #: Beside each checkpoint, ``checkpoint.pt.sha256`` holds the SHA-256 of its bytes, so that a
 #: file cut short or overwritten anywhere is told from a good one (torch.load checks no
@@ -249,6 +251,11 @@ class NeoRLTrainer:
         extra = dict(self.extra_state)
         if recorded["escapes"] is not None:
             extra["escapes"] = recorded["escapes"]
+        if self.recorder.memory is not None:
+            # In-memory logs (a study's chunk) resume with the chunk: its driver writes them
+            # once, whole (plain numbers and text; images are not kept).
+            extra["log_scalars"] = [list(r) for r in self.recorder.memory.records
+                                    if r[0] == "scalars"]
         return {
             "version": CHECKPOINT_VERSION,
             "config": to_dict(self.config),
@@ -318,6 +325,7 @@ class NeoRLTrainer:
             start_step = self.step = state["step"]
             self.extra_state = dict(state.get("extra", {}))
             escapes = self.extra_state.pop("escapes", None)
+            log_scalars = self.extra_state.pop("log_scalars", None) or []
             self.recorder.load_state_dict({
                 "step": start_step, "batches": start_step // T, "binner": state["binner"],
                 "green": state["green"], "red": state["red"], "escapes": escapes,
@@ -325,6 +333,11 @@ class NeoRLTrainer:
         recorder = self.recorder
         if self.keep_logs:
             recorder.keep_log(None if start_step else to_dict(self.config))
+            if state is not None:
+                recorder.memory.records[:0] = [
+                    ("scalars", {str(k): float(v) for k, v in metrics.items()}, int(step))
+                    for _, metrics, step in log_scalars if int(step) <= start_step
+                ]
         elif self.tb_dir is not None:
             recorder.open_log(self.tb_dir, to_dict(self.config), purge_step=start_step,
                               logger=self.config.logger)
@@ -374,22 +387,29 @@ class NeoRLTrainer:
         )
 
     def _log_value_map(self, logger: Any, state: TensorDictBase) -> None:
+        """Log ``value_map/run<r>`` for each run r < :data:`VALUE_MAP_RUNS` of this chunk.
+
+        Which runs get maps depends on the run ids alone, not on how a study chunked them.
+        """
         from neorl_torch.train.draw import value_map_image
         from neorl_torch.train.value_map import value_map
 
-        values = value_map(self.agent, state, self.world.world_size, run=0,
-                           observe=getattr(self.env, "observe_at", None))
-        if keys.CREEP_POSITION in state.keys():
-            elements = state.get(keys.CREEP_POSITION)[0].numpy()
-            kinds = state.get(keys.CREEP_KIND)[0].numpy()
-        else:  # the water maze: its platform, drawn as a green element
-            elements = state.get(keys.PLATFORM_POSITION)[0].numpy().reshape(1, 2)
-            kinds = np.zeros(1, dtype=np.int64)
-        image = value_map_image(
-            values.numpy(), elements, kinds, state.get(keys.AGENT_POSITION)[0].numpy(),
-            self.world.world_size,
-        )
-        logger.image(f"value_map/run{self.run_ids[0]}", image, self.step)
+        for index, run in enumerate(self.run_ids):
+            if run >= VALUE_MAP_RUNS:
+                continue
+            values = value_map(self.agent, state, self.world.world_size, run=index,
+                               observe=getattr(self.env, "observe_at", None))
+            if keys.CREEP_POSITION in state.keys():
+                elements = state.get(keys.CREEP_POSITION)[index].numpy()
+                kinds = state.get(keys.CREEP_KIND)[index].numpy()
+            else:  # the water maze: its platform, drawn as a green element
+                elements = state.get(keys.PLATFORM_POSITION)[index].numpy().reshape(1, 2)
+                kinds = np.zeros(1, dtype=np.int64)
+            image = value_map_image(
+                values.numpy(), elements, kinds, state.get(keys.AGENT_POSITION)[index].numpy(),
+                self.world.world_size,
+            )
+            logger.image(f"value_map/run{run}", image, self.step)
 
 
 def _results_config(config: Any) -> Any:

@@ -74,6 +74,8 @@ def _events(folder: Path):
     return events
 
 
+#: Tags from the run files (the same bits on either backend; the learner's figures differ in
+#: agent-steps per second only, which is left out).
 def _scalars(folder: Path) -> dict[str, list[tuple[int, float]]]:
     events = _events(folder)
     return {tag: [(e.step, e.value) for e in events.Scalars(tag)]
@@ -86,14 +88,17 @@ def test_ray_study_writes_the_local_backends_run_files_and_logs(cluster, referen
     rows = run_study(study, tmp_path / "out", progress=False, ray=RayOptions())
     assert [row["runs"] for row in rows] == [2, 2, 2, 2]
     _same_runs(study, tmp_path / "out", ref_study, ref_out, ARMS)
-    # The TensorBoard logs came back from the workers: the same scalars, under tb/<arm>/<chunk>.
+    # The logs came back from the workers: the same scalars, under tb/<arm>/run_0000 and mean.
     for arm in study.arms:
-        got = _scalars(tmp_path / "out" / "tb" / arm.slug / "0000-0001")
-        want = _scalars(ref_out / "tb" / arm.slug / "0000-0001")
-        assert "charts/proficiency" in got
-        assert got == want, arm.name
-        hparams = _events(tmp_path / "out" / "tb" / arm.slug / "0000-0001")
+        for run in ("run_0000", "run_0001", "mean"):
+            got = _scalars(tmp_path / "out" / "tb" / arm.slug / run)
+            want = _scalars(ref_out / "tb" / arm.slug / run)
+            assert "charts/proficiency" in got
+            assert got == want, (arm.name, run)
+        hparams = _events(tmp_path / "out" / "tb" / arm.slug / "mean")
         assert "_hparams_/session_start_info" in hparams.PluginTagToContent("hparams")
+    maps = _events(tmp_path / "out" / "tb" / "neoRL" / "run_0001").Tags()["images"]
+    assert maps == ["value_map"]
     assert not (tmp_path / "out" / "work").exists()  # no checkpoints on the driver's disk
 
 
@@ -105,11 +110,12 @@ def test_ray_chunks_log_with_the_studys_logger_on_the_driver(cluster, reference,
     _, ref_out = reference
     study = _config(tmp_path, ["linear Q"], logger="csv")
     run_study(study, tmp_path / "out", progress=False, ray=RayOptions())
-    got = read_csv_scalars(tmp_path / "out" / "csv_logs" / "linear-Q" / "0000-0001")
-    want = _scalars(ref_out / "tb" / "linear-Q" / "0000-0001")
-    assert {tag: [(s, round(v, 5)) for s, v in values] for tag, values in got.items()
-            if not tag.startswith("time/")} == {
-        tag: [(s, round(v, 5)) for s, v in values] for tag, values in want.items()}
+    for run in ("run_0001", "mean"):
+        got = read_csv_scalars(tmp_path / "out" / "csv_logs" / "linear-Q" / run)
+        want = _scalars(ref_out / "tb" / "linear-Q" / run)
+        assert {tag: [(s, round(v, 5)) for s, v in values] for tag, values in got.items()
+                if not tag.startswith("time/")} == {
+            tag: [(s, round(v, 5)) for s, v in values] for tag, values in want.items()}
     assert not (tmp_path / "out" / "tb").exists()
 
 
