@@ -17,6 +17,7 @@ from neorl_torch.train.chunks import ArmResult, ChunkRequest
 from neorl_torch.train.neorl_params import (  # noqa: F401
     DEFAULT_ENCODER,
     MAZE_ONLY_KEYS,
+    VALUE_MAPS_PER_RUN,
     NeoRLArmParams,
     validate_neorl,
 )
@@ -43,7 +44,9 @@ def run_neorl(request: ChunkRequest) -> ArmResult:
         env={} if maze else dataclasses.asdict(request.world),
         agent=agent,
         threads=request.threads,
-        value_map_every_minutes=1.0,
+        # Five value maps per run, evenly over its game time (the last at its end): a study's
+        # chunk keeps them in memory until its driver writes them (docs/tensorboard.md).
+        value_map_every_minutes=request.minutes / VALUE_MAPS_PER_RUN,
         logger=request.logger,
     )
     desire = list(agent.desire)

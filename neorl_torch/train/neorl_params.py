@@ -102,6 +102,9 @@ class NeoRLArmParams:
         return arm
 
 
+#: Value maps a study logs per neoRL run (of its first few runs: trainer.VALUE_MAP_RUNS).
+VALUE_MAPS_PER_RUN = 5
+
 #: neoRL arm fields that only the water maze reads (its PC or latent navigation space).
 MAZE_ONLY_KEYS = ("modality", "encoder", "pairs", "calibration_steps")
 
