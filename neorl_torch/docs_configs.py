@@ -90,7 +90,10 @@ def reference() -> str:
     out += _section("### Top level", StudySpec, "A study runs every arm on the same task, world "
                     "and budget of game time.")
     out += _section("### `arms[]`", ArmSpec, "One arm: a learner kind with its parameters. "
-                    f"Kinds: {', '.join(f'`{k}`' for k in ARM_KINDS)}. An arm may instead "
+                    f"Kinds: {', '.join(f'`{k}`' for k in ARM_KINDS)}, `sb3` (any "
+                    "Stable-Baselines3 algorithm, the `sb3` extra), or a kind from outside the "
+                    "package, by import path or entry point ([arms.md](arms.md)). An arm may "
+                    "instead "
                     "hold a `grid` (option, e.g. `agent.alpha`, -> list of values): it expands "
                     "into one arm per combination, which the study lists with `grid_of` and "
                     "`grid_point` set (`neorl_torch.studies.grid`).")

@@ -258,6 +258,8 @@ class WaterWorldVectorEnv(VectorEnv):
         autoreset_mode (AutoresetMode or str, optional): ``NEXT_STEP`` (default), ``SAME_STEP``
             or ``DISABLED``; also the ``autoreset_mode`` attribute and metadata key.
         config (WaterWorldConfig, optional): parameters; or pass its fields as keywords.
+        world_ids (sequence of int, optional): the worlds' ids, default ``0..B-1``: world b
+            draws from ``(seed, world_ids[b])``, as the torchrl face's (a study's run ids).
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -273,6 +275,7 @@ class WaterWorldVectorEnv(VectorEnv):
         render_mode: str | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         config: WaterWorldConfig | None = None,
+        world_ids: Any = None,
         **params: Any,
     ) -> None:
         self.config = _make_config(config, params)
@@ -292,7 +295,7 @@ class WaterWorldVectorEnv(VectorEnv):
             "render_fps": self.config.steps_per_second,
             "autoreset_mode": self.autoreset_mode,
         }
-        self.engine = WaterWorldEngine(self.config, num_envs)
+        self.engine = WaterWorldEngine(self.config, num_envs, world_ids=world_ids)
         self.num_envs = num_envs
         self.render_mode = render_mode
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)

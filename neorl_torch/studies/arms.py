@@ -1,37 +1,41 @@
 """The arm registry of a comparison study: every learner kind, its runner and its cost.
 
 An arm is a learner kind with its parameters (:mod:`neorl_torch.train.chunks` says what a chunk
-of an arm is). Each kind has a runner, which runs a chunk, and optionally a validator, which
-checks an arm's parameters for a task before anything runs; :func:`run_chunk` and
-:func:`validate_params` dispatch on the kind. The registry sits in the top layer and imports the
+of an arm is). A kind follows the protocol of :mod:`neorl_torch.studies.arm_api` (a runner, which
+runs a chunk, optionally a validator, which checks an arm's parameters for a task before anything
+runs, and a chunk cost); :func:`resolve_kind` finds it by its name: a built-in kind of
+:data:`ARM_KINDS`, a name registered under the entry-point group ``neorl_torch.arms`` (where
+neorl-torch's ``pyproject.toml`` registers its built-ins too, through :data:`BUILTIN`), or an
+import path ``"package.module:object"``. :func:`run_chunk`, :func:`validate_params` and
+:func:`chunk_cost` dispatch on it. The registry sits in the top layer and imports the built-in
 runners directly: the neoRL arm (:mod:`neorl_torch.studies.neorl_arm`) and the baselines
-(:mod:`neorl_torch.baselines`).
+(:mod:`neorl_torch.baselines`). A new built-in kind is one line of :data:`ARM_KINDS` (and its
+entry point in ``pyproject.toml``, which ``tests/studies/test_plugins.py`` asks for).
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
-from dataclasses import dataclass
+from importlib.metadata import entry_points
 from typing import Any
 
 from neorl_torch.baselines import dqn, linear_q, scripted
+from neorl_torch.config import ConfigError
 from neorl_torch.studies import neorl_arm
+from neorl_torch.studies.arm_api import (
+    DEFAULT_CHUNK_COST,
+    ENTRY_POINT_GROUP,
+    ArmKind,
+    ChunkCost,
+    check_arm_kind,
+    kind_cost,
+    load_object,
+)
 from neorl_torch.train.chunks import ArmResult, ChunkRequest
 
-
-@dataclass(frozen=True)
-class ArmKind:
-    """A learner kind: its runner and, optionally, the check of its parameters.
-
-    Attributes:
-        run (callable): ``run(request) -> ArmResult`` runs a chunk.
-        validate (callable, optional): ``validate(params, where, task)`` raises
-            :class:`~neorl_torch.config.ConfigError` naming a bad key, or the task the kind
-            cannot run on, so a study is refused before any of its runs start.
-    """
-
-    run: Callable[[ChunkRequest], ArmResult]
-    validate: Callable[[dict[str, Any], str, str], Any] | None = None
+__all__ = ["ARM_KINDS", "BUILTIN", "CHUNK_COSTS", "ArmKind", "ChunkCost", "chunk_cost",
+           "resolve_kind", "run_chunk", "runner", "validate_params"]
 
 
 #: kind -> its runner and parameter check.
@@ -42,34 +46,6 @@ ARM_KINDS: dict[str, ArmKind] = {
     "random": ArmKind(scripted.run_random, scripted.validate_random),
     "chase": ArmKind(scripted.run_chase, scripted.validate_chase),
 }
-
-
-@dataclass(frozen=True)
-class ChunkCost:
-    """What a chunk of an arm kind costs: CPU seconds per game minute, ``fixed + runs * per_run``.
-
-    ``fixed`` is what each step of a chunk pays whatever its runs (the loop's Python, kernel
-    calls, the env's bookkeeping), ``per_run`` what each run adds (its physics, features,
-    weights). The study runner sizes chunks with it (few large chunks where ``fixed`` dominates,
-    enough to keep every worker busy) and starts the costliest first. Run r of an arm draws from
-    (seed, r) only, so how runs are chunked does not change the runs of neoRL, linear Q, random
-    and chase (bit for bit); DQN's agree in distribution, not in every bit (see
-    :func:`~neorl_torch.studies.runner.plan_chunk_runs`).
-
-    Attributes:
-        fixed (float): CPU s per game minute of a chunk, whatever its runs.
-        per_run (float): CPU s per game minute of each run.
-        max_runs (int): most runs in one chunk: past it a run costs more (caches) or the
-            chunk's memory grows too large (replays, the recommended agent's weights).
-    """
-
-    fixed: float
-    per_run: float
-    max_runs: int
-
-    def seconds(self, runs: int, minutes: float) -> float:
-        """Estimated CPU seconds of a chunk of ``runs`` runs of ``minutes`` game minutes."""
-        return minutes * (self.fixed + runs * self.per_run)
 
 
 #: kind -> its chunk cost, fitted to one-thread chunks of 25, 50 and 100 runs x 1 game minute on
@@ -98,12 +74,108 @@ CHUNK_COSTS: dict[str, ChunkCost] = {
     "random": ChunkCost(fixed=0.071, per_run=0.00044, max_runs=100),
     "chase": ChunkCost(fixed=0.11, per_run=0.0024, max_runs=100),
 }
-#: for a kind the table does not know
-DEFAULT_CHUNK_COST = ChunkCost(fixed=0.25, per_run=0.015, max_runs=25)
+
+
+class _BuiltIn:
+    """:data:`ARM_KINDS` by attribute (``linear_q`` for ``linear-q``).
+
+    The built-in kinds' entry points in ``pyproject.toml`` name them by it:
+    ``neorl_torch.studies.arms:BUILTIN.<kind>``.
+    """
+
+    def __getattr__(self, name: str) -> ArmKind:
+        kind = name.replace("_", "-")
+        if kind not in ARM_KINDS:
+            raise AttributeError(f"no built-in arm kind {kind!r}")
+        return ARM_KINDS[kind]
+
+
+#: The built-in kinds as the package's own entry points load them.
+BUILTIN = _BuiltIn()
+
+
+@functools.lru_cache(maxsize=1)
+def _entry_point_table() -> dict[str, list[Any]]:
+    """Name -> the entry points of group ``neorl_torch.arms`` (every installed dist), read once."""
+    table: dict[str, list[Any]] = {}
+    for entry in entry_points(group=ENTRY_POINT_GROUP):
+        if all(entry.value != known.value for known in table.get(entry.name, [])):
+            table.setdefault(entry.name, []).append(entry)  # one dist seen twice counts once
+    return table
+
+
+#: Outside kinds already loaded and checked in this process: kind -> the kind object.
+_LOADED: dict[str, Any] = {}
+
+
+def clear_kind_cache() -> None:
+    """Forget the entry points read and the kinds loaded (after installing a package)."""
+    _entry_point_table.cache_clear()
+    _LOADED.clear()
+
+
+def registered_names() -> list[str]:
+    """Every kind name: the built-ins and the names installed packages register."""
+    return sorted(set(ARM_KINDS) | set(_entry_point_table()))
+
+
+def _load_kind(kind: str, where: str) -> Any:
+    if ":" in kind:
+        return check_arm_kind(load_object(kind, where), where, f"kind {kind!r} (import path)")
+    found = _entry_point_table().get(kind, [])
+    if len(found) > 1:
+        owners = sorted(f"{getattr(entry.dist, 'name', '?')} ({entry.value})" for entry in found)
+        raise ConfigError(
+            f"{where}: kind {kind!r} is registered by more than one package under entry-point "
+            f"group {ENTRY_POINT_GROUP!r}: {', '.join(owners)}; uninstall one, or name the kind "
+            f"by its import path"
+        )
+    if found:
+        source = f"kind {kind!r} (entry point {found[0].value!r})"
+        return check_arm_kind(load_object(found[0].value, f"{where}: {source}"), where, source)
+    return None
+
+
+def _unknown(kind: Any, where: str) -> str:
+    return (f"{where}: kind must be one of {registered_names()} (built in, or registered under "
+            f"entry-point group {ENTRY_POINT_GROUP!r}) or an import path "
+            f"'package.module:object' (docs/arms.md), got {kind!r}")
+
+
+def resolve_kind(kind: Any, where: str = "arm") -> Any:
+    """The arm kind a config's ``kind`` names (see the module), checked against the protocol.
+
+    An entry point of that name wins over :data:`ARM_KINDS` (the built-ins are entry points of
+    the installed package, loading the same objects); :data:`ARM_KINDS` serves a source tree
+    whose package metadata is not installed. An outside kind is loaded once per process.
+
+    Raises:
+        ConfigError: naming ``where``, the kind and what is missing (an unknown name, a module
+            that does not import, an object that does not fit
+            :func:`~neorl_torch.studies.arm_api.check_arm_kind`).
+    """
+    if not isinstance(kind, str) or not kind:
+        raise ConfigError(_unknown(kind, where))
+    if kind not in _LOADED:
+        loaded = _load_kind(kind, where)
+        if loaded is None:
+            if kind in ARM_KINDS:
+                return ARM_KINDS[kind]
+            raise ConfigError(_unknown(kind, where))
+        _LOADED[kind] = loaded
+    return _LOADED[kind]
 
 
 def chunk_cost(kind: str, params: dict[str, Any]) -> ChunkCost:
     """The chunk cost of an arm (kind and params)."""
+    if kind not in ARM_KINDS and kind not in CHUNK_COSTS:
+        try:
+            outside = resolve_kind(kind)
+        except ConfigError:  # a kind that does not load is refused by the study's check
+            return DEFAULT_CHUNK_COST
+        return kind_cost(outside, params, f"kind {kind!r}")  # its own cost, or the default
+    if kind in ARM_KINDS and ARM_KINDS[kind].cost is not None:
+        return ARM_KINDS[kind].cost(params)
     if kind == "dqn":
         kind = f"dqn-{params.get('observation', 'vector')}"
     elif kind == "neorl" and params.get("modality") == "latent":
@@ -115,9 +187,7 @@ def chunk_cost(kind: str, params: dict[str, Any]) -> ChunkCost:
 
 def runner(kind: str) -> Callable[[ChunkRequest], ArmResult]:
     """The runner function of an arm kind."""
-    if kind not in ARM_KINDS:
-        raise ValueError(f"arm kind must be one of {sorted(ARM_KINDS)}, got kind={kind!r}")
-    return ARM_KINDS[kind].run
+    return resolve_kind(kind).run
 
 
 def validate_params(
@@ -129,11 +199,13 @@ def validate_params(
     naming the bad key, or the task the kind cannot run on, so a study is refused before any of
     its runs start.
     """
-    if kind not in ARM_KINDS:
-        raise ValueError(f"{where}.kind must be one of {sorted(ARM_KINDS)}, got kind={kind!r}")
-    check = ARM_KINDS[kind].validate
+    arm = where.removesuffix(" params")
+    found = resolve_kind(kind, arm)
+    check = getattr(found, "validate", None)
     if check is not None:
         check(params, where, task)
+    if kind not in ARM_KINDS:  # an outside kind's cost must be a ChunkCost too, checked now
+        kind_cost(found, params, f"{arm}: kind {kind!r}")
 
 
 def run_chunk(request: ChunkRequest) -> ArmResult:

@@ -33,7 +33,7 @@ import math
 from typing import Any
 
 from neorl_torch.config import ConfigError
-from neorl_torch.studies.arms import ARM_KINDS, validate_params
+from neorl_torch.studies.arms import resolve_kind, validate_params
 
 
 def format_value(value: Any) -> str:
@@ -100,7 +100,7 @@ def expand_arm(arm: dict[str, Any], where: str, task: str) -> list[dict[str, Any
         if not isinstance(values, list) or not values:
             raise ConfigError(f"{where}: grid.{key} must be a non-empty list of values, got "
                               f"{values!r}")
-        if kind in ARM_KINDS:
+        if _kind_loads(kind, where):
             params = copy.deepcopy(base)
             _set_option(params, key, values[0], where)
             try:
@@ -182,3 +182,12 @@ def grid_tables(rows: list[dict[str, Any]], arms: list[Any]) -> str:
                              f"{finished[top]:.3f} | {top} |")
         lines.append("")
     return "\n".join(lines)
+
+
+def _kind_loads(kind: Any, where: str) -> bool:
+    """Whether ``kind`` names a kind that loads (if not, the study's check says why)."""
+    try:
+        resolve_kind(kind, where)
+    except ConfigError:
+        return False
+    return True

@@ -312,7 +312,7 @@ def _execute(jobs: list[_Job], out: Path, study: StudySpec, workers: int, progre
         bar.refresh()
 
     if cluster is not None:
-        from neorl_torch.studies.arms import ARM_KINDS
+        from neorl_torch.studies.arms import runner
         from neorl_torch.studies.ray_backend import execute, write_chunk_logs
 
         def store(job: _Job, result: ArmResult) -> None:
@@ -320,7 +320,7 @@ def _execute(jobs: list[_Job], out: Path, study: StudySpec, workers: int, progre
                 write_chunk_logs(job.request.tb_dir, study.logger, result.logs)
             _store_chunk(job, result, out, study)
 
-        runners = {kind: entry.run for kind, entry in ARM_KINDS.items()}
+        runners = {job.request.kind: runner(job.request.kind) for job in jobs}
         try:
             return execute(jobs, cluster, ray, runners, minutes, refresh, store)
         finally:
@@ -428,19 +428,25 @@ def _check_or_store_config(study: StudySpec, out: Path) -> None:
 
 
 # ---------------------------------------------------------------------- CLI glue
+def study_kinds(study: StudySpec) -> list[str]:
+    """The kinds the study's arms name (import paths included)."""
+    return sorted({arm.kind for arm in study.arms})
+
+
 def run_study_command(args: argparse.Namespace) -> int:
     """``neorl-torch study``."""
     study = load_study(args.config, {"runs": args.runs, "minutes": args.minutes})
     out = Path(args.out) if args.out else Path("results") / study.name
     ray = None
     if getattr(args, "backend", "local") == "ray":
-        from neorl_torch.studies.arms import ARM_KINDS
+        from neorl_torch.studies.arms import registered_names
         from neorl_torch.studies.ray_backend import RayOptions, parse_chunk_cpus
 
         if args.retries < 0:
             raise ConfigError(f"--retries must be an integer >= 0, got {args.retries}")
         ray = RayOptions(address=args.address,
-                         chunk_cpus=parse_chunk_cpus(args.chunk_cpus, ARM_KINDS),
+                         chunk_cpus=parse_chunk_cpus(
+                             args.chunk_cpus, [*registered_names(), *study_kinds(study)]),
                          retries=args.retries)
     elif getattr(args, "address", None) or getattr(args, "chunk_cpus", None):
         raise ConfigError("--address and --chunk-cpus need --backend ray")

@@ -19,7 +19,7 @@ import numpy as np
 
 from neorl_torch.config import ConfigError, read_yaml
 from neorl_torch.envs.tasks import TASKS, WorldConfig, world_config
-from neorl_torch.studies.arms import ARM_KINDS, validate_params
+from neorl_torch.studies.arms import resolve_kind, validate_params
 from neorl_torch.studies.grid import expand_arm
 from neorl_torch.train.metrics import (
     BIN_SECONDS,
@@ -34,7 +34,9 @@ class ArmSpec:
     name: str
     """label in tables and figures"""
     kind: str
-    """learner kind: one of neorl_torch.studies.arms.ARM_KINDS"""
+    """learner kind: a built-in kind (neorl_torch.studies.arms.ARM_KINDS), a name registered
+    under the entry-point group neorl_torch.arms, or an import path 'package.module:object'
+    (docs/arms.md)"""
     params: dict[str, Any] = field(default_factory=dict)
     """the kind's parameters"""
     runs: int = 0
@@ -241,8 +243,7 @@ def validate_study(study: StudySpec) -> None:
         raise ConfigError(f"arm names must be distinct (also as folder names), got {names}")
     for arm in study.arms:
         where = f"arm {arm.name!r}"
-        if not isinstance(arm.kind, str) or arm.kind not in ARM_KINDS:
-            raise ConfigError(f"{where}: kind must be one of {sorted(ARM_KINDS)}, got {arm.kind!r}")
+        resolve_kind(arm.kind, where)  # refused here, before any chunk, if it does not load
         if not isinstance(arm.params, dict):
             raise ConfigError(f"{where}: params must be a mapping, got {arm.params!r}")
         if not isinstance(arm.runs, int) or isinstance(arm.runs, bool) or arm.runs < 0:
