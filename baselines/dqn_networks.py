@@ -24,12 +24,15 @@ class QInput(nn.Module):
         observation (str): ``"vector"`` (D = 4 + 5C) or ``"nres"`` (D = (1 + C) x 377, one OVC
             block per creep slot; :class:`~neorl_torch.baselines.nres_features.NRESFeatures`).
         world (WaterWorldConfig): the world (size, speeds, creeps).
+        share_ovc (bool): nres: one OVC block shared by every creep slot (D = 2 x 377, as linear
+            Q's default) instead of one block per slot.
 
     Attributes:
         size (int): D, the input width.
     """
 
-    def __init__(self, observation: str, world: WaterWorldConfig) -> None:
+    def __init__(self, observation: str, world: WaterWorldConfig, share_ovc: bool = False
+                 ) -> None:
         super().__init__()
         self.observation = observation
         C = world.num_creeps
@@ -37,7 +40,7 @@ class QInput(nn.Module):
         scale = [1 / W, 1 / W, 1 / v_agent, 1 / v_agent]
         scale += [1 / W, 1 / W, 1 / v_creep, 1 / v_creep, 1.0] * C
         self.register_buffer("scale", torch.tensor(scale, dtype=torch.float32))
-        self.nres = NRESFeatures(world, share_ovc=False)
+        self.nres = NRESFeatures(world, share_ovc=share_ovc)
         self.size = len(scale) if observation == "vector" else self.nres.num_features
 
     def vector(self, obs: torch.Tensor) -> torch.Tensor:
@@ -100,15 +103,19 @@ class QNetwork(nn.Module):
 
     Run r's initial weights are drawn from (seed, run_ids[r]) with nn.Linear's default scheme
     U(-1/sqrt(fan_in), 1/sqrt(fan_in)), so they do not depend on the other runs of the chunk.
+    Other learners reuse it with another number of ``outputs`` (PPO's policy logits, its state
+    value), their own init stream ``purpose`` and, on nres, ``share_ovc``
+    (:class:`QInput`).
     """
 
     def __init__(self, observation: str, hidden: int, depth: int, world: WaterWorldConfig,
-                 run_ids: list[int], seed: int) -> None:
+                 run_ids: list[int], seed: int, *, outputs: int = 4,
+                 purpose: str = "dqn-init", share_ovc: bool = False) -> None:
         from torchrl.modules import MultiAgentMLP
 
         super().__init__()
         R = len(run_ids)
-        self.input = QInput(observation, world)
+        self.input = QInput(observation, world, share_ovc)
         self.first = None
         width = self.input.size
         if observation == "nres":
@@ -116,7 +123,7 @@ class QNetwork(nn.Module):
             width, depth = hidden, depth - 1
         self.mlp = MultiAgentMLP(
             n_agent_inputs=width,
-            n_agent_outputs=4,
+            n_agent_outputs=outputs,
             n_agents=R,
             centralized=False,
             share_params=False,
@@ -127,7 +134,7 @@ class QNetwork(nn.Module):
         layers = [(layer["weight"], layer["bias"]) for layer in self.mlp.params.values()]
         if self.first is not None:  # weight [R, D, H]: fan_in is D
             layers.insert(0, (self.first.weight.transpose(1, 2), self.first.bias))
-        init_runs(layers, run_generators(seed, run_ids, "dqn-init"))
+        init_runs(layers, run_generators(seed, run_ids, purpose))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Action values [..., R, A] of observations [..., R, 4 + 5C]."""
@@ -187,10 +194,12 @@ class PixelQNetwork(nn.Module):
     and the two dense layers are a ``MultiAgentMLP`` (``share_params=False``) over ``[N, R, D]``.
     Run r's initial weights are drawn from (seed, run_ids[r]) with the layers' default scheme.
     Pixels may come as float in [0, 1] (acting) or uint8 in 0..255 (the replay storage).
+    ``outputs`` and ``purpose`` as for :class:`QNetwork`.
     """
 
     def __init__(self, conv_channels: int, conv_hidden: int, maze: WaterMazeConfig,
-                 run_ids: list[int], seed: int) -> None:
+                 run_ids: list[int], seed: int, *, outputs: int = 4,
+                 purpose: str = "dqn-init") -> None:
         from torchrl.modules import MultiAgentMLP
 
         super().__init__()
@@ -201,7 +210,7 @@ class PixelQNetwork(nn.Module):
         side = maze.image_size // 2 // 2
         self.mlp = MultiAgentMLP(
             n_agent_inputs=2 * c * side * side,
-            n_agent_outputs=4,
+            n_agent_outputs=outputs,
             n_agents=R,
             centralized=False,
             share_params=False,
@@ -211,7 +220,7 @@ class PixelQNetwork(nn.Module):
         )
         layers = [(self.conv1.weight, self.conv1.bias), (self.conv2.weight, self.conv2.bias)]
         layers += [(layer["weight"], layer["bias"]) for layer in self.mlp.params.values()]
-        init_runs(layers, run_generators(seed, run_ids, "dqn-init"))
+        init_runs(layers, run_generators(seed, run_ids, purpose))
 
     def forward(self, pixels: torch.Tensor) -> torch.Tensor:
         """Action values [..., R, A] of images [..., R, 1, H, H]."""

@@ -14,7 +14,7 @@ import typing
 from typing import Any
 
 from neorl_torch.agent.config import AgentConfig
-from neorl_torch.baselines import dqn, linear_q, scripted
+from neorl_torch.baselines import dqn, linear_q, ppo, scripted
 from neorl_torch.config import field_docs
 from neorl_torch.envs.config import WaterMazeConfig, WaterWorldConfig
 from neorl_torch.studies.arms import ARM_KINDS
@@ -104,6 +104,9 @@ def reference() -> str:
                     "The neoRL agent.")
     out += _section("### kind `dqn`", dqn.Args, "DQN, R independent Q-networks (both tasks; "
                     "observation `pixels` on the water maze only).", dqn.PARAMS)
+    out += _section("### kind `ppo`", ppo.Args, "PPO with GAE, R independent policy and "
+                    "value networks (both tasks; observation `pixels` on the water maze only; "
+                    "docs/ppo.md).", ppo.PARAMS)
     out += _section("### kind `linear-q`", linear_q.Args, "Linear Q-learning on the NRES "
                     "features (WaterWorld).", linear_q.PARAMS)
     out += _section("### kind `chase`", scripted.Args, "The scripted chase-the-nearest-green "

@@ -28,9 +28,11 @@ def saved_agent_class(kind: str) -> type[SavedAgent]:
     """The :class:`SavedAgent` subclass of an arm kind."""
     from neorl_torch.baselines.dqn import SavedDQN
     from neorl_torch.baselines.linear_q import SavedLinearQ
+    from neorl_torch.baselines.ppo import SavedPPO
     from neorl_torch.train.neorl_saved import SavedNeoRL
 
-    classes = {"neorl": SavedNeoRL, "dqn": SavedDQN, "linear-q": SavedLinearQ}
+    classes = {"neorl": SavedNeoRL, "dqn": SavedDQN, "linear-q": SavedLinearQ,
+               "ppo": SavedPPO}
     if kind not in classes:
         raise AgentFileError(f"kind must be one of {sorted(classes)}, got kind={kind!r}")
     return classes[kind]

@@ -14,7 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from neorl_torch.baselines import dqn, linear_q, scripted
+from neorl_torch.baselines import dqn, linear_q, ppo, scripted
 from neorl_torch.studies import neorl_arm
 from neorl_torch.train.chunks import ArmResult, ChunkRequest
 
@@ -39,6 +39,7 @@ ARM_KINDS: dict[str, ArmKind] = {
     "neorl": ArmKind(neorl_arm.run_neorl, neorl_arm.validate_neorl),
     "dqn": ArmKind(dqn.run, dqn.validate_dqn),
     "linear-q": ArmKind(linear_q.run, linear_q.validate_linear_q),
+    "ppo": ArmKind(ppo.run, ppo.validate_ppo),
     "random": ArmKind(scripted.run_random, scripted.validate_random),
     "chase": ArmKind(scripted.run_chase, scripted.validate_chase),
 }

@@ -35,7 +35,7 @@ def run_path(out: Path, arm: ArmSpec, run: int) -> Path:
 
 
 #: Arm kinds whose runs learn, and so save agents.
-LEARNING_KINDS = ("neorl", "dqn", "linear-q")
+LEARNING_KINDS = ("neorl", "dqn", "linear-q", "ppo")
 
 
 def agent_path(out: Path, arm: ArmSpec, run: int) -> Path:

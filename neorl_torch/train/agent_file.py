@@ -6,10 +6,10 @@ config that builds it. The file is a :func:`torch.save` of a plain dict that
 
 - ``format`` (str): ``"neorl-torch agent"``; ``version`` (int): :data:`VERSION` (version 1
   files, whose DQN agents lack the learner state, are read too);
-- ``config`` (dict, JSON-able): ``kind`` (``"neorl"``, ``"dqn"`` or ``"linear-q"``), ``arm``
-  (its name), ``task`` (``"waterworld"`` or ``"watermaze"``), ``params`` (the arm's parameters
-  as a study config gives them), ``world`` (every field of the world config), ``seed`` (the
-  arm's seed) and ``minutes`` (game minutes learned);
+- ``config`` (dict, JSON-able): ``kind`` (``"neorl"``, ``"dqn"``, ``"linear-q"`` or
+  ``"ppo"``), ``arm`` (its name), ``task`` (``"waterworld"`` or ``"watermaze"``), ``params``
+  (the arm's parameters as a study config gives them), ``world`` (every field of the world
+  config), ``seed`` (the arm's seed) and ``minutes`` (game minutes learned);
 - ``config_sha256`` (str): SHA-256 of the config as canonical JSON;
 - ``run`` (int): the run's id; ``steps`` (int): game steps it learned;
 - ``state`` (dict str -> Tensor): the run's own learned tensors, without the run dimension;
@@ -41,7 +41,7 @@ VERSION = 2
 #: state (its target networks, Adam's moments, counters and replay): such agents act only.
 READ_VERSIONS = (1, 2)
 #: Arm kinds that save agents.
-KINDS = ("neorl", "dqn", "linear-q")
+KINDS = ("neorl", "dqn", "linear-q", "ppo")
 #: File name of run r's agent in an ``agents/`` folder.
 RUN_FILE = "run_{run:04d}.pt"
 
