@@ -782,10 +782,6 @@ def main(argv: list[str] | None = None) -> ArmResult:
     return run_script("dqn", args, run, validate_dqn)
 
 
-if __name__ == "__main__":
-    main()
-
-
 # ---------------------------------------------------------------------------- LEAN LOOP
 class LeanQ:
     """The R Q-networks of a :class:`QNetwork` as plain batched tensor calls, runs first.
@@ -1170,3 +1166,6 @@ class SavedDQN(SavedAgent):
         x = x.unsqueeze(1).expand(N, R, *x.shape[1:]).to(self.device)
         return self.network(x)[:, run].cpu()
 
+
+if __name__ == "__main__":
+    main()

@@ -274,6 +274,20 @@ def test_each_baseline_runs_as_a_script(module, capsys):
     assert "final proficiency" in capsys.readouterr().out
 
 
+def test_dqn_runs_as_python_dash_m():
+    # `python -m` runs the module top to bottom: main() must come after everything it calls.
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-m", "neorl_torch.baselines.dqn", "--runs", "1", "--minutes", "0.05",
+         "--hidden", "8", "--learning-starts", "50", "--observation", "nres"],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert out.returncode == 0, out.stderr
+    assert "final proficiency" in out.stdout
+
+
 # ---------------------------------------------------------------------------- water maze
 #: A small pixel DQN that takes gradient steps within a 0.05-minute chunk.
 SMALL_PIXELS = {**SMALL_DQN, "observation": "pixels", "conv_channels": 4, "conv_hidden": 16}
