@@ -92,7 +92,8 @@ from neorl_torch.baselines.common import (
     torch_seed,
 )
 from neorl_torch.baselines.dqn_lazy import sparse_adam_rows
-from neorl_torch.baselines.dqn_networks import PixelQNetwork, QNetwork
+from neorl_torch.baselines.dqn_networks import PixelQNetwork, QNetwork, dueling_q
+from neorl_torch.baselines.dqn_replay import RunPriorities
 from neorl_torch.baselines.dqn_step import FusedLearner
 from neorl_torch.envs.config import WaterWorldConfig
 from neorl_torch.envs.engine import KIND_GREEN, KIND_RED
@@ -176,6 +177,26 @@ class Args:
     update: only the rows a minibatch reads move; their soft target updates are caught up in
     closed form when read; docs/dqn-tuning.md) or exact (dense Adam and soft target updates over
     every row)"""
+    share_ovc: bool = False
+    """nres: all creeps share one OVC block (754 inputs, as linear Q's default) instead of one
+    block per creep slot (1508)"""
+    n_step: int = 1
+    """decisions per transition: the learner's target is the discounted reward of n decisions,
+    then gamma^(n action_repeat) times the target network's value n decisions on (n-step
+    returns, truncated at a trial's end on the water maze); 1: one-step DQN"""
+    dueling: bool = False
+    """dueling head (Wang et al. 2016): Q = V + A - mean(A), V and A linear heads on the last
+    hidden layer"""
+    prioritized: bool = False
+    """prioritized replay (Schaul et al. 2016, proportional): a run samples its transitions with
+    probability p_i^per_alpha / sum_k p_k^per_alpha, p_i = |TD error| + 1e-6 (new ones the run's
+    largest yet), and weights their loss by (P_min / P(i))^beta; the torchrl loop only"""
+    per_alpha: float = 0.6
+    """prioritized: how much the priorities count (0: uniform sampling)"""
+    per_beta: float = 0.4
+    """prioritized: importance-sampling exponent at the start, annealed linearly to 1"""
+    per_beta_minutes: float = 15.0
+    """prioritized: game minutes over which beta rises from per_beta to 1"""
 
 
 PARAMS = algorithm_fields(Args)
@@ -214,6 +235,13 @@ def validate_dqn(params: dict[str, Any], where: str, task: str = "waterworld") -
     check_number(params, "epsilon_minutes", where, 0)
     check_number(params, "reward_after_minutes", where, 0, optional=True)
     check_choice(params, "first_layer", where, FIRST_LAYERS)
+    check_bool(params, "share_ovc", where)
+    check_number(params, "n_step", where, 1, integer=True)
+    check_bool(params, "dueling", where)
+    check_bool(params, "prioritized", where)
+    check_number(params, "per_alpha", where, 0)
+    check_number(params, "per_beta", where, 0, 1)
+    check_number(params, "per_beta_minutes", where, 0)
     check_observation(task, params.get("observation", Args.observation), where)
 
 
@@ -257,12 +285,14 @@ def make_q_network(args: Args, world: WaterWorldConfig | WaterMazeConfig, run_id
 
     if args.observation == "pixels":
         net: nn.Module = PixelQNetwork(
-            args.conv_channels, args.conv_hidden, world, run_ids, seed  # type: ignore[arg-type]
+            args.conv_channels, args.conv_hidden, world, run_ids, seed,  # type: ignore[arg-type]
+            dueling=args.dueling,
         )
         in_key = PIXELS
     else:
         net = QNetwork(
-            args.observation, args.hidden, args.depth, world, run_ids, seed  # type: ignore[arg-type]
+            args.observation, args.hidden, args.depth, world, run_ids, seed,  # type: ignore[arg-type]
+            share_ovc=args.share_ovc, dueling=args.dueling,
         )
         in_key = keys.OBSERVATION
     return QValueActor(net, in_keys=[in_key], action_space="categorical")
@@ -360,6 +390,45 @@ def decisions(data: TensorDictBase, repeat: int, gamma: float) -> TensorDictBase
     return out
 
 
+def n_step_returns(reward: torch.Tensor, n: int, discount: float,
+                   terminated: torch.Tensor | None = None
+                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """n-step returns of consecutive decisions, ``[R, M] -> [R, M - n + 1]`` (Sutton 1988).
+
+    The transition of decision d sums ``discount^j reward[d + j]`` for j = 0 .. n - 1 and ends at
+    the next state of decision ``d + n - 1``; where a decision of the window terminates (a reach
+    on the water maze), it stops there: no reward after it, and no bootstrap. The learner then
+    bootstraps with ``discount^n`` (one discount for every transition that does not terminate).
+
+    Args:
+        reward (Tensor [R, M]): each decision's (discounted) reward, in time order.
+        n (int): decisions per transition.
+        discount (float): a decision's discount, ``gamma ** action_repeat``.
+        terminated (BoolTensor [R, M], optional): whether each decision ended its trial.
+
+    Returns:
+        (returns [R, M - n + 1], end [R, M - n + 1] (int64: j of the decision ``d + j`` whose
+        next state the transition ends at), ended [R, M - n + 1] (bool: it terminates)).
+    """
+    R, M = reward.shape
+    width = M - n + 1
+    returns = reward[:, :width].clone()
+    end = torch.zeros(R, width, dtype=torch.long)
+    ended = torch.zeros(R, width, dtype=torch.bool)
+    alive = torch.ones(R, width, dtype=torch.bool)
+    if terminated is not None:
+        ended = terminated[:, :width].clone()
+        alive = ~ended
+    for j in range(1, n):  # n is small: a loop over the window, not over runs or steps
+        returns += torch.where(alive, discount**j * reward[:, j:j + width], 0.0)
+        end = torch.where(alive, j, end)
+        if terminated is not None:
+            stops = alive & terminated[:, j:j + width]
+            ended |= stops
+            alive &= ~stops
+    return returns, end, ended
+
+
 def linear_schedule(start: float, end: float, duration: float, t: float) -> float:
     """Linear from ``start`` at t = 0 to ``end`` at t = duration, then constant."""
     if duration <= 0:
@@ -385,10 +454,17 @@ class DQNLearner:
         maze (bool): the water maze's pixels (terminal reaches, images kept as uint8).
         device (torch.device): where the loss and the replay live.
         steps_per_second (int): game steps per second of the world (the hidden reward's clock).
+        run_ids (list[int]): the runs, in batch order (prioritized replay's per-run draws).
+
+    With ``prioritized`` each run samples its minibatch from its own priorities
+    (:class:`~neorl_torch.baselines.dqn_replay.RunPriorities`, the items of the shared
+    ``[n, R]`` storage gathered run by run) and weights each sample's loss by its
+    importance-sampling weight; the sampled items then take their new |TD error| as priority.
     """
 
     def __init__(self, args: Args, actor: Any, capacity: int, seed: int, maze: bool,
-                 device: torch.device, steps_per_second: int) -> None:
+                 device: torch.device, steps_per_second: int,
+                 run_ids: list[int] | None = None) -> None:
         from torchrl.data import LazyTensorStorage, ReplayBuffer
         from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
@@ -403,7 +479,8 @@ class DQNLearner:
             loss_function="smooth_l1",  # Huber
             reduction="none",  # [N, R]: reduced below so each run's gradient is its own
         )
-        self.loss_module.make_value_estimator(gamma=args.gamma**args.action_repeat)  # per decision
+        # per transition: n_step decisions of action_repeat game steps
+        self.loss_module.make_value_estimator(gamma=args.gamma**(args.action_repeat * args.n_step))
         if args.target_every > 0:
             self.target_updater: Any = HardUpdate(
                 self.loss_module, value_network_update_interval=args.target_every
@@ -437,6 +514,46 @@ class DQNLearner:
         #: game step at which the replay started filling: learning starts learning_starts
         #: game steps later (0 in training; a loaded agent without its replay waits again)
         self.replay_from = 0
+        #: n_step > 1: the last n_step - 1 decisions [R, n_step - 1], waiting for the
+        #: decisions that complete their returns (not saved: a loaded agent starts without)
+        self.pending: TensorDictBase | None = None
+        self.priorities: RunPriorities | None = None
+        if args.prioritized:
+            runs = list(run_ids) if run_ids is not None else list(range(actor_runs(actor)))
+            self.priorities = RunPriorities(capacity, seed, runs, args.per_alpha)
+        #: the last learn call's prioritized-replay figures for TensorBoard (empty: none)
+        self.replay_stats: dict[str, float] = {}
+
+    def n_step(self, data: TensorDictBase) -> TensorDictBase:
+        """Decisions [R, M] -> their n-step transitions [R, M'] (:func:`n_step_returns`).
+
+        The decisions of earlier batches still waiting come first; the last ``n_step - 1``
+        decisions wait in turn, so every decision's transition is stored once, one batch late
+        where its window reaches into the next batch.
+        """
+        n = self.args.n_step
+        if self.pending is not None:
+            data = torch.cat([self.pending, data], dim=1)
+        R, M = data.shape
+        keep = min(n - 1, M)
+        self.pending = data[:, M - keep:].clone() if keep else None
+        if M < n:
+            return data[:, :0]
+        terminated = data.get((keys.NEXT, keys.TERMINATED), None)
+        if terminated is not None:
+            terminated = terminated.squeeze(-1)
+        returns, end, ended = n_step_returns(
+            data.get((keys.NEXT, keys.REWARD)).squeeze(-1), n,
+            self.args.gamma**self.args.action_repeat, terminated)
+        width = returns.shape[1]
+        nxt = data.get(keys.NEXT)[torch.arange(R).unsqueeze(1), torch.arange(width) + end]
+        nxt.set(keys.REWARD, returns.unsqueeze(-1))
+        if terminated is not None:
+            nxt.set(keys.TERMINATED, ended.unsqueeze(-1))
+            nxt.set(keys.DONE, ended.unsqueeze(-1))
+        out = data[:, :width].exclude(keys.NEXT)
+        out.set(keys.NEXT, nxt)
+        return out
 
     def learn(self, batch: TensorDictBase, step: int
               ) -> tuple[torch.Tensor, list[float], list[float]]:
@@ -466,20 +583,42 @@ class DQNLearner:
                 data.set((keys.NEXT, keys.REWARD), reward * seen.view(1, T, 1))
         learner_reward = data.get((keys.NEXT, keys.REWARD))
         data = decisions(data, args.action_repeat, args.gamma)
+        if args.n_step > 1:
+            data = self.n_step(data)
         if self.maze:  # images as uint8 in the replay (4 times less memory; 1/255 steps)
             for key in (PIXELS, (keys.NEXT, PIXELS)):
                 data.set(key, (data.get(key) * 255).round_().to(torch.uint8))
-        self.replay.extend(data.transpose(0, 1))  # T / action_repeat items of [R]
+        if data.shape[1]:
+            written = self.replay.extend(data.transpose(0, 1))  # T / action_repeat items of [R]
+            if self.priorities is not None:
+                self.priorities.added(torch.as_tensor(written).cpu())
         step += T
 
         # ALGO LOGIC: gradient steps, each on a minibatch [batch_size, R]
         td_loss, abs_td = [], []
         if step - self.replay_from >= args.learning_starts:
             self.updates_due += T / args.train_every
+            weights, max_priorities = [], []
             while self.updates_due >= 1:
                 self.updates_due -= 1
-                sample = self.replay.sample()
+                if self.priorities is None:
+                    sample = self.replay.sample()
+                else:  # each run its own indices, by its priorities (run by run gathered)
+                    beta = linear_schedule(args.per_beta, 1.0,
+                                           args.per_beta_minutes * steps_per_minute, step)
+                    index, _, weight = self.priorities.sample(
+                        len(self.replay), args.batch_size, self.updates, beta)
+                    runs = torch.arange(index.shape[1]).expand_as(index)
+                    sample = self.replay.storage._storage[index.to(self.replay.storage.device),
+                                                          runs.to(self.replay.storage.device)]
                 loss = self.loss_module(sample)["loss"]  # [N, R]
+                if self.priorities is not None:
+                    # td_error: DQNLoss's squared TD error of each sample
+                    self.priorities.update(
+                        index, sample.get("td_error").sqrt().reshape(index.shape).cpu())
+                    loss = loss * weight.to(loss.device).reshape(loss.shape)  # importance
+                    weights.append(weight.mean().item())
+                    max_priorities.append(self.priorities.max_priority.max().item())
                 self.optimizer.zero_grad()
                 if self.lazy:  # not the optimizer's: zeroed here
                     self.first.grad = None
@@ -498,6 +637,9 @@ class DQNLearner:
                 self.updates += 1
                 td_loss.append(loss.detach().mean().item())
                 abs_td.append(sample.get("td_error").sqrt().mean().item())
+            self.replay_stats = {} if not weights else {
+                "per/mean_is_weight": sum(weights) / len(weights),
+                "per/max_priority": max(max_priorities)}
         return learner_reward, td_loss, abs_td
 
     # ------------------------------------------------------------------ saved state
@@ -517,9 +659,14 @@ class DQNLearner:
         if self.lazy:
             name = next(n for n, p in named.items() if p is self.first)
             moments = {name: tuple(t.view(self.first.shape) for t in self.lazy_state)}
-        return learner_state(self.actor, target, self.optimizer, self.updates,
-                             self.updates_due, self.replay._rng, self.replay_from,
-                             self._replay_items() if replay else None, moments)
+        per_run, shared = learner_state(self.actor, target, self.optimizer, self.updates,
+                                        self.updates_due, self.replay._rng, self.replay_from,
+                                        self._replay_items() if replay else None, moments)
+        if self.priorities is not None:  # the largest priority each run has seen
+            per_run["per.max_priority"] = self.priorities.max_priority.clone()
+        if replay and self.pending is not None:  # n-step: the decisions still waiting
+            per_run.update(pending_tensors(self.pending, self.obs_key))
+        return per_run, shared
 
     def _replay_items(self) -> dict[str, torch.Tensor]:
         """The replay's items [R, n, ...], oldest first."""
@@ -530,7 +677,10 @@ class DQNLearner:
         cursor = self.replay._writer._cursor
         order = torch.arange(n) if n < self.replay.storage.max_size else \
             torch.cat([torch.arange(cursor, n), torch.arange(cursor)])
-        return replay_tensors(storage[order.to(storage.device)], self.obs_key)
+        items = replay_tensors(storage[order.to(storage.device)], self.obs_key)
+        if self.priorities is not None:  # p^alpha of each item, [R, n]
+            items[PRIORITY_ENTRY] = self.priorities.weighted[order].T.clone()
+        return items
 
     def load_state(self, state: dict[str, torch.Tensor], shared: dict[str, torch.Tensor],
                    steps: int) -> None:
@@ -555,9 +705,20 @@ class DQNLearner:
         self.updates = int(shared["updates"])
         self.updates_due = float(shared["updates_due"])
         self.replay._rng.set_state(shared["replay.generator"].clone())
+        if self.priorities is not None:
+            self.priorities.max_priority = state["per.max_priority"].to(torch.float64).cpu()
+        self.pending = None
+        if PENDING + "action" in state:
+            self.pending = replay_items(
+                {REPLAY + k[len(PENDING):]: v for k, v in state.items() if k.startswith(PENDING)},
+                self.obs_key).to(device)
         if "replay.state" in state and state["replay.state"].shape[1] > 0:
             items = replay_items(state, self.obs_key).transpose(0, 1)  # [n, R]
-            self.replay.extend(items[-self.replay.storage.max_size:].to(device))
+            keep = self.replay.storage.max_size
+            written = self.replay.extend(items[-keep:].to(device))
+            if self.priorities is not None:
+                self.priorities.weighted[torch.as_tensor(written).cpu()] = \
+                    state[PRIORITY_ENTRY][:, -keep:].T.to(torch.float64).cpu()
             self.replay_from = int(shared["replay.from"])
         else:
             self.replay_from = int(steps)
@@ -603,6 +764,11 @@ def learner_state(actor: Any, target: dict[str, torch.Tensor], optimizer: torch.
     return {**per_run, **(replay or {})}, shared
 
 
+#: A prioritized replay's saved priorities (p^alpha per item, [R, n], oldest first).
+PRIORITY_ENTRY = "replay.priority"
+#: Prefixes of the saved replay's items and of the n-step decisions waiting to be stored
+#: (``pending.state``, ... as ``replay.*``, [R, n_step - 1, ...]).
+REPLAY, PENDING = "replay.", "pending."
 #: A saved replay's entries and the keys of a replay item they hold.
 REPLAY_ENTRIES = {"replay.state": None, "replay.action": (keys.ACTION,),
                   "replay.next_state": None, "replay.reward": (keys.NEXT, keys.REWARD),
@@ -631,6 +797,12 @@ def replay_tensors(items: TensorDictBase, obs_key: str) -> dict[str, torch.Tenso
     return out
 
 
+def pending_tensors(pending: TensorDictBase, obs_key: str) -> dict[str, torch.Tensor]:
+    """n-step decisions still waiting [R, P] as ``pending.*`` entries (as ``replay.*``)."""
+    items = replay_tensors(pending.transpose(0, 1), obs_key)
+    return {PENDING + k[len(REPLAY):]: v for k, v in items.items()}
+
+
 def replay_items(state: dict[str, torch.Tensor], obs_key: str) -> TensorDictBase:
     """The inverse of :func:`replay_tensors`: items [R, n] from the ``replay.*`` entries."""
     R, n = state["replay.action"].shape[:2]
@@ -644,12 +816,18 @@ def replay_items(state: dict[str, torch.Tensor], obs_key: str) -> TensorDictBase
 
 
 def _check_replay(path: str, replay: dict[str, torch.Tensor], state: dict[str, torch.Tensor],
-                  args: Args) -> None:
-    """Refuse saved replay entries that are incomplete or do not agree in their item count."""
+                  args: Args, priorities: bool = True) -> None:
+    """Refuse saved replay entries that are incomplete or do not agree in their item count.
+
+    ``priorities``: a prioritized arm's replay holds ``replay.priority`` (not its pending
+    n-step decisions, which are checked as a replay too).
+    """
     from neorl_torch.train.agent_file import AgentFileError
 
-    missing = sorted(set(REPLAY_ENTRIES) - set(replay))
-    extra = sorted(set(replay) - set(REPLAY_ENTRIES))
+    entries = set(REPLAY_ENTRIES) | ({PRIORITY_ENTRY} if args.prioritized and priorities
+                                     else set())
+    missing = sorted(entries - set(replay))
+    extra = sorted(set(replay) - entries)
     if missing or extra:
         raise AgentFileError(
             f"agent file {path!r} does not fit its config: its replay "
@@ -704,7 +882,7 @@ def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
     explore = EpsilonGreedy(request.seed, request.run_ids)
     policy = ActionRepeat(TensorDictSequential(actor, explore), args.action_repeat)
     learner = DQNLearner(args, actor, replay_capacity(args, request.minutes, world), request.seed,
-                         maze, device, world.steps_per_second)
+                         maze, device, world.steps_per_second, request.run_ids)
     on_gpu = {} if device.type == "cpu" else {
         "policy_device": device, "env_device": "cpu", "storing_device": "cpu"}
     collector = Collector(
@@ -737,7 +915,7 @@ def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
                       "charts/epsilon": explore.eps}
             if td_loss:
                 losses.update(td_loss=sum(td_loss) / len(td_loss),
-                              abs_td_error=sum(abs_td) / len(abs_td))
+                              abs_td_error=sum(abs_td) / len(abs_td), **learner.replay_stats)
             recorder.record(batch.get(keys.NEXT), losses, learner_reward)
     finally:
         collector.shutdown()
@@ -746,6 +924,11 @@ def run(request: ChunkRequest, lean: bool = True) -> ArmResult:
         saved = dqn_payloads(policy, explore, saved_config(request), request.run_ids, step,
                              learner.saved_state(request.save_replay))
     return recorder.result(saved)
+
+
+def actor_runs(actor: Any) -> int:
+    """R, the runs of a :func:`make_q_network` actor (its parameters are stacked [R, ...])."""
+    return next(actor.parameters()).shape[0]
 
 
 def first_rows_shape(net: QNetwork) -> tuple[int, int]:
@@ -842,11 +1025,31 @@ class LeanQ:
             x = torch.baddbmm(bias.unsqueeze(1), x, weight.transpose(1, 2))
             if n < layers - 1:
                 x = torch.relu_(x)
-        return x
+        return dueling_q(x) if self.net.dueling else x
+
+
+#: Options the lean loop does not have: a chunk with one of them on runs the torchrl loop.
+LEAN_MISSING = ("prioritized",)
+
+
+class LeanFallbackWarning(UserWarning):
+    """A DQN chunk on WaterWorld's CPU runs the torchrl loop: the lean loop lacks an option."""
 
 
 def _lean_supported(request: ChunkRequest, args: Args) -> bool:
-    return request.task == "waterworld" and args.observation in ("nres", "vector")
+    """Whether the lean loop runs the chunk; where only an option keeps it out, say so."""
+    if request.task != "waterworld" or args.observation not in ("nres", "vector"):
+        return False
+    missing = [name for name in LEAN_MISSING if getattr(args, name)]
+    if missing:
+        import warnings
+
+        warnings.warn(
+            f"{request.arm}: the lean DQN loop has no {' or '.join(missing)}; this chunk runs "
+            "the torchrl loop (the reference; several times slower)",
+            LeanFallbackWarning, stacklevel=3)
+        return False
+    return True
 
 
 def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
@@ -881,7 +1084,8 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
     learner = FusedLearner(online, target, args.observation == "nres",
                            args.first_layer == "lazy", args.batch_size, args.lr,
                            args.tau if args.target_every <= 0 else 0.0,
-                           max(args.target_every, 0), args.gamma**repeat, args.double_dqn)
+                           max(args.target_every, 0), args.gamma**(repeat * args.n_step),
+                           args.double_dqn, args.dueling)
     explore = EpsilonGreedy(request.seed, request.run_ids)
     explore.calls = 1  # the Collector's probe call of the policy drew once
     discounts = args.gamma ** torch.arange(repeat, dtype=torch.float32)
@@ -901,6 +1105,9 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
               qin.nres.features_per_stream)
     C = world.num_creeps
     n_active = (1 + C) * pc.num_resolutions
+    # The kernel writes one OVC block per creep slot; a shared block moves them all onto the first
+    slot_shift = np.repeat(np.arange(1 + C) - 1, pc.num_resolutions).clip(0) * \
+        qin.nres.features_per_stream if args.share_ovc else None
 
     def inputs(obs: torch.Tensor) -> Any:
         """Network input of observations [R, N, D_obs]."""
@@ -910,6 +1117,8 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
         index = np.empty((flat.shape[0], n_active), dtype=np.int64)
         value = np.empty((flat.shape[0], n_active), dtype=np.float32)
         _lean_kernels.nres_sparse(flat, C, *tables, index, value)
+        if slot_shift is not None:
+            index -= slot_shift
         shape = (*obs.shape[:2], n_active)
         return torch.from_numpy(index).view(shape), torch.from_numpy(value).view(shape)
 
@@ -923,6 +1132,9 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
     decision_obs = torch.zeros(T // repeat + 1, R, D_obs)
     decision_actions = torch.zeros(T // repeat, R, dtype=torch.long)
     step, updates_due, updates = 0, 0.0, 0
+    n = args.n_step  # decisions waiting for their n-step returns (AlgoLogic below)
+    pending_obs, pending_actions = torch.zeros(0, R, D_obs), torch.zeros(0, R, dtype=torch.long)
+    pending_next, pending_reward = torch.zeros(0, R, D_obs), torch.zeros(R, 0)
     recorder.start()
     while step < steps_total:
         explore.eps = linear_schedule(
@@ -961,12 +1173,26 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
             if hidden_steps > 0:
                 learner_reward = rewards * (torch.arange(T) >= hidden_steps).to(torch.float32)
         decision_reward = (learner_reward.view(R, T // repeat, repeat) * discounts).sum(-1)
-        for d in range(T // repeat):
+        states, next_states, actions, returns = decision_obs[:-1], decision_obs[1:], \
+            decision_actions, decision_reward
+        if n > 1:  # n-step transitions; the last n - 1 decisions wait for the next batch's
+            all_obs = torch.cat([pending_obs, decision_obs])  # [P + M + 1, R, D_obs]
+            all_actions = torch.cat([pending_actions, decision_actions])
+            all_reward = torch.cat([pending_reward, decision_reward], 1)  # [R, P + M]
+            M = all_actions.shape[0]
+            keep = min(n - 1, M)
+            pending_obs, pending_actions = all_obs[M - keep:M], all_actions[M - keep:]
+            pending_next, pending_reward = all_obs[M - keep + 1:M + 1], all_reward[:, M - keep:]
+            width = max(M - n + 1, 0)
+            states, next_states = all_obs[:width], all_obs[n:n + width]
+            actions = all_actions[:width]
+            returns = n_step_returns(all_reward, n, args.gamma**repeat)[0] if width else None
+        for d in range(actions.shape[0]):
             if cursor < capacity:
-                obs_store[cursor] = decision_obs[d]
-                next_store[cursor] = decision_obs[d + 1]
-                action_store[cursor] = decision_actions[d]
-                reward_store[cursor] = decision_reward[:, d]
+                obs_store[cursor] = states[d]
+                next_store[cursor] = next_states[d]
+                action_store[cursor] = actions[d]
+                reward_store[cursor] = returns[:, d]
             stored = min(stored + 1, capacity)
             cursor = (cursor + 1) % capacity if capacity else 0
         step += T
@@ -1023,6 +1249,13 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
                       "replay.next_state": next_store[order].transpose(0, 1),
                       "replay.reward": reward_store[order].T,
                       "replay.done": none, "replay.terminated": none}
+            if pending_actions.shape[0]:  # n-step decisions still waiting, as DQNLearner's
+                waiting = torch.zeros(R, pending_actions.shape[0], dtype=torch.bool)
+                replay.update({"pending.state": pending_obs.transpose(0, 1),
+                               "pending.action": pending_actions.T,
+                               "pending.next_state": pending_next.transpose(0, 1),
+                               "pending.reward": pending_reward, "pending.done": waiting,
+                               "pending.terminated": waiting})
         state = learner_state(actor, {n: by_id[id(p)] for n, p in named.items()},
                               learner.optimizer(), updates, updates_due, generator, 0, replay)
         saved = dqn_payloads(policy, explore, saved_config(request), request.run_ids, step,
@@ -1090,17 +1323,24 @@ class SavedDQN(SavedAgent):
         actor = make_q_network(args, self.world(), self.run_ids, self.config["seed"])
         params = dict(actor.named_parameters())
         held = {k: v for k, v in state.items() if k.startswith("held.")}
-        replay = {k: v for k, v in state.items() if k.startswith("replay.")}
+        replay = {k: v for k, v in state.items() if k.startswith((REPLAY, PENDING))}
         expected = {k: p.detach() for k, p in params.items()}
         self.can_learn = any(k.startswith("target.") for k in state)
         if self.can_learn:
             for name, p in params.items():
                 for prefix in ("target.", "adam.exp_avg.", "adam.exp_avg_sq."):
                     expected[prefix + name] = p.detach()
+            if args.prioritized:
+                expected["per.max_priority"] = torch.ones(self.num_runs, dtype=torch.float64)
         self.fit(expected, {k: v for k, v in state.items() if k not in held and k not in replay})
+        pending = {k: v for k, v in replay.items() if k.startswith(PENDING)}
+        replay = {k: v for k, v in replay.items() if k.startswith(REPLAY)}
         self.has_replay = bool(replay)
         if replay:
             _check_replay(self.paths[0], replay, state, args)
+        if pending:
+            _check_replay(self.paths[0], {REPLAY + k[len(PENDING):]: v
+                                          for k, v in pending.items()}, state, args, False)
         with torch.no_grad():
             for name, p in params.items():
                 p.copy_(state[name])
@@ -1124,7 +1364,7 @@ class SavedDQN(SavedAgent):
             self.learner = DQNLearner(
                 args, actor, replay_capacity(args, self.config["minutes"], world),
                 self.config["seed"], self.task == "watermaze", self.device,
-                world.steps_per_second,
+                world.steps_per_second, self.run_ids,
             )
             self.learner.load_state({k: v.to(self.device) for k, v in state.items()}, shared,
                                     self.steps)

@@ -16,6 +16,9 @@ from neorl_torch.baselines.common import run_generators
 from neorl_torch.baselines.nres_features import NRESFeatures
 from neorl_torch.envs.config import WaterMazeConfig, WaterWorldConfig
 
+#: WaterWorld's and the water maze's actions (accelerate up, down, left, right).
+NUM_ACTIONS = 4
+
 
 class QInput(nn.Module):
     """The flat observation [..., 4 + 5C] -> the network input (vector or nres).
@@ -24,12 +27,15 @@ class QInput(nn.Module):
         observation (str): ``"vector"`` (D = 4 + 5C) or ``"nres"`` (D = (1 + C) x 377, one OVC
             block per creep slot; :class:`~neorl_torch.baselines.nres_features.NRESFeatures`).
         world (WaterWorldConfig): the world (size, speeds, creeps).
+        share_ovc (bool): nres: all creeps share one OVC block (D = 2 x 377, as linear Q's
+            default); two creeps on one feature add their signs.
 
     Attributes:
         size (int): D, the input width.
     """
 
-    def __init__(self, observation: str, world: WaterWorldConfig) -> None:
+    def __init__(self, observation: str, world: WaterWorldConfig, share_ovc: bool = False
+                 ) -> None:
         super().__init__()
         self.observation = observation
         C = world.num_creeps
@@ -37,7 +43,7 @@ class QInput(nn.Module):
         scale = [1 / W, 1 / W, 1 / v_agent, 1 / v_agent]
         scale += [1 / W, 1 / W, 1 / v_creep, 1 / v_creep, 1.0] * C
         self.register_buffer("scale", torch.tensor(scale, dtype=torch.float32))
-        self.nres = NRESFeatures(world, share_ovc=False)
+        self.nres = NRESFeatures(world, share_ovc=share_ovc)
         self.size = len(scale) if observation == "vector" else self.nres.num_features
 
     def vector(self, obs: torch.Tensor) -> torch.Tensor:
@@ -56,8 +62,8 @@ class QInput(nn.Module):
         """The network input as a dense tensor [..., D] (what the first layer sees)."""
         if self.observation == "vector":
             return self.vector(obs)
-        index, value = self.sparse(obs)
-        return obs.new_zeros(*obs.shape[:-1], self.size).scatter_(-1, index, value)
+        index, value = self.sparse(obs)  # shared OVC block: a feature's values add up
+        return obs.new_zeros(*obs.shape[:-1], self.size).scatter_add_(-1, index, value)
 
 
 class RunsLinear(nn.Module):
@@ -100,15 +106,24 @@ class QNetwork(nn.Module):
 
     Run r's initial weights are drawn from (seed, run_ids[r]) with nn.Linear's default scheme
     U(-1/sqrt(fan_in), 1/sqrt(fan_in)), so they do not depend on the other runs of the chunk.
+
+    With ``dueling`` (Wang et al. 2016, "Dueling network architectures for deep RL") the output
+    layer has 1 + A units, a state value V and A advantages, combined as
+    ``Q(s, a) = V(s) + A(s, a) - mean_b A(s, b)`` (:func:`dueling_q`). Here the two streams share
+    the hidden layers and are linear heads on the last one (Wang et al. give each stream a
+    hidden layer of its own): the same functions as the plain head, learned differently: V
+    moves with every sample, whatever its action.
     """
 
     def __init__(self, observation: str, hidden: int, depth: int, world: WaterWorldConfig,
-                 run_ids: list[int], seed: int) -> None:
+                 run_ids: list[int], seed: int, share_ovc: bool = False,
+                 dueling: bool = False) -> None:
         from torchrl.modules import MultiAgentMLP
 
         super().__init__()
         R = len(run_ids)
-        self.input = QInput(observation, world)
+        self.dueling = dueling
+        self.input = QInput(observation, world, share_ovc)
         self.first = None
         width = self.input.size
         if observation == "nres":
@@ -116,7 +131,7 @@ class QNetwork(nn.Module):
             width, depth = hidden, depth - 1
         self.mlp = MultiAgentMLP(
             n_agent_inputs=width,
-            n_agent_outputs=4,
+            n_agent_outputs=NUM_ACTIONS + 1 if dueling else NUM_ACTIONS,
             n_agents=R,
             centralized=False,
             share_params=False,
@@ -132,8 +147,20 @@ class QNetwork(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Action values [..., R, A] of observations [..., R, 4 + 5C]."""
         if self.first is None:
-            return self.mlp(self.input.vector(obs))
-        return self.mlp(torch.relu(self.first(*self.input.sparse(obs))))
+            out = self.mlp(self.input.vector(obs))
+        else:
+            out = self.mlp(torch.relu(self.first(*self.input.sparse(obs))))
+        return dueling_q(out) if self.dueling else out
+
+
+def dueling_q(out: torch.Tensor) -> torch.Tensor:
+    """A dueling head's action values: ``[..., 1 + A]`` (V, then A advantages) -> ``[..., A]``.
+
+    ``Q(s, a) = V(s) + A(s, a) - mean_b A(s, b)`` (Wang et al. 2016, eq. 9): subtracting the
+    mean makes V and A identifiable (the advantages of a state sum to 0).
+    """
+    value, advantage = out[..., :1], out[..., 1:]
+    return value + advantage - advantage.mean(-1, keepdim=True)
 
 
 def init_runs(layers: list[tuple[torch.Tensor, torch.Tensor]], generators: list[torch.Generator]
@@ -186,22 +213,24 @@ class PixelQNetwork(nn.Module):
     call: both convolutions are grouped (:class:`RunsConv2d`, groups = R over ``[N, R * C, H, W]``)
     and the two dense layers are a ``MultiAgentMLP`` (``share_params=False``) over ``[N, R, D]``.
     Run r's initial weights are drawn from (seed, run_ids[r]) with the layers' default scheme.
-    Pixels may come as float in [0, 1] (acting) or uint8 in 0..255 (the replay storage).
+    ``dueling``: the head of :class:`QNetwork`'s dueling option. Pixels may come as float in
+    [0, 1] (acting) or uint8 in 0..255 (the replay storage).
     """
 
     def __init__(self, conv_channels: int, conv_hidden: int, maze: WaterMazeConfig,
-                 run_ids: list[int], seed: int) -> None:
+                 run_ids: list[int], seed: int, dueling: bool = False) -> None:
         from torchrl.modules import MultiAgentMLP
 
         super().__init__()
         R, c = len(run_ids), conv_channels
+        self.dueling = dueling
         self.num_runs, self.image_size = R, maze.image_size
         self.conv1 = RunsConv2d(R, 1, c, 4, stride=2, padding=1)  # H -> H // 2
         self.conv2 = RunsConv2d(R, c, 2 * c, 4, stride=2, padding=1)  # -> H // 4
         side = maze.image_size // 2 // 2
         self.mlp = MultiAgentMLP(
             n_agent_inputs=2 * c * side * side,
-            n_agent_outputs=4,
+            n_agent_outputs=NUM_ACTIONS + 1 if dueling else NUM_ACTIONS,
             n_agents=R,
             centralized=False,
             share_params=False,
@@ -222,4 +251,5 @@ class PixelQNetwork(nn.Module):
         x = 1.0 - (x.float() / 255 if x.dtype == torch.uint8 else x)
         x = torch.relu_(self.conv1(x))
         x = torch.relu_(self.conv2(x))  # [N, R * 2c, H / 4, H / 4]
-        return self.mlp(x.reshape(x.shape[0], R, -1)).view(*lead, R, -1)
+        out = self.mlp(x.reshape(x.shape[0], R, -1)).view(*lead, R, -1)
+        return dueling_q(out) if self.dueling else out

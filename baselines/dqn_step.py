@@ -98,7 +98,7 @@ def _run_step(r, k, x, index, value, actions, rewards, gamma, double_dqn,
               first, first_moments, first_target, synced, first_bias, first_bias_moments,
               first_bias_target, lazy, step, size, bc2, lazy_size, tau,
               acts, acts_target, grads_out, grad_weights, grad_biases, scratch, marked,
-              read, stats):  # pragma: no cover - compiled
+              read, stats, dueling, q_on, q_tg):  # pragma: no cover - compiled
     """Gradient step ``k`` of :func:`learn_steps` for run ``r`` (``step``: steps before it)."""
     N = actions.shape[2]
     L = len(weights)
@@ -159,6 +159,11 @@ def _run_step(r, k, x, index, value, actions, rewards, gamma, double_dqn,
     # ---- the Huber loss's gradient at the action values (mean over the run's samples)
     q, q_target = acts[L], acts_target[L]
     dq = grads_out[L - 1]
+    if dueling:  # the output layer gives V, then A advantages: Q = V + A - mean(A)
+        q, q_target = q_on, q_tg
+        _dueling_q(acts[L], q)
+        _dueling_q(acts_target[L], q_target)
+        dq = q_tg  # scratch for dQ; its rows are read after their target values
     A = q.shape[1]
     loss_sum, abs_sum = 0.0, 0.0
     for i in range(N):
@@ -184,6 +189,13 @@ def _run_step(r, k, x, index, value, actions, rewards, gamma, double_dqn,
             loss_sum += abs(error) - 0.5
             dq[i, a] = (np.float32(1.0) if error > 0 else np.float32(-1.0)) * inv_n
         abs_sum += abs(error)
+        if dueling:  # dQ(a) at V, and at A(b): dQ(a) (1[a = b] - 1 / A)
+            dz = grads_out[L - 1]
+            g = dq[i, a]
+            dz[i, 0] = g
+            for b in range(A):
+                dz[i, 1 + b] = -g / np.float32(A)
+            dz[i, 1 + a] += g
     stats[k, r, 0] = loss_sum
     stats[k, r, 1] = abs_sum
 
@@ -276,6 +288,19 @@ def _run_step(r, k, x, index, value, actions, rewards, gamma, double_dqn,
             scratch[feature, :] = 0.0
 
 
+@njit(inline="always", fastmath=_FAST, error_model="numpy")
+def _dueling_q(out, q):  # pragma: no cover - compiled
+    """``q[i, b] = out[i, 0] + out[i, 1 + b] - mean_c out[i, 1 + c]`` (a dueling head)."""
+    A = q.shape[1]
+    for i in range(q.shape[0]):
+        mean = np.float32(0.0)
+        for b in range(A):
+            mean += out[i, 1 + b]
+        mean = mean / np.float32(A)
+        for b in range(A):
+            q[i, b] = out[i, 0] + out[i, 1 + b] - mean
+
+
 @njit(cache=True, error_model="numpy")
 def _hard_update(r, weights, biases, w_targets, b_targets, first, first_target, synced,
                  first_bias, first_bias_target, step):  # pragma: no cover - compiled
@@ -296,7 +321,7 @@ def learn_steps(x, index, value, actions, rewards, gamma, double_dqn,
                 first, first_moments, first_target, synced, first_bias, first_bias_moments,
                 first_bias_target, lazy, step, step_sizes, bc2_sqrts, lazy_step_sizes, tau,
                 hard_every, acts, acts_target, grads_out, grad_weights, grad_biases, scratch,
-                marked, read, stats):  # pragma: no cover - compiled
+                marked, read, stats, dueling, q_on, q_tg):  # pragma: no cover - compiled
     """K gradient steps of R runs' Q-networks in place: run by run, each run's K in a row.
 
     The K steps of a run are its next K in order (the same as K calls of one step over all
@@ -348,6 +373,10 @@ def learn_steps(x, index, value, actions, rewards, gamma, double_dqn,
         read (int64 [D]): scratch.
         stats (float64 [K, R, 2], out): per step and run, the sums over its samples of the
             Huber loss and of ``|Q(s, a) - y|``.
+        dueling (bool): the output layer is a dueling head (1 + A units: V, then A
+            advantages; Q = V + A - mean(A)); else its A units are the action values.
+        q_on (float32 [2N, A]): scratch (dueling), the online action values.
+        q_tg (float32 [N, A]): scratch (dueling), the target's.
     """
     K, R = actions.shape[:2]
     for r in range(R):
@@ -358,7 +387,8 @@ def learn_steps(x, index, value, actions, rewards, gamma, double_dqn,
                       first_bias_moments, first_bias_target, lazy, step + k,
                       np.float32(step_sizes[k]), np.float32(bc2_sqrts[k]),
                       np.float32(lazy_step_sizes[k]), tau, acts, acts_target, grads_out,
-                      grad_weights, grad_biases, scratch, marked, read, stats)
+                      grad_weights, grad_biases, scratch, marked, read, stats, dueling,
+                      q_on, q_tg)
             if hard_every > 0 and (step + k + 1) % hard_every == 0:
                 _hard_update(r, weights, biases, w_targets, b_targets, first, first_target,
                              synced, first_bias, first_bias_target, step + k + 1)
@@ -380,13 +410,15 @@ class FusedLearner:
         batch_size (int): N, samples per run and step.
         lr (float): Adam's learning rate; tau (float): soft target rate (0: none).
         hard_every (int): hard target update every this many gradient steps (0: none).
-        gamma (float): the decision's discount; double_dqn (bool): double-DQN targets.
+        gamma (float): the transition's discount; double_dqn (bool): double-DQN targets.
+        dueling (bool): the last layer is a dueling head (1 + A outputs: V, then A).
     """
 
     def __init__(self, online: list[torch.Tensor], target: list[torch.Tensor], sparse: bool,
                  lazy: bool, batch_size: int, lr: float, tau: float, hard_every: int,
-                 gamma: float, double_dqn: bool) -> None:
+                 gamma: float, double_dqn: bool, dueling: bool = False) -> None:
         self.online, self.target = online, target
+        self.dueling = dueling
         self.hard_every = hard_every
         self.sparse, self.lazy = sparse, lazy
         self.lr, self.tau, self.gamma, self.double_dqn = lr, tau, gamma, double_dqn
@@ -411,6 +443,8 @@ class FusedLearner:
         self.grad_weights = List([np.zeros(w.shape[1:], np.float32) for w in self.weights])
         self.grad_biases = List([np.zeros(b.shape[1:], np.float32) for b in self.biases]
                                 + [np.zeros(widths[0], np.float32)])
+        A = widths[-1] - 1 if dueling else widths[-1]  # the actions
+        self.q_on, self.q_tg = np.zeros((2 * N, A), np.float32), np.zeros((N, A), np.float32)
         R = online[0].shape[0]
         self._no_inputs = np.zeros((0, 0, 0, 0), np.float32)
         self._no_index = np.zeros((0, 0, 0, 0), np.int64)
@@ -467,7 +501,8 @@ class FusedLearner:
                     self.first_bias_target, self.lazy, self.step, self.lr / bc1, np.sqrt(bc2),
                     self.lr * np.sqrt(bc2) / bc1, self.tau, self.hard_every, self.acts,
                     self.acts_target, self.grads_out, self.grad_weights, self.grad_biases,
-                    self.scratch, self.marked, self.read, stats)
+                    self.scratch, self.marked, self.read, stats, self.dueling, self.q_on,
+                    self.q_tg)
         self.step += K
         return stats
 

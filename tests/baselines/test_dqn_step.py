@@ -39,6 +39,10 @@ def _inputs(net, obs):
     _lean_kernels.nres_sparse(flat, WORLD.num_creeps, pc.lo.numpy(), pc._span.numpy(),
                               ovc.lo.numpy(), ovc._span.numpy(), res, res.astype(np.int64),
                               pc.offsets.numpy(), qin.nres.features_per_stream, index, value)
+    F = qin.nres.features_per_stream
+    if qin.nres.num_features == 2 * F:  # share_ovc: every creep's stream on the one OVC block
+        index[:, 2 * pc.num_resolutions:] -= np.repeat(
+            np.arange(1, WORLD.num_creeps) * F, pc.num_resolutions)
     shape = (*obs.shape[:2], n)
     return torch.from_numpy(index).view(shape), torch.from_numpy(value).view(shape)
 
@@ -111,8 +115,9 @@ class _Reference:
         return loss.detach().sum(1), (predicted - y).abs().sum(1)
 
 
-def _pair(observation, first_layer, tau, hard_every, seed=1):
-    net = QNetwork(observation, HIDDEN, 2, WORLD, list(range(R)), seed=seed)
+def _pair(observation, first_layer, tau, hard_every, seed=1, dueling=False, share_ovc=False):
+    net = QNetwork(observation, HIDDEN, 2, WORLD, list(range(R)), seed=seed, dueling=dueling,
+                   share_ovc=share_ovc)
     lean = LeanQ(net)
     online = [p.detach().clone() for p in lean.parameters()]
     g = torch.Generator().manual_seed(seed)
@@ -120,18 +125,24 @@ def _pair(observation, first_layer, tau, hard_every, seed=1):
     lazy = observation == "nres" and first_layer == "lazy"
     reference = _Reference(lean, online, target, lazy, tau, hard_every)
     fused = FusedLearner(online, target, observation == "nres", lazy, N, LR, tau, hard_every,
-                         GAMMA, True)
+                         GAMMA, True, dueling)
     return net, reference, fused
 
 
 CASES = [("nres", "lazy", 0.1, 0), ("nres", "lazy", 0.0, 2), ("nres", "exact", 0.1, 0),
          ("vector", "lazy", 0.1, 0), ("vector", "lazy", 0.0, 3)]
+#: The same with the options the lean loop takes: a dueling head, a shared OVC block.
+OPTION_CASES = [("nres", "lazy", 0.1, 0, {"dueling": True}),
+                ("vector", "lazy", 0.0, 3, {"dueling": True}),
+                ("nres", "lazy", 0.1, 0, {"share_ovc": True}),
+                ("nres", "exact", 0.1, 0, {"share_ovc": True, "dueling": True})]
 
 
-@pytest.mark.parametrize(("observation", "first_layer", "tau", "hard_every"), CASES)
+@pytest.mark.parametrize(("observation", "first_layer", "tau", "hard_every", "options"),
+                         [(*case, {}) for case in CASES] + OPTION_CASES)
 def test_learn_steps_equal_autograd_adam_and_eager_target_updates(observation, first_layer,
-                                                                  tau, hard_every):
-    net, reference, fused = _pair(observation, first_layer, tau, hard_every)
+                                                                  tau, hard_every, options):
+    net, reference, fused = _pair(observation, first_layer, tau, hard_every, **options)
     sparse = observation == "nres"
     batches = _minibatches(net, 5, seed=2)
     for group in (batches[:2], batches[2:]):  # K = 2 then K = 3 steps a call

@@ -53,11 +53,14 @@ def _learner_tensors(learner):
 
 
 @pytest.mark.parametrize("extra", [{}, {"target_every": 3},
-                                   {"observation": "nres", "first_layer": "lazy"}])
+                                   {"observation": "nres", "first_layer": "lazy"},
+                                   {"prioritized": True, "n_step": 3, "dueling": True},
+                                   {"observation": "nres", "share_ovc": True, "n_step": 2}])
 def test_a_loaded_learner_goes_on_as_the_live_one(tmp_path, extra):
     """Save mid-training (replay included), load: the next batch's updates are the same, bit for
     bit (weights, targets, Adam's moments, the replay and its sampling stream all come back;
-    hard target updates keep their count; the lazy first layer's moments come back too)."""
+    hard target updates keep their count; the lazy first layer's moments come back too; so do
+    the priorities of a prioritized replay and the n-step decisions still waiting)."""
     params = {**PARAMS, **extra, "epsilon_start": 0.3, "epsilon_end": 0.3}
     args = Args(**params)
     torch.manual_seed(0)
@@ -76,7 +79,9 @@ def test_a_loaded_learner_goes_on_as_the_live_one(tmp_path, extra):
     folder = _save(dqn.dqn_payloads(live, explore, _config(params), RUN_IDS, step,
                                     learner.saved_state(replay=True)), tmp_path)
     payload = torch.load(folder / "run_0001.pt", weights_only=True)
-    assert payload["version"] == 2 and payload["state"]["replay.action"].shape == (16,)
+    waiting = params.get("n_step", 1) - 1  # n-step decisions not yet in the replay
+    assert payload["version"] == 2 and payload["state"]["replay.action"].shape == (16 - waiting,)
+    assert ("pending.action" in payload["state"]) == bool(waiting)
     loaded = load_agent(folder)
     assert loaded.can_learn and loaded.has_replay and loaded.learner.updates == learner.updates
     for _ in range(3):
@@ -94,7 +99,10 @@ def test_a_loaded_learner_goes_on_as_the_live_one(tmp_path, extra):
 
 
 @pytest.mark.parametrize(("lean", "extra"), [(True, {}), (False, {}),
-                                           (True, {"observation": "nres", "first_layer": "lazy"})])
+                                           (True, {"observation": "nres", "first_layer": "lazy"}),
+                                           (True, {"observation": "nres", "share_ovc": True,
+                                                   "n_step": 3, "dueling": True}),
+                                           (False, {"prioritized": True, "dueling": True})])
 def test_a_saved_chunk_keeps_learning_in_eval(tmp_path, lean, extra, capsys):
     """Both loops save what continued learning needs; eval with learning moves the weights,
     without learning it does not; the file reads with weights_only=True."""
@@ -112,7 +120,9 @@ def test_a_saved_chunk_keeps_learning_in_eval(tmp_path, lean, extra, capsys):
     assert any(not torch.equal(state[n], state[f"target.{n}"]) for n in names)  # soft updates
     assert ("replay.state" in state) == lean  # the lean run saved its replay, the other not
     if lean:
-        assert state["replay.state"].shape == (60, WORLD.observation_size)  # 300 steps / 5
+        waiting = extra.get("n_step", 1) - 1  # n-step decisions not yet in the replay
+        # 300 steps / 5
+        assert state["replay.state"].shape == (60 - waiting, WORLD.observation_size)
     for learning in (False, True):
         agent = load_agent(folder)
         before = {n: p.detach().clone() for n, p in agent.network.named_parameters()}
