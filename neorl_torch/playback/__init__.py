@@ -109,9 +109,11 @@ def _validator(kind: str) -> Any:
     """The params check of a saved kind (the one its study arm passes)."""
     from neorl_torch.baselines.dqn import validate_dqn
     from neorl_torch.baselines.linear_q import validate_linear_q
+    from neorl_torch.baselines.ppo import validate_ppo
     from neorl_torch.train.neorl_params import validate_neorl
 
-    return {"neorl": validate_neorl, "dqn": validate_dqn, "linear-q": validate_linear_q}[kind]
+    return {"neorl": validate_neorl, "dqn": validate_dqn, "linear-q": validate_linear_q,
+            "ppo": validate_ppo}[kind]
 
 
 def read_agents(path: str | Path | Sequence[str | Path], runs: Sequence[int] | None = None
