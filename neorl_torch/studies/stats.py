@@ -45,6 +45,8 @@ IMPROVEMENT_RESAMPLES = 2_000
 BAND_RESAMPLES = 2_000
 #: The seed the study tables and ``neorl-torch compare`` derive their bootstrap draws from.
 BOOTSTRAP_SEED = 0
+#: Arm kinds that do not learn (the floor and the ceiling): in no probability of improvement.
+NON_LEARNING_KINDS = ("random", "chase")
 
 
 @dataclass(frozen=True)
@@ -305,10 +307,6 @@ def segment_rates(rates: Any, bin_seconds: float, minutes_per_segment: float
     segments = array[:, : count * per].reshape(array.shape[0], count, per).mean(axis=2)
     centres = (np.arange(count) + 0.5) * per * bin_seconds / 60.0
     return segments, centres
-
-
-#: Arm kinds that do not learn: left out of the probability-of-improvement tables.
-NON_LEARNING_KINDS = ("random", "chase")
 
 
 __all__ = [
