@@ -37,6 +37,8 @@ ENV_ID = "neorl_torch/WaterWorld-v0"
 BATCHES = (1, 16, 100)
 WARMUP_STEPS = 200
 ACTION_BLOCK = 1024  # pre-drawn actions, cycled
+#: The engine's physics names (engine.physics) and the implementation each is.
+_IMPLEMENTATION = {"numba": "compiled", "pymunk": "reference"}
 
 
 def measure(step: Callable[[int], None], num_worlds: int, seconds: float) -> float:
@@ -68,7 +70,8 @@ def bench_gym_single(seconds: float) -> float:
 def bench_torchrl(num_worlds: int, seconds: float, physics: str = "numba") -> float:
     env = WaterWorldTorchEnv(num_worlds, seed=0)
     if physics != env.engine.physics:
-        env.engine = WaterWorldEngine(env.config, num_worlds, seed=0, physics=physics)
+        env.engine = WaterWorldEngine(env.config, num_worlds, seed=0,
+                                      implementation=_IMPLEMENTATION[physics])
     td = env.reset()
     generator = torch.Generator().manual_seed(0)
     actions = torch.randint(0, 4, (ACTION_BLOCK, num_worlds), generator=generator)
@@ -146,7 +149,8 @@ def profile_torchrl_step(num_worlds: int, steps: int, physics: str = "pymunk"
     """Seconds per batched step spent in each part of ``env.step`` + ``step_mdp``."""
     totals: dict[str, float] = defaultdict(float)
     env = WaterWorldTorchEnv(num_worlds, seed=0)
-    env.engine = engine = WaterWorldEngine(env.config, num_worlds, seed=0, physics=physics)
+    env.engine = engine = WaterWorldEngine(env.config, num_worlds, seed=0,
+                                           implementation=_IMPLEMENTATION[physics])
     real_pmb = engine_module.pmb
     engine_module.pmb = _TimedPymunkBatch(real_pmb, totals)
     try:
