@@ -181,6 +181,11 @@ class Args:
 PARAMS = algorithm_fields(Args)
 
 
+#: Most units of a hidden layer (or channels of a convolution), and most hidden layers.
+MAX_WIDTH = 16_384
+MAX_DEPTH = 64
+
+
 def validate_dqn(params: dict[str, Any], where: str, task: str = "waterworld") -> None:
     """Check a DQN arm's parameters (the algorithm fields of :class:`Args`) against its task.
 
@@ -189,10 +194,12 @@ def validate_dqn(params: dict[str, Any], where: str, task: str = "waterworld") -
     """
     check_keys(params, PARAMS, where)
     check_choice(params, "observation", where, OBSERVATIONS)
-    check_number(params, "hidden", where, 1, integer=True)
-    check_number(params, "depth", where, 1, integer=True)
-    check_number(params, "conv_channels", where, 1, integer=True)
-    check_number(params, "conv_hidden", where, 1, integer=True)
+    # Upper bounds past which the networks cannot be built (hidden 10**9: 76 GB; depth 10**6
+    # took a minute to fail).
+    check_number(params, "hidden", where, 1, MAX_WIDTH, integer=True)
+    check_number(params, "depth", where, 1, MAX_DEPTH, integer=True)
+    check_number(params, "conv_channels", where, 1, MAX_WIDTH, integer=True)
+    check_number(params, "conv_hidden", where, 1, MAX_WIDTH, integer=True)
     check_number(params, "lr", where, 0, low_open=True)
     check_number(params, "gamma", where, 0, 1, high_open=True)
     check_number(params, "buffer_size", where, 1, integer=True)

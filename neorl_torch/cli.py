@@ -34,6 +34,7 @@ def _train(args: argparse.Namespace) -> int:
     from neorl_torch.train.metrics import BIN_SECONDS, summarize
     from neorl_torch.train.trainer import NeoRLTrainer
 
+    _check_overrides(args)
     overrides = {}
     if args.runs is not None:
         overrides["runs"] = args.runs
@@ -73,6 +74,21 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_overrides(args: argparse.Namespace) -> None:
+    """``--runs``, ``--minutes`` and ``--seed`` of train and study, named as the flags."""
+    from neorl_torch.config import MAX_MINUTES, MAX_RUNS, ConfigError, require_integer
+
+    if args.runs is not None:
+        require_integer("--runs", args.runs, 1)
+        if args.runs > MAX_RUNS:
+            raise ConfigError(f"--runs must be an integer in [1, {MAX_RUNS:,}], got --runs "
+                              f"{args.runs}")
+    if args.minutes is not None:
+        _check_range("--minutes", args.minutes, MAX_MINUTES)
+    if getattr(args, "seed", None) is not None:
+        require_integer("--seed", args.seed, 0)
+
+
 def save_train_agents(trainer: Any, folder: Path) -> Path:
     """Write every run's agent of a finished ``train`` under ``folder`` (run_0000.pt ...)."""
     from neorl_torch.config import to_dict
@@ -91,6 +107,7 @@ def save_train_agents(trainer: Any, folder: Path) -> Path:
 def _study(args: argparse.Namespace) -> int:
     from neorl_torch.studies.runner import run_study_command
 
+    _check_overrides(args)
     return run_study_command(args)
 
 
@@ -105,15 +122,18 @@ MAX_EVAL_MINUTES = 100_000.0
 MAX_FPS = 1000.0
 MAX_FRAMES = 100_000
 MAX_GRID = 200
+#: Largest desire magnitude: the agents hold desire as float32.
+MAX_DESIRE = float(np.finfo(np.float32).max)
 
 
 def _check_playback_args(args: argparse.Namespace) -> None:
     """Refuse a bad ``eval`` / ``watch`` flag before any agent file is read."""
     from neorl_torch.config import ConfigError, is_number, require_device, require_integer, shown
 
-    if args.desire is not None and not all(is_number(d) for d in args.desire):
-        raise ConfigError(f"--desire must be two finite numbers (green, red), got "
-                          f"{' '.join(map(shown, args.desire))}")
+    if args.desire is not None and not all(is_number(d) and abs(d) <= MAX_DESIRE
+                                           for d in args.desire):
+        raise ConfigError(f"--desire must be two numbers (green, red) in [-{MAX_DESIRE:g}, "
+                          f"{MAX_DESIRE:g}], got {' '.join(map(shown, args.desire))}")
     if args.seed is not None:
         require_integer("--seed", args.seed, 0)
     for run in args.run if isinstance(args.run, list) else [args.run]:
@@ -147,6 +167,11 @@ def _watch(args: argparse.Namespace) -> int:
     _check_playback_args(args)
     _check_range("--seconds", args.seconds, MAX_FRAMES)
     _check_range("--fps", args.fps, MAX_FPS)
+    if round(args.seconds * args.fps) < 1:
+        raise ConfigError(
+            f"--seconds {args.seconds:g} at --fps {args.fps:g} makes no frame (seconds x fps "
+            f"rounds to 0); at least 1"
+        )
     if round(args.seconds * args.fps) > MAX_FRAMES:
         raise ConfigError(
             f"--seconds {args.seconds:g} at --fps {args.fps:g} makes "

@@ -93,7 +93,7 @@ def test_train_minutes_inf_is_refused_by_its_stated_range(tmp_path, capsys):
     path = tmp_path / "t.yaml"
     path.write_text("runs: 1\n")
     err = _refused(capsys, ["train", "--config", path, "--minutes", "inf"], "minutes")
-    assert "(0, 1e+06]" in err and "got minutes=inf" in err
+    assert "(0, 1e+06]" in err and "got --minutes inf" in err
 
 
 def test_train_out_a_file_says_so(tmp_path, capsys):
@@ -146,3 +146,34 @@ def test_human_render_without_pygame_names_this_package_extra(monkeypatch):
     monkeypatch.setattr(builtins, "__import__", no_pygame)
     with pytest.raises(DependencyNotInstalled, match=r"neorl-torch\[render\]"):
         gym.make("neorl_torch/WaterWorld-v0", render_mode="human")
+
+
+# ---------------------------------------------------------------------- H5a's own pass
+@pytest.mark.parametrize("minutes", ["0.051", "1e-9", "0.001"])
+def test_study_minutes_must_be_whole_reward_bins(tmp_path, capsys, minutes):
+    """A run of 0.051 game minutes ended in a traceback: 16 bins returned, 15 expected."""
+    path = tmp_path / "s.yaml"
+    path.write_text(f"name: s\nruns: 1\nminutes: {minutes}\narms: [{{name: A, kind: random}}]\n")
+    _refused(capsys, ["study", path, "--out", tmp_path / "o"], "whole number of 0.2 s reward bins")
+
+
+def test_a_checkpoint_linked_to_dev_zero_is_refused_unread(tmp_path, capsys):
+    """Reading it filled the memory."""
+    path = tmp_path / "t.yaml"
+    path.write_text("runs: 1\nminutes: 0.05\nagent: {modalities: [pc], resolutions: [2]}\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "checkpoint.pt").symlink_to("/dev/zero")
+    _refused(capsys, ["train", "--config", path, "--out", out, "--no-progress"],
+             "not a regular file")
+
+
+@pytest.mark.parametrize("flags, expected", [(["--runs", "0"], "--runs must be an integer >= 1"),
+                                             (["--seed", "-1"], "--seed must be"),
+                                             (["--minutes", "nan"], "--minutes must be")])
+def test_train_and_study_overrides_are_named_as_flags(tmp_path, capsys, flags, expected):
+    path = tmp_path / "t.yaml"
+    path.write_text("runs: 1\nminutes: 0.05\n")
+    _refused(capsys, ["train", "--config", path, *flags], expected)
+    if flags[0] != "--seed":
+        _refused(capsys, ["study", "quickstart", "--out", tmp_path / "o", *flags], expected)

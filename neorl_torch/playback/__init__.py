@@ -22,6 +22,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from neorl_torch.config import shown
+from neorl_torch.envs.engine import MAX_WORLD_ID
 from neorl_torch.train.agent_file import AgentFileError, agent_files, read_agent_file
 from neorl_torch.train.saved_agent import SavedAgent
 
@@ -54,7 +56,7 @@ def check_saved_config(payload: dict[str, Any]) -> None:
     Raises:
         AgentFileError: naming the file, the field, its value and what is allowed.
     """
-    from neorl_torch.config import ConfigError, is_number, shown
+    from neorl_torch.config import ConfigError, is_number
     from neorl_torch.envs.tasks import TASKS, world_config
 
     path, config = payload["path"], payload["config"]
@@ -71,6 +73,16 @@ def check_saved_config(payload: dict[str, Any]) -> None:
                         ("config.seed", config["seed"])):
         if not isinstance(value, int) or isinstance(value, bool) or value < 0:
             raise refuse(f"{name} must be an integer >= 0, got {shown(value)}")
+    if payload["run"] >= MAX_WORLD_ID:
+        raise refuse(f"run must be an integer in [0, {MAX_WORLD_ID - 1}] (a world id), got "
+                     f"{shown(payload['run'])}")
+    for name, tensor in payload["shared"].items():
+        # The shared scalars are counters (steps, calls, updates) and DQN's epsilon.
+        if tensor.numel() == 1 and not tensor.is_floating_point() and int(tensor) < 0:
+            raise refuse(f"shared {shown(name)} is a count and must be >= 0, got {int(tensor)}")
+        if name == "epsilon" and tensor.numel() == 1 and not 0 <= float(tensor) <= 1:
+            raise refuse(f"shared 'epsilon' must be a probability in [0, 1], got "
+                         f"{float(tensor):g}")
     if not (is_number(config["minutes"]) and config["minutes"] > 0):
         raise refuse(f"config.minutes must be a number > 0, got {shown(config['minutes'])}")
     if not isinstance(config["arm"], str) or not config["arm"].strip():
@@ -130,7 +142,14 @@ def read_agents(path: str | Path | Sequence[str | Path], runs: Sequence[int] | N
         check_saved_config(payload)
         if runs is not None and payload["run"] not in runs:
             continue
-        groups.setdefault(payload["config_sha256"], []).append(payload)
+        group = groups.setdefault(payload["config_sha256"], [])
+        twin = next((p for p in group if p["run"] == payload["run"]), None)
+        if twin is not None:
+            raise AgentFileError(
+                f"agent files {twin['path']!r} and {payload['path']!r} both hold run "
+                f"{payload['run']} of arm {shown(payload['config']['arm'])}; keep one"
+            )
+        group.append(payload)
     if not groups:
         raise AgentFileError(f"no saved agent of run(s) {list(runs or [])} at {str(path)!r}")
     return [sorted(g, key=lambda p: p["run"]) for g in groups.values()]

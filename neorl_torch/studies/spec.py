@@ -227,6 +227,7 @@ def validate_study(study: StudySpec) -> None:
         raise
     except (TypeError, ValueError) as error:
         raise ConfigError(f"env: {error}") from None
+    _check_whole_bins("minutes", study.minutes)
     for i, arm in enumerate(study.arms):
         if not isinstance(arm.name, str) or not arm.name.strip():
             raise ConfigError(
@@ -259,12 +260,26 @@ def validate_study(study: StudySpec) -> None:
                 f"{where}: minutes must be a number in (0, {MAX_MINUTES:g}] (0 for the "
                 f"study's), got minutes={shown(arm.minutes)}"
             )
+        if arm.minutes:
+            _check_whole_bins(f"{where}: minutes", arm.minutes)
         try:
             validate_params(arm.kind, arm.params, f"{where} params", study.task)
         except ConfigError:
             raise
         except ValueError as error:
             raise ConfigError(f"{where}: {error}") from None
+
+
+def _check_whole_bins(name: str, minutes: float) -> None:
+    """A run's game time must be whole 0.2 s bins: its run file holds one reward per bin."""
+    bins = minutes * 60 / BIN_SECONDS
+    if abs(bins - round(bins)) > 1e-6 or round(bins) < 1:
+        nearest = max(1, round(bins)) * BIN_SECONDS / 60
+        raise ConfigError(
+            f"{name} must be a whole number of {BIN_SECONDS:g} s reward bins (a multiple of "
+            f"1/{round(60 / BIN_SECONDS)} game minute, e.g. {nearest:.4g}), got "
+            f"{name.rsplit(' ', 1)[-1]}={shown(minutes)}"
+        )
 
 
 def describe_changes(old: Any, new: Any, path: str = "") -> list[str]:

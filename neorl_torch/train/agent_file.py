@@ -165,7 +165,11 @@ def read_agent_file(path: str | Path) -> dict[str, Any]:
     if missing:
         raise AgentFileError(f"agent file {str(path)!r} is damaged: no {missing[0]!r} entry")
     config, state, shared = payload["config"], payload["state"], payload["shared"]
-    if not isinstance(config, dict) or config_digest(config) != payload["config_sha256"]:
+    try:
+        digest = config_digest(config) if isinstance(config, dict) else None
+    except (TypeError, ValueError):  # a tensor or an object in the config: not JSON
+        digest = None
+    if digest is None or digest != payload["config_sha256"]:
         raise AgentFileError(
             f"agent file {str(path)!r} is damaged: its config does not match its digest"
         )

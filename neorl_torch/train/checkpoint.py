@@ -125,6 +125,9 @@ def read_checkpoint_file(path: Path) -> dict[str, Any]:
             does not load, or holds no checkpoint of this version.
     """
     path = Path(path)
+    if path.exists() and not path.is_file() and not path.is_dir():  # never read a device
+        raise CheckpointError(f"checkpoint {path} cannot be read: it is not a regular file (a "
+                              f"device or a pipe); {_advice(path)}")
     try:
         raw = path.read_bytes()
         checksum = checksum_path(path)

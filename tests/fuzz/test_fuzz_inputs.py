@@ -100,11 +100,15 @@ EDITABLE = [p for p in _paths({k: v for k, v in _neorl_payload().items()
 @example(path="config.params.agent.resolutions", value=[1000])  # 16 TB
 @example(path="run", value="x")
 @example(path="shared", value={})
+@example(path="config.kind", value=torch.tensor(float("nan")))  # found: a tensor in the config
 def test_an_agent_file_edited_with_its_digests_is_loaded_soundly_or_refused(path, value):
     payload = _neorl_payload()
     _set(payload, path, value)
     if isinstance(payload.get("config"), dict):
-        payload["config_sha256"] = config_digest(payload["config"])
+        try:
+            payload["config_sha256"] = config_digest(payload["config"])
+        except TypeError:  # a tensor in the config: its digest cannot be recomputed
+            pass
     if all(isinstance(payload.get(k), dict) and all(torch.is_tensor(t) for t in payload[k].values())
            for k in ("state", "shared")):
         payload["state_sha256"] = state_digest(payload["state"], payload["shared"])

@@ -82,7 +82,10 @@ def _edited(src, tmp_path, edit):
     payload = torch.load(src, weights_only=True)
     edit(payload)
     if isinstance(payload.get("config"), dict):
-        payload["config_sha256"] = config_digest(payload["config"])
+        try:
+            payload["config_sha256"] = config_digest(payload["config"])
+        except TypeError:  # a tensor in the config: no digest can match it
+            pass
     if isinstance(payload.get("state"), dict) and isinstance(payload.get("shared"), dict):
         payload["state_sha256"] = state_digest(payload["state"], payload["shared"])
     path = tmp_path / "run_0000.pt"
@@ -122,7 +125,7 @@ EDITS = {
     "a neoRL state labelled linear-q": ("neo", _set("config", "kind", "linear-q"),
                                         "unknown key config.params.agent"),
     "dqn hidden -1": ("dqn", _set("config", "params", {"hidden": -1}),
-                      "config.params.hidden must be an integer >= 1, got -1"),
+                      "config.params.hidden must be an integer in [1, 16384], got -1"),
     "observation pixels on WaterWorld": ("dqn", _set("config", "params",
                                                      {"observation": "pixels"}), "'pixels'"),
     "an unknown param": ("lq", _set("config", "params", {"colour": 1}),
@@ -152,6 +155,17 @@ EDITS = {
     "seed negative": ("lq", _set("config", "seed", -1), "config.seed must be an integer >= 0"),
     "minutes NaN": ("lq", _set("config", "minutes", float("nan")), "config.minutes"),
     "task unknown": ("lq", _set("config", "task", "evil"), "config.task must be one of"),
+    # H5a's own pass (not in the issue):
+    "run past the world ids": ("neo", _set("run", 2**40), "run must be an integer in [0, 1048575]"),
+    "a negative counter": ("lq", lambda p: p["shared"].__setitem__("calls", torch.tensor(-1)),
+                           "shared 'calls' is a count and must be >= 0, got -1"),
+    "epsilon 5": ("dqn", lambda p: p["shared"].__setitem__(
+        "epsilon", torch.tensor(5.0, dtype=torch.float64)), "'epsilon' must be a probability"),
+    "dqn hidden 10**9": ("dqn", _set("config", "params", {"hidden": 10**9}),
+                         "config.params.hidden must be an integer in [1, 16384], got 1000000000"),
+    "dqn depth 10**6": ("dqn", _set("config", "params", {"depth": 10**6}), "depth"),
+    "a tensor in the config": ("neo", _set("config", "arm", torch.zeros(1)),
+                               "its config does not match its digest"),
 }
 
 
@@ -161,6 +175,14 @@ def test_an_agent_file_whose_digests_match_but_contents_are_wrong_is_refused(
     kind, edit, expected = EDITS[case]
     path = _edited(agents[kind], tmp_path, edit)
     _refused(capsys, ["eval", path, "--minutes", "0.01"], f"agent file {str(path)!r}", expected)
+
+
+def test_two_files_holding_one_run_are_named(agents, tmp_path, capsys):
+    import shutil
+
+    for name in ("run_0000.pt", "run_0001.pt"):
+        shutil.copy(agents["neo"], tmp_path / name)
+    _refused(capsys, ["eval", tmp_path], "both hold run 0")
 
 
 def test_a_pickled_agent_file_is_named_without_torch_advice(tmp_path, capsys):
@@ -195,6 +217,10 @@ FLAGS = {
     "watch --grid 100000": (["watch", "{neo}", "--grid", "100000"], "[1, 200]"),
     "watch linear-q --desire 1 -1": (["watch", "{lq}", "--desire", "1", "-1"],
                                      "holds a linear-q agent"),
+    # H5a's own pass:
+    "eval --desire 1e308 (past float32)": (["eval", "{neo}", "--desire", "1e308", "1"],
+                                           "--desire must be two numbers"),
+    "watch no frame": (["watch", "{neo}", "--fps", "0.001", "--seconds", "1"], "makes no frame"),
 }
 
 
