@@ -139,8 +139,8 @@ def read_agent_file(path: str | Path) -> dict[str, Any]:
     except pickle.UnpicklingError as error:
         # torch's advice (load with weights_only=False) is not relayed: that runs the file's code.
         detail = next((line.strip() for line in str(error).splitlines()
-                       if "Unsupported" in line), "").split(" was not an allowed global")[0]
-        detail = detail[:120] or "not plain tensors"
+                       if "nsupported" in line), "").split(" was not an allowed global")[0]
+        detail = detail.rstrip(".")[:120] or "not plain tensors"
         raise AgentFileError(
             f"agent file {str(path)!r} holds pickled Python objects ({detail}), not an agent "
             f"file: it is not opened, since unpickling it could run any code"

@@ -146,8 +146,8 @@ def read_checkpoint_file(path: Path) -> dict[str, Any]:
         # torch's advice (load with weights_only=False) is not relayed: that would run the
         # file's code. Only its first line names what the file asked to build.
         detail = next((line.strip() for line in str(error).splitlines()
-                       if "Unsupported global" in line or "Unsupported operand" in line), "")
-        detail = detail.split(" was not an allowed global")[0][:120]
+                       if "nsupported" in line), "")
+        detail = detail.split(" was not an allowed global")[0].rstrip(".")[:120]
         raise PickledCheckpointError(
             f"checkpoint {path} holds pickled Python objects ({detail or 'not plain tensors'}): "
             f"it is not opened, since unpickling it could run any code; it is a checkpoint of "

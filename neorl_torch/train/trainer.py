@@ -232,8 +232,11 @@ class NeoRLTrainer:
             print(f"neorl-torch: {error}; set aside as {aside}, its runs start over",
                   file=sys.stderr)
             return None
-        if _results_config(state.get("config")) != _results_config(to_dict(self.config)) \
-                or state.get("run_ids") != self.run_ids:
+        config, run_ids = state.get("config"), state.get("run_ids")
+        if not isinstance(config, dict) or not isinstance(run_ids, list) \
+                or not all(type(r) is int for r in run_ids) \
+                or _results_config(config) != _results_config(to_dict(self.config)) \
+                or run_ids != self.run_ids:
             raise CheckpointError(
                 f"checkpoint {path} was written for another config or other runs; remove it or "
                 f"use another output folder"

@@ -67,23 +67,22 @@ def _neorl_payload() -> dict:
     return copy.deepcopy(_SAVED["payload"])
 
 
-def _paths(payload: dict, where: str = "") -> list[str]:
-    """Every dotted path to a leaf of the payload's config, run, steps, state and shared."""
+def _paths(tree: dict, where: tuple = (), into_config: bool = True) -> list[tuple]:
+    """Every key path to a node of the tree (tensor names hold dots, so paths are tuples)."""
     out = []
-    for key, value in payload.items():
-        path = f"{where}.{key}" if where else str(key)
-        if isinstance(value, dict) and value:
-            out += [path, *_paths(value, path)]
-        else:
-            out.append(path)
+    for key, value in tree.items():
+        path = (*where, key)
+        out.append(path)
+        if isinstance(value, dict) and value and (into_config or key != "config"):
+            out += _paths(value, path, into_config)
     return out
 
 
-def _set(payload: dict, path: str, value: object) -> None:
-    node, parts = payload, path.split(".")
-    for part in parts[:-1]:
+def _set(tree: dict, path: tuple, value: object) -> None:
+    node = tree
+    for part in path[:-1]:
         node = node[part]
-    node[parts[-1]] = value
+    node[path[-1]] = value
 
 
 EDITABLE = [p for p in _paths({k: v for k, v in _neorl_payload().items()
@@ -94,13 +93,13 @@ EDITABLE = [p for p in _paths({k: v for k, v in _neorl_payload().items()
 @given(path=st.sampled_from(EDITABLE), value=st.one_of(
     anything, st.builds(torch.zeros, st.integers(0, 5)),
     st.just(torch.tensor(float("nan"))), st.just(torch.ones(3, dtype=torch.int64))))
-@example(path="config.world", value=None)  # issue 23: config without a world
-@example(path="config.kind", value="dqn")  # a neoRL state labelled dqn
-@example(path="config.world.num_creeps", value=10**7)  # hung at 2 GB
-@example(path="config.params.agent.resolutions", value=[1000])  # 16 TB
-@example(path="run", value="x")
-@example(path="shared", value={})
-@example(path="config.kind", value=torch.tensor(float("nan")))  # found: a tensor in the config
+@example(path=("config", "world"), value=None)  # issue 23: config without a world
+@example(path=("config", "kind"), value="dqn")  # a neoRL state labelled dqn
+@example(path=("config", "world", "num_creeps"), value=10**7)  # hung at 2 GB
+@example(path=("config", "params", "agent", "resolutions"), value=[1000])  # 16 TB
+@example(path=("run",), value="x")
+@example(path=("shared",), value={})
+@example(path=("config", "kind"), value=torch.tensor(float("nan")))  # found: a tensor in config
 def test_an_agent_file_edited_with_its_digests_is_loaded_soundly_or_refused(path, value):
     payload = _neorl_payload()
     _set(payload, path, value)
@@ -138,27 +137,14 @@ def _trained(tmp: Path) -> tuple[TrainConfig, dict]:
     return _TRAIN["config"], copy.deepcopy(_TRAIN["state"])
 
 
-def _checkpoint_paths(state: dict, where: str = "") -> list[str]:
-    out = []
-    for key, value in state.items():
-        path = f"{where}.{key}" if where else str(key)
-        out.append(path)
-        if isinstance(value, dict) and key != "config":
-            out += _checkpoint_paths(value, path)
-    return out
-
-
 @FEW
 @given(data=st.data(), value=st.one_of(
     anything, st.builds(lambda n: np.zeros(n), st.integers(0, 4)),
     st.just(np.full((1, 4, 4), np.nan)), st.builds(torch.zeros, st.integers(0, 4))))
 def test_a_plain_checkpoint_edited_by_hand_resumes_soundly_or_is_refused(data, value):
     config, state = _trained(Path(tempfile.mkdtemp()))
-    path = data.draw(st.sampled_from(sorted(set(_checkpoint_paths(state)) - {"version"})))
-    node, parts = state, path.split(".")
-    for part in parts[:-1]:
-        node = node[part]
-    node[parts[-1]] = value
+    paths = [p for p in _paths(state, into_config=False) if p != ("version",)]
+    _set(state, data.draw(st.sampled_from(paths)), value)
     out = Path(tempfile.mkdtemp(prefix="fuzz-"))
     write_checkpoint_file(out / "checkpoint.pt", state)
     trainer = NeoRLTrainer(config, out, tensorboard=False, progress=False)
@@ -277,4 +263,7 @@ def test_every_train_study_and_plot_flag_gives_a_result_or_one_clear_error(
     code, err = _exit(argv, capsys)
     assert code == 2 and "Traceback" not in err, (argv, err)
     lines = [line for line in err.splitlines() if line.strip()]
-    assert len(lines) <= 2 and len(err) < 2000, err  # argparse prints its usage line too
+    if lines[0].startswith("usage:"):  # argparse: its usage, then one line naming the flag
+        assert "error: argument" in lines[-1] and len(err) < 2000, err
+    else:
+        assert len(lines) == 1 and len(err) < 2000, err

@@ -172,6 +172,10 @@ EDITS = {
     "catches of another dtype": (lambda s: s.__setitem__("green", s["green"].astype(float)),
                                  "green is float64"),
     "a key missing": (lambda s: s.pop("binner"), "its state holds"),
+    # found by tests/fuzz/test_fuzz_inputs.py (a ValueError traceback: an array compared):
+    "config an array": (lambda s: s.__setitem__("config", np.zeros(3)), "another config"),
+    "run_ids an array": (lambda s: s.__setitem__("run_ids", np.zeros(1, dtype=np.int64)),
+                         "another config"),
 }
 
 
