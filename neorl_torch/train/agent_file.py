@@ -139,8 +139,8 @@ def read_agent_file(path: str | Path) -> dict[str, Any]:
     except pickle.UnpicklingError as error:
         # torch's advice (load with weights_only=False) is not relayed: that runs the file's code.
         detail = next((line.strip() for line in str(error).splitlines()
-                       if "Unsupported" in line), "").split(" was not an allowed global")[0]
-        detail = detail[:120] or "not plain tensors"
+                       if "nsupported" in line), "").split(" was not an allowed global")[0]
+        detail = detail.rstrip(".")[:120] or "not plain tensors"
         raise AgentFileError(
             f"agent file {str(path)!r} holds pickled Python objects ({detail}), not an agent "
             f"file: it is not opened, since unpickling it could run any code"
@@ -165,7 +165,11 @@ def read_agent_file(path: str | Path) -> dict[str, Any]:
     if missing:
         raise AgentFileError(f"agent file {str(path)!r} is damaged: no {missing[0]!r} entry")
     config, state, shared = payload["config"], payload["state"], payload["shared"]
-    if not isinstance(config, dict) or config_digest(config) != payload["config_sha256"]:
+    try:
+        digest = config_digest(config) if isinstance(config, dict) else None
+    except (TypeError, ValueError):  # a tensor or an object in the config: not JSON
+        digest = None
+    if digest is None or digest != payload["config_sha256"]:
         raise AgentFileError(
             f"agent file {str(path)!r} is damaged: its config does not match its digest"
         )

@@ -125,6 +125,9 @@ def read_checkpoint_file(path: Path) -> dict[str, Any]:
             does not load, or holds no checkpoint of this version.
     """
     path = Path(path)
+    if path.exists() and not path.is_file() and not path.is_dir():  # never read a device
+        raise CheckpointError(f"checkpoint {path} cannot be read: it is not a regular file (a "
+                              f"device or a pipe); {_advice(path)}")
     try:
         raw = path.read_bytes()
         checksum = checksum_path(path)
@@ -143,8 +146,8 @@ def read_checkpoint_file(path: Path) -> dict[str, Any]:
         # torch's advice (load with weights_only=False) is not relayed: that would run the
         # file's code. Only its first line names what the file asked to build.
         detail = next((line.strip() for line in str(error).splitlines()
-                       if "Unsupported global" in line or "Unsupported operand" in line), "")
-        detail = detail.split(" was not an allowed global")[0][:120]
+                       if "nsupported" in line), "")
+        detail = detail.split(" was not an allowed global")[0].rstrip(".")[:120]
         raise PickledCheckpointError(
             f"checkpoint {path} holds pickled Python objects ({detail or 'not plain tensors'}): "
             f"it is not opened, since unpickling it could run any code; it is a checkpoint of "
