@@ -5,10 +5,13 @@ Fortran ``sgemm_``, which on the DQN step's products runs 1.3-2.3x faster on one
 against 31-39 us for a batch of 128 through a 128 x 128 layer, 12-14 against 30 us for that
 layer's weight gradient over 64 samples (``benchmarks/sgemm_libraries.py``). OpenBLAS stays
 faster for products with few output columns (the 4 action values: 1.5 against 5-7 us), so
-those go to scipy's. Where torch has no MKL (other platforms), every product goes to scipy's.
-``NEORL_TORCH_SGEMM=scipy`` in the environment forces scipy's everywhere. On this project's
-x86 machine the two give the same bits for these products (the DQN run files did not change
-with this module); another CPU may get other MKL kernels, and so other float orders.
+those go to scipy's, unless the code paths are pinned (the default, :mod:`neorl_torch.code_paths`:
+MKL's portable COMPATIBLE branch then beats OpenBLAS's portable kernels there too, and makes
+every product). Where torch has no MKL (other platforms), every product goes to scipy's.
+``NEORL_TORCH_SGEMM=scipy`` in the environment forces scipy's everywhere. The libraries' own
+code paths (``NEORL_TORCH_CODE_PATHS=native``) give bits that depend on the CPU and on the
+library: on an AMD EPYC, MKL's and scipy's differ, and so do MKL's native and COMPATIBLE
+branches; the pinned ones are the same on every x86-64 CPU as far as MKL documents its branch.
 
 Both libraries are registered with llvmlite under fixed symbol names, so the kernels that call
 them are cached on disk like any others and bind to the libraries of the process that loads
@@ -28,6 +31,8 @@ import llvmlite.binding as llvm
 import numpy as np
 import torch
 from numba import njit, types
+
+from neorl_torch import code_paths
 
 #: Symbol names the kernels call: the wide products' library (MKL where torch has it, else
 #: scipy's) and the narrow products' (scipy's).
@@ -71,10 +76,25 @@ def _wide_library() -> tuple[str, int]:
     return ("mkl", mkl) if mkl is not None else ("scipy", _scipy_sgemm())
 
 
+def _narrow_library(wide: str, wide_address: int) -> tuple[str, int]:
+    """(name, address) of the narrow products' sgemm: scipy's, or the wide one's if pinned.
+
+    With the code paths pinned (:mod:`neorl_torch.code_paths`), MKL's COMPATIBLE branch beats
+    OpenBLAS's portable (Prescott) kernels on the 4-column products too (6 against 29 us,
+    ``NEORL_TORCH_CODE_PATHS=pinned python benchmarks/sgemm_libraries.py``), and one library
+    then makes every product.
+    """
+    if wide == "mkl" and code_paths.choice() == "pinned":
+        return wide, wide_address
+    return "scipy", _scipy_sgemm()
+
+
 #: The library of the wide products in this process: "mkl" or "scipy".
 LIBRARY, _wide_address = _wide_library()
+#: The library of the narrow products (fewer than NARROW_BELOW output columns).
+NARROW_LIBRARY, _narrow_address = _narrow_library(LIBRARY, _wide_address)
 llvm.add_symbol(WIDE, _wide_address)
-llvm.add_symbol(NARROW, _scipy_sgemm())
+llvm.add_symbol(NARROW, _narrow_address)
 
 # Fortran sgemm(transa, transb, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc), every argument
 # a pointer; declared as pointer-sized integers, which the 64-bit C ABIs pass alike.

@@ -40,13 +40,15 @@ from neorl_torch.agent._ovf_kernels import _FAST as _NO_NAN_INF
 from neorl_torch.baselines._sgemm import sgemm
 from neorl_torch.baselines.dqn_lazy import BETAS, EPS, _prefetch, catch_up_all, rows_forward
 
-#: The floats' shortcuts: neoRL's kernels' (no NaN, no inf, no signed zeros) and fused multiply-add.
-_FAST = _NO_NAN_INF | {"contract"}
+#: The floats' shortcuts: neoRL's kernels' (no NaN, no inf, no signed zeros). No "contract":
+#: fused multiply-adds would give other bits on CPUs with FMA than on those without, and none
+#: here is worth it (the products are BLAS calls, whose code path neorl_torch.code_paths pins).
+_FAST = _NO_NAN_INF
 #: Samples ahead whose first-layer rows are prefetched while one sample's rows are summed.
 AHEAD = 1
 #: Digest of the package modules these kernels compile in (numba's cache sees only this file):
 #: tests/test_kernel_cache.py holds it to their sources, so an edit there recompiles these.
-KERNEL_DEPENDENCIES_SHA256 = "e4a2c19d1cc120b9"
+KERNEL_DEPENDENCIES_SHA256 = "15f231600290cd90"
 
 
 @njit(inline="always", fastmath=_FAST, error_model="numpy")

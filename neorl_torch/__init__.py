@@ -4,7 +4,8 @@ The package is built in layers; a module imports only from its own layer's packa
 layers below it (``tests/test_layers.py`` checks every import):
 
 0. base: :mod:`neorl_torch.keys` (TensorDict keys), :mod:`neorl_torch.config` (strict typed
-   configs, ``ConfigError``), :mod:`neorl_torch.threads` (thread-pool sizes);
+   configs, ``ConfigError``), :mod:`neorl_torch.threads` (thread-pool sizes),
+   :mod:`neorl_torch.code_paths` (the math libraries' portable code paths, pinned on import);
 1. :mod:`neorl_torch.envs` (WaterWorld and the water maze, Gymnasium and torchrl faces) and
    :mod:`neorl_torch.nres` (tile maps, modalities), independent of each other;
 2. :mod:`neorl_torch.agent`: the OVF layer, its kernels and the neoRL agent;
@@ -21,7 +22,13 @@ Importing the package registers the Gymnasium environment ``neorl_torch/WaterWor
 loads no env code and no torch until ``gymnasium.make`` asks for it).
 """
 
-from gymnasium.envs.registration import register, registry
+from neorl_torch.code_paths import pin_code_paths
+
+# Before any math library loads (gymnasium loads numpy): their portable code paths, so that a
+# run's bits do not depend on the CPU (neorl_torch.code_paths).
+pin_code_paths()
+
+from gymnasium.envs.registration import register, registry  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -15,6 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: its own unit and from units of a lower rank only; units of one rank are independent.
 LAYERS = [
     ("base", ("neorl_torch", "neorl_torch.keys", "neorl_torch.config", "neorl_torch.threads",
+              "neorl_torch.code_paths",
               "neorl_torch.configs")),
     ("envs", ("neorl_torch.envs",)),
     ("nres", ("neorl_torch.nres",)),

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from neorl_torch.code_paths import code_path
 from neorl_torch.config import ConfigError
 from neorl_torch.studies.arms import chunk_cost, run_chunk
 from neorl_torch.studies.report import print_outputs, write_summary
@@ -387,6 +388,8 @@ def _store_chunk(job: _Job, result: ArmResult, out: Path, study: StudySpec) -> N
         "agent_steps_per_second": result.agent_steps_per_second,
         "chunk_wall_seconds": result.wall_seconds,
         "written": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        # the math libraries' code paths (the workers inherit this process's environment)
+        "code_path": code_path(),
     }
     for i, run in enumerate(job.run_ids):
         metrics = {name: float(values[i]) for name, values in result.metrics.items()}
