@@ -73,8 +73,11 @@ CHART_TAGS = ("charts/proficiency", "charts/green_per_s", "charts/red_per_s")
 #: The HParams metrics of an arm's mean run.
 HPARAM_METRICS = ("hparams/final_proficiency", "hparams/iqm_final_proficiency",
                   "hparams/minutes_to_90")
-#: Version of ``series.npz`` and of the logs made from it; another one is rewritten.
+#: Version of ``series.npz``'s format; a file of another is not read.
 SERIES_VERSION = 1
+#: Version of the logs made from a run's data and ``series.npz`` (their tags, their windows);
+#: when the study ends, a run whose logs another version made is written again.
+LOGS_VERSION = 1
 SERIES_FILE = "series.npz"
 MEAN_RUN = "mean"
 STUDY_RUN = "study"
@@ -200,6 +203,22 @@ class ChunkLogs:
     values: dict[str, np.ndarray] = field(default_factory=dict)
     images: list[tuple[str, int, bytes]] = field(default_factory=list)
 
+    def shown(self, window_seconds: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """The points as logged: (seconds [P], tag -> values [P], NaN where none).
+
+        Rates per second (``..._per_s``: the learner's reward) are averaged over the sliding
+        window, as the charts are (each point is the mean rate of one game second); the rest
+        (losses, epsilon, agent-steps per second) are shown as they are.
+        """
+        values = dict(self.values)
+        if not np.array_equal(self.seconds, np.arange(1, self.seconds.size + 1)):
+            return self.seconds, values  # not one point per second: shown as they are
+        for tag, series in self.values.items():
+            if tag.endswith("_per_s") and not tag.startswith("time/"):
+                at, rates = sliding_rate(series[None], 1.0, window_seconds)
+                values[tag] = _on(self.seconds, at, rates[0])
+        return self.seconds, values
+
 
 def chunk_logs(records: list[Any] | None, run: int, steps_per_second: float) -> ChunkLogs:
     """The part of a chunk's :class:`~neorl_torch.train.logs.MemoryLogger` records for ``run``.
@@ -248,7 +267,8 @@ def _unpng(data: bytes) -> np.ndarray:
 def write_series(folder: Path, logs: ChunkLogs, source: str, window: float) -> None:
     """Keep a run's learner figures, images and provenance in ``folder/series.npz``."""
     tags = sorted(logs.values)
-    meta = {"version": SERIES_VERSION, "source": source, "window_seconds": float(window),
+    meta = {"version": SERIES_VERSION, "logs_version": LOGS_VERSION, "source": source,
+            "window_seconds": float(window),
             "tags": tags, "images": [[tag, second] for tag, second, _ in logs.images]}
     arrays = {"meta": np.array(json.dumps(meta)), "seconds": logs.seconds.astype(np.int64),
               "values": np.array([logs.values[t] for t in tags], np.float64).reshape(
@@ -340,7 +360,7 @@ def write_run_log(out: Path, logger: str, window: float, arm_slug: str, run: int
     def write(log: RunLogger) -> None:
         seconds, charts = data.charts(window)
         _write_points(log, seconds, charts)
-        _write_points(log, logs.seconds, logs.values)
+        _write_points(log, *logs.shown(window))
         if data.trials is not None:
             for trial, latency in enumerate(data.trials, start=1):
                 log.scalars({"trials/escape_latency_s": latency}, trial)
@@ -392,7 +412,9 @@ def arm_hparams(study: Any, arm: Any) -> dict[str, Any]:
               "minutes": study.arm_minutes(arm)}
     if arm.grid_of:
         values["grid"] = arm.grid_of
-    values.update(flat_hparams(arm.params))
+    # true / false as text: TensorBoard shows a bool as the number 1 or 0.
+    values.update({key: str(value).lower() if isinstance(value, bool) else value
+                   for key, value in flat_hparams(arm.params).items()})
     return values
 
 
@@ -432,7 +454,8 @@ def write_study_logs(study: Any, out: Path) -> None:
             if meta.get("source") != data.digest():
                 logs = ChunkLogs()  # the learner's figures of another run file: not this run's
             if kept is None or meta.get("source") != data.digest() \
-                    or meta.get("window_seconds") != float(window):
+                    or meta.get("window_seconds") != float(window) \
+                    or meta.get("logs_version") != LOGS_VERSION:
                 write_run_log(out, logger, window, arm.slug, run, data, logs)
             series.append((data, logs))
         values = arm_hparams(study, arm)
@@ -459,12 +482,13 @@ def _write_mean(target: Path, logger: str, window: float,
     # The smoothed curve at each point: its bin that ends at that game second.
     index = np.clip(np.rint(seconds / BIN_SECONDS).astype(np.int64) - 1, 0, smoothed.size - 1)
     values["charts/proficiency_smoothed"] = smoothed[index]
-    learner_seconds = np.unique(np.concatenate([logs.seconds for _, logs in series]))
+    shown = [logs.shown(window) for _, logs in series]
+    learner_seconds = np.unique(np.concatenate([at for at, _ in shown]))
     learner = {}
-    for tag in sorted({t for _, logs in series for t in logs.values}):
-        stacked = np.array([_on(learner_seconds, logs.seconds, logs.values[tag])
-                            if tag in logs.values else np.full(learner_seconds.shape, np.nan)
-                            for _, logs in series])
+    for tag in sorted({t for _, values in shown for t in values}):
+        stacked = np.array([_on(learner_seconds, at, values[tag])
+                            if tag in values else np.full(learner_seconds.shape, np.nan)
+                            for at, values in shown])
         with np.errstate(all="ignore"), _quiet_nanmean():
             learner[tag] = np.nanmean(stacked, axis=0)
     metrics = arm_metrics(rewards)

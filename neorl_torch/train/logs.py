@@ -9,7 +9,10 @@ trainer and arm logs through one face, :class:`RunLogger`:
 - ``scalars(metrics, step)``: scalar tags in slash namespaces against game steps;
 - ``image(tag, image, step)``: an RGB image (the value maps, drawn with a colour bar).
 
-Tags (x-axis: game steps since the agents were created):
+Tags of a trainer's or chunk's own logs (``neorl-torch train``; x-axis: game steps since the
+agents were created). A study's chunks keep theirs in memory, and the study writes one log run
+per study run and per arm from them and its run files, with windowed curves against game seconds
+(:mod:`neorl_torch.studies.study_logs`, docs/tensorboard.md):
 
 - ``charts/proficiency``: reward per second of game time (R/s) in the logging interval (by
   default one 0.2 s bin), averaged over runs;

@@ -98,6 +98,18 @@ def test_chunk_logs_average_into_game_seconds_and_route_images_by_run():
     assert [(tag, second) for tag, second, _ in logs.images] == [("value_map", 2)]
 
 
+def test_the_learners_reward_rate_is_windowed_like_the_charts_and_its_losses_are_not():
+    alternating = np.tile([0.0, 1.0], 5)  # seconds 1..10
+    logs = ChunkLogs(np.arange(1, 11), {"charts/learner_reward_per_s": alternating,
+                                        "losses/x": alternating})
+    seconds, values = logs.shown(4.0)
+    assert seconds.tolist() == list(range(1, 11))
+    # From the first whole 4 s window (t = 4) on, two of every four seconds hold 1 R/s.
+    np.testing.assert_array_equal(values["charts/learner_reward_per_s"],
+                                  [np.nan] * 3 + [0.5] * 7)
+    np.testing.assert_array_equal(values["losses/x"], alternating)
+
+
 def test_interquartile_mean_by_hand():
     # Sorted 1..8: the middle 50 % is 3, 4, 5, 6.
     assert interquartile_mean([8, 1, 7, 2, 6, 3, 5, 4]) == pytest.approx(4.5)
@@ -365,3 +377,47 @@ def test_a_file_where_the_logs_go_is_refused_before_any_chunk(tmp_path):
                                           r"tensorboard logs; move it away"):
         run_study(study, out, workers=1, progress=False)
     assert not (out / "runs").exists()
+
+
+def test_maze_logs_escape_latency_by_trial_and_its_figure(tmp_path):
+    config = tmp_path / "maze.yaml"
+    config.write_text("name: m\ntask: watermaze\nruns: 2\nminutes: 0.1\n"
+                      "arms:\n  - {name: R, kind: random}\n  - {name: C, kind: chase}\n")
+    study = load_study(config)
+    out = tmp_path / "out"
+    run_study(study, out, workers=1, progress=False)
+    multiplexer = _multiplexer(out / "tb")
+    assert sorted(multiplexer.Runs()["study"]["images"]) == [
+        "figures/escape_latency", "figures/proficiency"]
+    trials = json.loads(str(np.load(run_path(out, study.arms[1], 0))["meta"]))["trials"]
+    points = multiplexer.Scalars("C/run_0000", "trials/escape_latency_s")
+    assert [p.step for p in points] == list(range(1, len(trials) + 1))  # x: the trial number
+    np.testing.assert_allclose([p.value for p in points], trials, rtol=1e-6)
+    # 6 game seconds, shorter than the 30 s window: one point, the whole run.
+    assert [p.step for p in multiplexer.Scalars("C/run_0000", "charts/proficiency")] == [6]
+
+
+def test_every_arm_of_a_grid_is_an_hparams_row_with_its_values(tmp_path):
+    from tensorboard.plugins.hparams.plugin_data_pb2 import HParamsPluginData
+
+    path = tmp_path / "grid.yaml"
+    path.write_text("name: g\nruns: 2\nminutes: 0.2\nseed: 5\narms:\n"
+                    "  - name: LQ\n    kind: linear-q\n    grid: {alpha: [0.1, 0.4], "
+                    "share_ovc: [true, false]}\n")
+    study = load_study(path)
+    out = tmp_path / "out"
+    run_study(study, out, workers=1, progress=False)
+    content = _multiplexer(out / "tb").PluginRunToTagToContent("hparams")
+    rows = {}
+    for arm in study.arms:
+        start = HParamsPluginData.FromString(
+            content[f"{arm.slug}/mean"]["_hparams_/session_start_info"]).session_start_info
+        rows[start.hparams["arm"].string_value] = (
+            start.hparams["grid"].string_value, start.hparams["alpha"].number_value,
+            start.hparams["share_ovc"].string_value)
+    assert rows == {
+        "LQ alpha=0.1 share_ovc=true": ("LQ", 0.1, "true"),
+        "LQ alpha=0.1 share_ovc=false": ("LQ", 0.1, "false"),
+        "LQ alpha=0.4 share_ovc=true": ("LQ", 0.4, "true"),
+        "LQ alpha=0.4 share_ovc=false": ("LQ", 0.4, "false"),
+    }
