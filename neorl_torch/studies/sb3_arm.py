@@ -55,6 +55,15 @@ SB3_EXTRA = "pip install 'neorl-torch[sb3]'"
 PARAMS = ["algorithm", "policy", "observation", "action_repeat", "algorithm_kwargs"]
 DEFAULTS: dict[str, Any] = {"policy": "MlpPolicy", "observation": "vector", "action_repeat": 5,
                             "algorithm_kwargs": {}}
+#: CPU s per run and game minute of an sb3 chunk (runs train one after another: no fixed part),
+#: fitted to one-thread chunks of 1 and 2 runs x 3 game minutes (``python
+#: benchmarks/chunk_costs.py configs/sb3-vs-neorl.yaml --fit 1,2 --minutes 3 --arms "SB3 PPO
+#: vector,SB3 DQN vector"``, load average 9-14 on the 2-core machine): PPO 1.41, DQN 2.93; other
+#: algorithms are taken at PPO's. The nres input cost PPO about 1.5 times the vector's (2 runs x
+#: 1 and 2 game minutes, CPU time).
+RUN_MINUTE_SECONDS = {"DQN": 2.93}
+DEFAULT_RUN_MINUTE_SECONDS = 1.41
+NRES_FACTOR = 1.5
 #: Allowed action repeats: divisors of the 10 game steps of a 0.2 s batch (as the DQN's).
 ACTION_REPEATS = (1, 2, 5, 10)
 
@@ -178,8 +187,11 @@ class SB3Kind:
             torch.random.set_rng_state(torch_state)
 
     def cost(self, params: dict[str, Any]) -> ChunkCost:
-        """Runs train one after another: the cost is per run (measured: docs/arms.md)."""
-        per_run = 5.0 if {**DEFAULTS, **params}["observation"] == "nres" else 3.0
+        """Runs train one after another: the cost is per run (:data:`RUN_MINUTE_SECONDS`)."""
+        full = {**DEFAULTS, **params}
+        per_run = RUN_MINUTE_SECONDS.get(full.get("algorithm"), DEFAULT_RUN_MINUTE_SECONDS)
+        if full["observation"] == "nres":
+            per_run *= NRES_FACTOR
         return ChunkCost(fixed=0.0, per_run=per_run, max_runs=5)
 
     def run(self, request: ChunkRequest) -> ArmResult:

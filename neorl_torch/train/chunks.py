@@ -34,7 +34,8 @@ class ChunkRequest:
 
     Attributes:
         arm (str): the arm's name (for logs).
-        kind (str): the arm's kind (a key of :data:`neorl_torch.studies.arms.ARM_KINDS`).
+        kind (str): the arm's kind (a built-in name, a registered name or an import path;
+            :func:`neorl_torch.studies.arms.resolve_kind`).
         params (dict): the arm's parameters, as its config gives them (the kind validates them).
         run_ids (list[int]): which runs.
         seed (int): the arm's seed; run r draws from (seed, r).

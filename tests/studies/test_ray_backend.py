@@ -35,11 +35,27 @@ def _config(tmp_path: Path, names, minutes=0.2, extra_arms=(), logger="tensorboa
     return load_study(path)
 
 
+#: The example arm kind from outside the package (issue 26), importable on the workers.
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
-    """One local Ray instance (2 CPUs) for the whole module; studies use it, not a new one."""
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-             _temp_dir=str(tmp_path_factory.mktemp("ray")))
+    """One local Ray instance (2 CPUs) for the whole module; studies use it, not a new one.
+
+    Its workers get ``examples/`` on their PYTHONPATH (the environment at ``ray.init``), as a
+    cluster's workers would get a package with an outside arm kind.
+    """
+    saved = os.environ.get("PYTHONPATH")
+    os.environ["PYTHONPATH"] = os.pathsep.join([str(EXAMPLES), *([saved] if saved else [])])
+    try:
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+                 _temp_dir=str(tmp_path_factory.mktemp("ray")))
+    finally:
+        if saved is None:
+            del os.environ["PYTHONPATH"]
+        else:
+            os.environ["PYTHONPATH"] = saved
     yield
     ray.shutdown()
 
@@ -111,6 +127,18 @@ def test_ray_chunks_log_with_the_studys_logger_on_the_driver(cluster, reference,
             if not tag.startswith("time/")} == {
         tag: [(s, round(v, 5)) for s, v in values] for tag, values in want.items()}
     assert not (tmp_path / "out" / "tb").exists()
+
+
+def test_an_outside_kind_runs_on_ray_as_locally(cluster, tmp_path, monkeypatch):
+    """Issue 26: a kind by import path runs on the workers, where its module imports."""
+    monkeypatch.syspath_prepend(str(EXAMPLES))
+    study = _config(tmp_path, [], extra_arms=['{name: sector Q, kind: "my_arm:SectorQ"}'])
+    run_study(study, tmp_path / "ray", progress=False, ray=RayOptions())
+    run_study(study, tmp_path / "local", workers=1, progress=False)
+    _same_runs(study, tmp_path / "ray", study, tmp_path / "local", ["sector Q"])
+    logged = _scalars(tmp_path / "ray" / "tb" / "sector-Q" / "0000-0001")
+    assert logged == _scalars(tmp_path / "local" / "tb" / "sector-Q" / "0000-0001")
+    assert len(logged["charts/proficiency"]) == 60  # a point per 0.2 s of the 0.2 game minutes
 
 
 def _descendants(pid: int) -> list[int]:
