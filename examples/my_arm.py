@@ -6,7 +6,7 @@ folder on ``PYTHONPATH``::
     arms:
       - name: sector Q
         kind: "my_arm:SectorQ"
-        params: {alpha: 0.1, epsilon: 0.05}
+        params: {alpha: 0.1, epsilon: 0.1}
 
 ``train`` is the learner, as one would write it for any Gymnasium env; :class:`SectorQ` makes it
 an arm kind (protocol version 1, :mod:`neorl_torch.studies.arm_api`): ``validate`` checks the
@@ -27,7 +27,9 @@ from neorl_torch.studies.arm_api import ARM_API_VERSION, ArmResult, ChunkCost, C
 from neorl_torch.train.scored_env import ScoredRuns
 
 SECTORS = 8  # directions to the nearest green creep (and of the agent's velocity), 45 deg each
-DEFAULTS = {"alpha": 0.1, "gamma": 0.9, "epsilon": 0.05}
+#: Runs 0-3 x 3 game minutes, seed 7 (``run_chunk`` of this kind), mean R/s over minute 2-3: 0.49
+#: with these and the optimistic start; 0.06 with a zero start (gamma 0.99, epsilon 0.05)
+DEFAULTS = {"alpha": 0.1, "gamma": 0.99, "epsilon": 0.1}
 
 
 def sector(dx: float, dy: float) -> int:
@@ -52,7 +54,7 @@ def state_of(obs: np.ndarray) -> int:
 def train(env: Any, steps: int, rng: np.random.Generator, alpha: float, gamma: float,
           epsilon: float) -> np.ndarray:
     """Q-learning on ``env`` for ``steps`` steps; returns the table [states, actions]."""
-    q = np.zeros(((SECTORS + 1) ** 2, env.action_space.n))
+    q = np.full(((SECTORS + 1) ** 2, env.action_space.n), 1.0)  # optimistic: try every action
     obs, _ = env.reset()
     s = state_of(obs)
     for _ in range(steps):

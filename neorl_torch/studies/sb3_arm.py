@@ -35,6 +35,7 @@ up (PPO collects whole rollouts of ``n_steps``) plays on past the arm's minutes,
 from __future__ import annotations
 
 import math
+import random
 from typing import Any
 
 import gymnasium as gym
@@ -179,12 +180,16 @@ class SB3Kind:
             raise ConfigError(f"{where}.policy must be an SB3 policy name such as MlpPolicy, "
                               f"got {params['policy']!r}")
         full = {**DEFAULTS, **params}
-        torch_state = torch.random.get_rng_state()  # building a model seeds torch: put it back
+        # Building a model seeds Python's, numpy's and torch's global generators: put them back.
+        states = (random.getstate(), np.random.get_state(),  # noqa: NPY002 (SB3 seeds it)
+                  torch.random.get_rng_state())
         try:
             world = WaterWorldConfig()
             make_model(full, learner_env(WaterWorldEnv(config=world), full, world), 0, where)
         finally:
-            torch.random.set_rng_state(torch_state)
+            random.setstate(states[0])
+            np.random.set_state(states[1])  # noqa: NPY002
+            torch.random.set_rng_state(states[2])
 
     def cost(self, params: dict[str, Any]) -> ChunkCost:
         """Runs train one after another: the cost is per run (:data:`RUN_MINUTE_SECONDS`)."""
