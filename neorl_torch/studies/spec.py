@@ -19,7 +19,7 @@ import numpy as np
 
 from neorl_torch.config import ConfigError, read_yaml
 from neorl_torch.envs.tasks import TASKS, WorldConfig, world_config
-from neorl_torch.studies.arms import resolve_kind, validate_params
+from neorl_torch.studies.arms import ARM_KINDS, resolve_kind, validate_params
 from neorl_torch.studies.grid import expand_arm
 from neorl_torch.train.metrics import (
     BIN_SECONDS,
@@ -174,7 +174,7 @@ def study_from_dict(data: Any, resolved: bool = False) -> StudySpec:
     if "name" not in data:
         raise ConfigError("a study needs a name")
     study = StudySpec(arms=arms, **data)
-    validate_study(study)
+    validate_study(study, load_kinds=not resolved)
     return study
 
 
@@ -182,11 +182,14 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def validate_study(study: StudySpec) -> None:
+def validate_study(study: StudySpec, load_kinds: bool = True) -> None:
     """Check every value of a study; raise :class:`ConfigError` naming the bad one.
 
     Everything is checked before the first chunk starts: a value that would only fail when the
-    summary is written (a description that is not text) fails here.
+    summary is written (a description that is not text) fails here. ``load_kinds=False`` (a
+    study folder's ``study.json``, checked when it was written) checks the params of the
+    built-in kinds only and does not import an outside kind's module, so that ``neorl-torch
+    plot`` reads a study from its files alone, where the learner's code is not installed.
     """
     if not isinstance(study.name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", study.name) \
             or study.name in (".", ".."):
@@ -243,7 +246,13 @@ def validate_study(study: StudySpec) -> None:
         raise ConfigError(f"arm names must be distinct (also as folder names), got {names}")
     for arm in study.arms:
         where = f"arm {arm.name!r}"
-        resolve_kind(arm.kind, where)  # refused here, before any chunk, if it does not load
+        # An outside kind's module is not imported to read a study's files (load_kinds=False).
+        load = load_kinds or (isinstance(arm.kind, str) and arm.kind in ARM_KINDS)
+        if load:
+            resolve_kind(arm.kind, where)  # refused here, before any chunk, if it does not load
+        elif not isinstance(arm.kind, str) or not arm.kind:
+            raise ConfigError(f"{where}: kind must be a kind's name or an import path, got "
+                              f"{arm.kind!r}")
         if not isinstance(arm.params, dict):
             raise ConfigError(f"{where}: params must be a mapping, got {arm.params!r}")
         if not isinstance(arm.runs, int) or isinstance(arm.runs, bool) or arm.runs < 0:
@@ -257,7 +266,8 @@ def validate_study(study: StudySpec) -> None:
                 f"minutes={arm.minutes!r}"
             )
         try:
-            validate_params(arm.kind, arm.params, f"{where} params", study.task)
+            if load:
+                validate_params(arm.kind, arm.params, f"{where} params", study.task)
         except ConfigError:
             raise
         except ValueError as error:

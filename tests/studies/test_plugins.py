@@ -473,3 +473,17 @@ def test_the_sb3_kind_without_sb3_names_the_extra(tmp_path, monkeypatch):
             "arm 'A' params: kind 'sb3' needs Stable-Baselines3, an optional extra of "
             "neorl-torch: pip install 'neorl-torch[sb3]'")):
         load_study(_study(tmp_path, "- {name: A, kind: sb3, params: {algorithm: PPO}}\n"))
+
+
+def test_a_study_of_an_outside_kind_plots_without_its_module(tmp_path, monkeypatch, capsys):
+    # `neorl-torch plot` reads the run files alone: the learner's code need not be installed.
+    config = _study(tmp_path, '- {name: sector Q, kind: "my_arm:SectorQ"}\n', runs=1)
+    run_study(load_study(config), tmp_path / "out", workers=1, progress=False)
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p != str(EXAMPLES)])
+    monkeypatch.delitem(sys.modules, "my_arm")
+    arms.clear_kind_cache()
+    capsys.readouterr()
+    assert main(["plot", str(tmp_path / "out")]) == 0
+    assert "| sector Q | 1 | 0.05 |" in capsys.readouterr().out
+    with pytest.raises(ConfigError, match="module 'my_arm' does not import"):
+        load_study(config)  # running it again needs the module
