@@ -197,11 +197,11 @@ def make_networks(args: Args, world: Any, run_ids: list[int], seed: int
     obs_key = PIXELS if args.observation == "pixels" else keys.OBSERVATION
     policy_net, value_net = net(4, "ppo-policy"), net(1, "ppo-value")
     with torch.no_grad():
-        last = list(policy_net.mlp.params.values())[-1]
+        last = list(policy_net.mlp.params.values())[-1]  # [R, 4, H] and [R, 4]
         last["weight"].mul_(0.01)
         last["bias"].mul_(0.01)
-    return (TensorDictModule(policy_net, in_keys=[obs_key], out_keys=[LOGITS]),
-            TensorDictModule(value_net, in_keys=[obs_key], out_keys=[VALUE]))
+    return (TensorDictModule(RunsFirst(policy_net), in_keys=[obs_key], out_keys=[LOGITS]),
+            TensorDictModule(RunsFirst(value_net), in_keys=[obs_key], out_keys=[VALUE]))
 
 
 class CategoricalDraw(TensorDictModuleBase):
@@ -244,11 +244,11 @@ class RunsFirst(torch.nn.Module):
 
     One ``baddbmm`` per layer (the nres first layer: a gather of its active rows, summed).
 
-    The same function with the same parameters as the network's own call, which the learner
-    uses for acting; for learning, this one gives run r the same bits in any chunk. The
-    vmapped ``MultiAgentMLP``'s backward rounds with the number of runs, and a batched matmul
-    of one matrix takes another kernel than of several, so a chunk of one run is computed beside
-    a copy of itself (whose gradients are dropped). ``PixelQNetwork`` is called as it is.
+    The same function with the same parameters as the network's own call, but it gives run r
+    the same bits in any chunk, and it is cheaper. The vmapped ``MultiAgentMLP``'s backward
+    rounds with the number of runs, so does ``embedding_bag``'s, and a batched matmul of one
+    matrix takes another kernel than of several: a chunk of one run is computed beside a copy
+    of itself (whose gradients are dropped). ``PixelQNetwork`` is called as it is.
     """
 
     def __init__(self, net: torch.nn.Module) -> None:
@@ -256,11 +256,12 @@ class RunsFirst(torch.nn.Module):
         self.net = net
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """Outputs [M, R, K] of observations [M, R, D_obs]."""
+        """Outputs [..., R, K] of observations [..., R, D_obs]."""
         net = self.net
         if not isinstance(net, QNetwork):
             return net(obs)
-        R = obs.shape[-2]
+        lead, R = obs.shape[:-2], obs.shape[-2]
+        obs = obs.reshape(-1, *obs.shape[-2:])  # [M, R, D_obs]
         layers = [(net.mlp.params[k]["weight"], net.mlp.params[k]["bias"])
                   for k in sorted(net.mlp.params.keys(), key=int)]
         if net.first is not None:
@@ -285,7 +286,7 @@ class RunsFirst(torch.nn.Module):
             h = torch.baddbmm(b.unsqueeze(1), h, w.transpose(1, 2))
             if i < len(layers) - 1:
                 h = torch.relu(h)
-        return h[:R].transpose(0, 1)
+        return h[:R].transpose(0, 1).reshape(*lead, R, -1)
 
 
 def clip_grad_norm_per_run(params: list[torch.Tensor], max_norm: float) -> torch.Tensor:
@@ -336,19 +337,16 @@ class PPOLearner:
         self.args, self.maze, self.steps_per_second = args, maze, steps_per_second
         self.value = value
         self.obs_key = policy.in_keys[0]
-        # learning computes run by run (RunsFirst); acting calls the networks as they are
-        learn_policy = TensorDictModule(RunsFirst(policy.module), policy.in_keys, [LOGITS])
-        learn_value = TensorDictModule(RunsFirst(value.module), value.in_keys, [VALUE])
-        actor = ProbabilisticActor(learn_policy, in_keys=[LOGITS], out_keys=[keys.ACTION],
+        actor = ProbabilisticActor(policy, in_keys=[LOGITS], out_keys=[keys.ACTION],
                                    distribution_class=torch.distributions.Categorical)
         self.loss_module = ClipPPOLoss(
-            actor, learn_value, clip_epsilon=args.clip, entropy_coeff=args.entropy_coef,
+            actor, value, clip_epsilon=args.clip, entropy_coeff=args.entropy_coef,
             critic_coeff=args.value_coef, loss_critic_type="l2",  # SB3's value loss
             normalize_advantage=False,  # done here, per run (the loss's would pool the runs)
             reduction="none",  # [M, R]: reduced below so each run's gradient is its own
         )
         self.loss_module.set_keys(sample_log_prob=LOG_PROB)
-        self.gae = make_gae(args.gamma**args.action_repeat, args.gae_lambda, learn_value)
+        self.gae = make_gae(args.gamma**args.action_repeat, args.gae_lambda, value)
         self.params = [*policy.parameters(), *value.parameters()]  # each [R, ...]
         self.optimizer = torch.optim.Adam(self.params, lr=args.lr, eps=1e-5)
         self.keys = run_keys(seed, run_ids, "ppo-minibatch")

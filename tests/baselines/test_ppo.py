@@ -104,8 +104,11 @@ def test_learning_computes_the_networks_acting_function(observation):
     env = WaterWorldTorchEnv(3, WORLD, seed=0)
     obs = torch.stack([env.rollout(5, break_when_any_done=False)["observation"][:, t]
                        for t in range(5)])  # [M=5, R=3, D]
-    for net in (policy.module, value.module):
-        torch.testing.assert_close(RunsFirst(net)(obs), net(obs), rtol=1e-5, atol=1e-6)
+    for runs_first in (policy.module, value.module):  # its QNetwork's own (vmapped) call
+        expected = runs_first.net(obs)
+        torch.testing.assert_close(runs_first(obs), expected, rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(runs_first(obs[0]), expected[0], rtol=1e-5, atol=1e-6)
+    assert isinstance(policy.module, RunsFirst)
 
 
 def test_gradients_are_clipped_by_each_runs_own_norm():
