@@ -103,8 +103,9 @@ class Args:
     """pixels: channels of the first convolution (the second has twice as many)"""
     conv_hidden: int = 64
     """pixels: units of the fully connected layer after the convolutions"""
-    lr: float = 3e-4
-    """Adam learning rate (eps 1e-5, as CleanRL)"""
+    lr: float = 1e-3
+    """Adam learning rate (eps 1e-5, as CleanRL; CleanRL's 2.5e-4 and SB3's 3e-4 learned less
+    in 5 game minutes, docs/ppo.md)"""
     gamma: float = 0.99
     """discount factor (per game step; gamma^action_repeat per decision)"""
     gae_lambda: float = 0.95

@@ -96,6 +96,13 @@ CHUNK_COSTS: dict[str, ChunkCost] = {
     "dqn-vector": ChunkCost(fixed=1.00, per_run=0.146, max_runs=50),
     "dqn-nres": ChunkCost(fixed=1.53, per_run=0.375, max_runs=50),
     "dqn-pixels": ChunkCost(fixed=0.0, per_run=4.6, max_runs=25),
+    # PPO (the Collector loop; acting and the env step are most of it, docs/ppo.md): one-thread
+    # chunks of 5 and 20 runs x 1 game minute (R = 4 on pixels) on a 2-core machine under a
+    # load of about 13, scaled by DQN's chunks of 20 runs x 1 minute under the same load
+    # (16.7 s vector, 39.9 s nres against 3.9 s and 9.0 s above: factor 4.3)
+    "ppo-vector": ChunkCost(fixed=4.2, per_run=0.05, max_runs=50),
+    "ppo-nres": ChunkCost(fixed=6.4, per_run=0.10, max_runs=50),
+    "ppo-pixels": ChunkCost(fixed=0.0, per_run=5.5, max_runs=25),
     "random": ChunkCost(fixed=0.071, per_run=0.00044, max_runs=100),
     "chase": ChunkCost(fixed=0.11, per_run=0.0024, max_runs=100),
 }
@@ -105,8 +112,8 @@ DEFAULT_CHUNK_COST = ChunkCost(fixed=0.25, per_run=0.015, max_runs=25)
 
 def chunk_cost(kind: str, params: dict[str, Any]) -> ChunkCost:
     """The chunk cost of an arm (kind and params)."""
-    if kind == "dqn":
-        kind = f"dqn-{params.get('observation', 'vector')}"
+    if kind in ("dqn", "ppo"):
+        kind = f"{kind}-{params.get('observation', 'vector')}"
     elif kind == "neorl" and params.get("modality") == "latent":
         kind = "neorl-latent"
     elif kind == "neorl" and (params.get("agent") or {}).get("velocity_tiles"):

@@ -200,3 +200,44 @@ def test_save_load_acts_and_learns_as_the_live_agent(tmp_path, observation, caps
     assert "test-ppo (ppo, 3 runs)" in capsys.readouterr().out
     values = loaded.values_at(1, td)
     assert values.shape == (3, 4) and torch.equal(values[:, 0], values[:, 3])
+
+
+def test_the_tuning_config_holds_24_settings_per_observation_on_a_tuning_seed():
+    from pathlib import Path
+
+    from neorl_torch.studies.spec import load_study
+
+    study = load_study(Path(__file__).parents[2] / "configs" / "tuning-ppo.yaml")
+    for observation in ("nres", "vector"):
+        arms = [a for a in study.arms if a.params["observation"] == observation]
+        assert len({json_key(a.params) for a in arms}) >= 24
+        assert all(a.kind == "ppo" for a in arms)
+    assert study.runs == 8 and study.minutes == 15 and study.seed in (1, 2)
+
+
+def json_key(params):
+    import json
+
+    return json.dumps(params, sort_keys=True)
+
+
+def test_a_maze_chunk_learns_on_pixels():
+    from neorl_torch.envs.tasks import world_config
+
+    params = {"observation": "pixels", "rollout_steps": 50, "minibatches": 2, "epochs": 1,
+              "conv_channels": 4, "conv_hidden": 16}
+    result = run(ChunkRequest(arm="PPO", kind="ppo", params=params, run_ids=[0, 1], seed=3,
+                              minutes=0.05, task="watermaze", world=world_config("watermaze"),
+                              save_agents=True))
+    assert result.rewards.shape[0] == 2 and "escape_latency_s" in result.metrics
+    assert int(result.agents[0]["shared"]["updates"]) == 3 * 2  # 3 rollouts x 1 epoch x 2
+    assert result.agents[0]["state"]["policy.module.net.conv1.weight"].shape == (4, 1, 4, 4)
+
+
+def test_the_study_runner_knows_the_cost_of_each_observation():
+    from neorl_torch.studies import arms
+
+    assert arms.chunk_cost("ppo", {"observation": "nres"}) is arms.CHUNK_COSTS["ppo-nres"]
+    assert arms.chunk_cost("ppo", {}) is arms.CHUNK_COSTS["ppo-vector"]  # the default input
+    assert arms.chunk_cost("ppo", {"observation": "pixels"}) is arms.CHUNK_COSTS["ppo-pixels"]
+    assert "ppo" in arms.ARM_KINDS
