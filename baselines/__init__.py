@@ -8,6 +8,8 @@ or network, loop) and each a runner of the arm interface (:mod:`neorl_torch.trai
 - :mod:`~neorl_torch.baselines.dqn`: DQN (torchrl ``DQNLoss``), R independent Q-networks in one
   vectorised call, on the flat observation or on the NRES one-hot features (arm kind ``dqn``),
   or, on the water maze (``task: watermaze``), convolutional Q-networks on its 32 x 32 pixels;
+- :mod:`~neorl_torch.baselines.ppo`: PPO with GAE (torchrl ``ClipPPOLoss``), R independent
+  policy and value networks on the same inputs as DQN (``ppo``; docs/ppo.md);
 - :mod:`~neorl_torch.baselines.linear_q`: linear Q-learning on the NRES one-hot features
   (``linear-q``);
 - :mod:`~neorl_torch.baselines.scripted`: uniform random actions (``random``, also on the water
