@@ -241,42 +241,56 @@ class CategoricalDraw(TensorDictModuleBase):
 
 
 class RunsFirst(torch.nn.Module):
-    """A :class:`QNetwork`'s R networks on [M, R, D] inputs, in the layout [R, M, ...].
+    """A network's R runs on [..., R, obs] inputs, computed in the layout [R, M, ...].
 
-    One ``baddbmm`` per layer (the nres first layer: a gather of its active rows, summed).
-
-    The same function with the same parameters as the network's own call, but it gives run r
-    the same bits in any chunk, and it is cheaper. The vmapped ``MultiAgentMLP``'s backward
-    rounds with the number of runs, so does ``embedding_bag``'s, and a batched matmul of one
-    matrix takes another kernel than of several: a chunk of one run is computed beside a copy
-    of itself (whose gradients are dropped). ``PixelQNetwork`` is called as it is.
+    One ``baddbmm`` per layer: the dense layers, the convolutions of a ``PixelQNetwork`` (on
+    their unfolded 4 x 4 patches) and a ``QNetwork``'s nres first layer (a gather of its
+    active rows, summed). The same function with the same parameters as the network's own
+    call, but run r gets the same bits in any chunk: the vmapped ``MultiAgentMLP``'s backward,
+    ``embedding_bag``'s backward and grouped convolutions round with the number of runs, and a
+    batched matmul of one matrix takes another kernel than of several, so a chunk of one run
+    is computed beside a copy of itself (whose gradients are dropped).
     """
 
-    def __init__(self, net: torch.nn.Module) -> None:
+    def __init__(self, net: QNetwork | PixelQNetwork) -> None:
         super().__init__()
         self.net = net
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """Outputs [..., R, K] of observations [..., R, D_obs]."""
+        """Outputs [..., R, K] of observations [..., R, D_obs] (or images [..., R, 1, H, H])."""
         net = self.net
-        if not isinstance(net, QNetwork):
-            return net(obs)
-        lead, R = obs.shape[:-2], obs.shape[-2]
-        obs = obs.reshape(-1, *obs.shape[-2:])  # [M, R, D_obs]
+        pixels = isinstance(net, PixelQNetwork)
+        per_run = 3 if pixels else 1  # dims of one run's observation
+        lead, R = obs.shape[:-per_run - 1], obs.shape[-per_run - 1]
+        x = obs.reshape(-1, *obs.shape[-per_run - 1:]).transpose(0, 1)  # [R, M, ...]
         layers = [(net.mlp.params[k]["weight"], net.mlp.params[k]["bias"])
                   for k in sorted(net.mlp.params.keys(), key=int)]
-        if net.first is not None:
-            layers.insert(0, (net.first.weight, net.first.bias))
-        x = obs.transpose(0, 1)  # [R, M, D_obs]
+        first = [] if pixels or net.first is None else [(net.first.weight, net.first.bias)]
+        convs = [(net.conv1.weight, net.conv1.bias), (net.conv2.weight, net.conv2.bias)] \
+            if pixels else []
         if R == 1:
             x = x.expand(2, *x.shape[1:])
-            layers = [(torch.cat([w, w.detach()]), torch.cat([b, b.detach()])) for w, b in layers]
+            first, convs, layers = (
+                [(torch.cat([w, w.detach()]), torch.cat([b, b.detach()])) for w, b in group]
+                for group in (first, convs, layers))
         x = x.contiguous()
-        n = x.shape[0]
-        if net.first is None:
+        n, M = x.shape[:2]
+        if pixels:
+            h = 1.0 - (x.float() / 255 if x.dtype == torch.uint8 else x)
+            h = h.reshape(n * M, *x.shape[2:])  # [n M, 1, H, H]
+            for w, b in convs:  # conv 4x4, stride 2, padding 1: side -> side / 2
+                side = h.shape[-1] // 2
+                patches = torch.nn.functional.unfold(h, 4, stride=2, padding=1)
+                patches = patches.view(n, M, -1, side * side).transpose(2, 3)
+                h = torch.baddbmm(b.unsqueeze(1), patches.reshape(n, M * side * side, -1),
+                                  w.flatten(2).transpose(1, 2))  # [n, M side^2, C_out]
+                h = torch.relu(h).view(n, M, side * side, -1).transpose(2, 3)
+                h = h.reshape(n * M, -1, side, side)
+            h = h.reshape(n, M, -1)
+        elif not first:
             h = net.input.vector(x)
         else:
-            (w, b), layers = layers[0], layers[1:]
+            (w, b), = first
             index, value = net.input.sparse(x)  # [n, M, k]
             D, H = w.shape[1:]
             rows = (index + D * torch.arange(n).view(n, 1, 1)).reshape(-1, index.shape[-1])

@@ -79,13 +79,19 @@ def test_gae_of_a_continuing_rollout_bootstraps_from_the_last_next_state():
     torch.testing.assert_close(td["value_target"].squeeze(-1), expected + v[:-1])
 
 
-@pytest.mark.parametrize("observation", ["vector", "nres"])
+@pytest.mark.parametrize("observation", ["vector", "nres", "pixels"])
 def test_a_run_is_the_same_bits_alone_and_in_a_chunk(observation):
+    from neorl_torch.envs.tasks import world_config
+
     params = {**SMALL, "observation": observation, "share_ovc": observation == "nres"}
+    task = "watermaze" if observation == "pixels" else "waterworld"
+    if task == "watermaze":
+        params = {**SMALL, "observation": observation, "conv_channels": 4, "conv_hidden": 16}
 
     def chunk(run_ids):
         return run(ChunkRequest(arm="PPO", kind="ppo", params=params, run_ids=run_ids, seed=3,
-                                minutes=0.1, save_agents=True))
+                                minutes=0.1, save_agents=True, task=task,
+                                world=world_config(task)))
 
     three, alone = chunk([0, 1, 2]), chunk([1])
     np.testing.assert_array_equal(three.rewards[1], alone.rewards[0])
@@ -102,13 +108,24 @@ def test_learning_computes_the_networks_acting_function(observation):
     args = Args(observation=observation, hidden=16)
     policy, value = make_networks(args, WORLD, [0, 1, 2], seed=1)
     env = WaterWorldTorchEnv(3, WORLD, seed=0)
-    obs = torch.stack([env.rollout(5, break_when_any_done=False)["observation"][:, t]
-                       for t in range(5)])  # [M=5, R=3, D]
+    obs = env.rollout(5, break_when_any_done=False)["observation"].transpose(0, 1)  # [5, 3, D]
     for runs_first in (policy.module, value.module):  # its QNetwork's own (vmapped) call
         expected = runs_first.net(obs)
         torch.testing.assert_close(runs_first(obs), expected, rtol=1e-5, atol=1e-6)
         torch.testing.assert_close(runs_first(obs[0]), expected[0], rtol=1e-5, atol=1e-6)
     assert isinstance(policy.module, RunsFirst)
+
+
+def test_learning_computes_the_pixel_networks_function():
+    from neorl_torch.envs.tasks import world_config
+
+    maze = world_config("watermaze")
+    policy, value = make_networks(Args(observation="pixels"), maze, [0, 1, 2], seed=1)
+    images = torch.rand(5, 3, 1, maze.image_size, maze.image_size, generator=torch.Generator()
+                        .manual_seed(0))
+    for runs_first in (policy.module, value.module):  # the grouped convolutions' call
+        for x in (images, (images * 255).round().to(torch.uint8)):  # acting, stored
+            torch.testing.assert_close(runs_first(x), runs_first.net(x), rtol=1e-5, atol=1e-6)
 
 
 def test_gradients_are_clipped_by_each_runs_own_norm():
