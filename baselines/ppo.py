@@ -103,8 +103,9 @@ class Args:
     """pixels: channels of the first convolution (the second has twice as many)"""
     conv_hidden: int = 64
     """pixels: units of the fully connected layer after the convolutions"""
-    lr: float = 3e-4
-    """Adam learning rate (eps 1e-5, as CleanRL)"""
+    lr: float = 1e-3
+    """Adam learning rate (eps 1e-5, as CleanRL; CleanRL's 2.5e-4 and SB3's 3e-4 learned less
+    in 5 game minutes, docs/ppo.md)"""
     gamma: float = 0.99
     """discount factor (per game step; gamma^action_repeat per decision)"""
     gae_lambda: float = 0.95
@@ -197,11 +198,11 @@ def make_networks(args: Args, world: Any, run_ids: list[int], seed: int
     obs_key = PIXELS if args.observation == "pixels" else keys.OBSERVATION
     policy_net, value_net = net(4, "ppo-policy"), net(1, "ppo-value")
     with torch.no_grad():
-        last = list(policy_net.mlp.params.values())[-1]
+        last = list(policy_net.mlp.params.values())[-1]  # [R, 4, H] and [R, 4]
         last["weight"].mul_(0.01)
         last["bias"].mul_(0.01)
-    return (TensorDictModule(policy_net, in_keys=[obs_key], out_keys=[LOGITS]),
-            TensorDictModule(value_net, in_keys=[obs_key], out_keys=[VALUE]))
+    return (TensorDictModule(RunsFirst(policy_net), in_keys=[obs_key], out_keys=[LOGITS]),
+            TensorDictModule(RunsFirst(value_net), in_keys=[obs_key], out_keys=[VALUE]))
 
 
 class CategoricalDraw(TensorDictModuleBase):
@@ -240,41 +241,56 @@ class CategoricalDraw(TensorDictModuleBase):
 
 
 class RunsFirst(torch.nn.Module):
-    """A :class:`QNetwork`'s R networks on [M, R, D] inputs, in the layout [R, M, ...].
+    """A network's R runs on [..., R, obs] inputs, computed in the layout [R, M, ...].
 
-    One ``baddbmm`` per layer (the nres first layer: a gather of its active rows, summed).
-
-    The same function with the same parameters as the network's own call, which the learner
-    uses for acting; for learning, this one gives run r the same bits in any chunk. The
-    vmapped ``MultiAgentMLP``'s backward rounds with the number of runs, and a batched matmul
-    of one matrix takes another kernel than of several, so a chunk of one run is computed beside
-    a copy of itself (whose gradients are dropped). ``PixelQNetwork`` is called as it is.
+    One ``baddbmm`` per layer: the dense layers, the convolutions of a ``PixelQNetwork`` (on
+    their unfolded 4 x 4 patches) and a ``QNetwork``'s nres first layer (a gather of its
+    active rows, summed). The same function with the same parameters as the network's own
+    call, but run r gets the same bits in any chunk: the vmapped ``MultiAgentMLP``'s backward,
+    ``embedding_bag``'s backward and grouped convolutions round with the number of runs, and a
+    batched matmul of one matrix takes another kernel than of several, so a chunk of one run
+    is computed beside a copy of itself (whose gradients are dropped).
     """
 
-    def __init__(self, net: torch.nn.Module) -> None:
+    def __init__(self, net: QNetwork | PixelQNetwork) -> None:
         super().__init__()
         self.net = net
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """Outputs [M, R, K] of observations [M, R, D_obs]."""
+        """Outputs [..., R, K] of observations [..., R, D_obs] (or images [..., R, 1, H, H])."""
         net = self.net
-        if not isinstance(net, QNetwork):
-            return net(obs)
-        R = obs.shape[-2]
+        pixels = isinstance(net, PixelQNetwork)
+        per_run = 3 if pixels else 1  # dims of one run's observation
+        lead, R = obs.shape[:-per_run - 1], obs.shape[-per_run - 1]
+        x = obs.reshape(-1, *obs.shape[-per_run - 1:]).transpose(0, 1)  # [R, M, ...]
         layers = [(net.mlp.params[k]["weight"], net.mlp.params[k]["bias"])
                   for k in sorted(net.mlp.params.keys(), key=int)]
-        if net.first is not None:
-            layers.insert(0, (net.first.weight, net.first.bias))
-        x = obs.transpose(0, 1)  # [R, M, D_obs]
+        first = [] if pixels or net.first is None else [(net.first.weight, net.first.bias)]
+        convs = [(net.conv1.weight, net.conv1.bias), (net.conv2.weight, net.conv2.bias)] \
+            if pixels else []
         if R == 1:
             x = x.expand(2, *x.shape[1:])
-            layers = [(torch.cat([w, w.detach()]), torch.cat([b, b.detach()])) for w, b in layers]
+            first, convs, layers = (
+                [(torch.cat([w, w.detach()]), torch.cat([b, b.detach()])) for w, b in group]
+                for group in (first, convs, layers))
         x = x.contiguous()
-        n = x.shape[0]
-        if net.first is None:
+        n, M = x.shape[:2]
+        if pixels:
+            h = 1.0 - (x.float() / 255 if x.dtype == torch.uint8 else x)
+            h = h.reshape(n * M, *x.shape[2:])  # [n M, 1, H, H]
+            for w, b in convs:  # conv 4x4, stride 2, padding 1: side -> side / 2
+                side = h.shape[-1] // 2
+                patches = torch.nn.functional.unfold(h, 4, stride=2, padding=1)
+                patches = patches.view(n, M, -1, side * side).transpose(2, 3)
+                h = torch.baddbmm(b.unsqueeze(1), patches.reshape(n, M * side * side, -1),
+                                  w.flatten(2).transpose(1, 2))  # [n, M side^2, C_out]
+                h = torch.relu(h).view(n, M, side * side, -1).transpose(2, 3)
+                h = h.reshape(n * M, -1, side, side)
+            h = h.reshape(n, M, -1)
+        elif not first:
             h = net.input.vector(x)
         else:
-            (w, b), layers = layers[0], layers[1:]
+            (w, b), = first
             index, value = net.input.sparse(x)  # [n, M, k]
             D, H = w.shape[1:]
             rows = (index + D * torch.arange(n).view(n, 1, 1)).reshape(-1, index.shape[-1])
@@ -285,7 +301,7 @@ class RunsFirst(torch.nn.Module):
             h = torch.baddbmm(b.unsqueeze(1), h, w.transpose(1, 2))
             if i < len(layers) - 1:
                 h = torch.relu(h)
-        return h[:R].transpose(0, 1)
+        return h[:R].transpose(0, 1).reshape(*lead, R, -1)
 
 
 def clip_grad_norm_per_run(params: list[torch.Tensor], max_norm: float) -> torch.Tensor:
@@ -336,19 +352,16 @@ class PPOLearner:
         self.args, self.maze, self.steps_per_second = args, maze, steps_per_second
         self.value = value
         self.obs_key = policy.in_keys[0]
-        # learning computes run by run (RunsFirst); acting calls the networks as they are
-        learn_policy = TensorDictModule(RunsFirst(policy.module), policy.in_keys, [LOGITS])
-        learn_value = TensorDictModule(RunsFirst(value.module), value.in_keys, [VALUE])
-        actor = ProbabilisticActor(learn_policy, in_keys=[LOGITS], out_keys=[keys.ACTION],
+        actor = ProbabilisticActor(policy, in_keys=[LOGITS], out_keys=[keys.ACTION],
                                    distribution_class=torch.distributions.Categorical)
         self.loss_module = ClipPPOLoss(
-            actor, learn_value, clip_epsilon=args.clip, entropy_coeff=args.entropy_coef,
+            actor, value, clip_epsilon=args.clip, entropy_coeff=args.entropy_coef,
             critic_coeff=args.value_coef, loss_critic_type="l2",  # SB3's value loss
             normalize_advantage=False,  # done here, per run (the loss's would pool the runs)
             reduction="none",  # [M, R]: reduced below so each run's gradient is its own
         )
         self.loss_module.set_keys(sample_log_prob=LOG_PROB)
-        self.gae = make_gae(args.gamma**args.action_repeat, args.gae_lambda, learn_value)
+        self.gae = make_gae(args.gamma**args.action_repeat, args.gae_lambda, value)
         self.params = [*policy.parameters(), *value.parameters()]  # each [R, ...]
         self.optimizer = torch.optim.Adam(self.params, lr=args.lr, eps=1e-5)
         self.keys = run_keys(seed, run_ids, "ppo-minibatch")

@@ -63,6 +63,13 @@ CHUNK_COSTS: dict[str, ChunkCost] = {
     "dqn-vector": ChunkCost(fixed=1.00, per_run=0.146, max_runs=50),
     "dqn-nres": ChunkCost(fixed=1.53, per_run=0.375, max_runs=50),
     "dqn-pixels": ChunkCost(fixed=0.0, per_run=4.6, max_runs=25),
+    # PPO (the Collector loop; acting and the env step are most of it, docs/ppo.md): one-thread
+    # chunks of 5 and 20 runs x 1 game minute on a 2-core machine under a load of about 15,
+    # scaled by DQN's chunks of 20 runs x 1 minute run between them (11.5 s vector, 21.4 s nres
+    # against 3.9 s and 9.0 s above); pixels from a chunk of 4 runs (93.9 s, load factor 4.3)
+    "ppo-vector": ChunkCost(fixed=3.6, per_run=0.018, max_runs=50),
+    "ppo-nres": ChunkCost(fixed=5.1, per_run=0.27, max_runs=50),
+    "ppo-pixels": ChunkCost(fixed=0.0, per_run=5.5, max_runs=25),
     "random": ChunkCost(fixed=0.071, per_run=0.00044, max_runs=100),
     "chase": ChunkCost(fixed=0.11, per_run=0.0024, max_runs=100),
 }
@@ -168,8 +175,8 @@ def chunk_cost(kind: str, params: dict[str, Any]) -> ChunkCost:
         return kind_cost(outside, params, f"kind {kind!r}")  # its own cost, or the default
     if kind in ARM_KINDS and ARM_KINDS[kind].cost is not None:
         return ARM_KINDS[kind].cost(params)
-    if kind == "dqn":
-        kind = f"dqn-{params.get('observation', 'vector')}"
+    if kind in ("dqn", "ppo"):
+        kind = f"{kind}-{params.get('observation', 'vector')}"
     elif kind == "neorl" and params.get("modality") == "latent":
         kind = "neorl-latent"
     elif kind == "neorl" and (params.get("agent") or {}).get("velocity_tiles"):

@@ -79,13 +79,19 @@ def test_gae_of_a_continuing_rollout_bootstraps_from_the_last_next_state():
     torch.testing.assert_close(td["value_target"].squeeze(-1), expected + v[:-1])
 
 
-@pytest.mark.parametrize("observation", ["vector", "nres"])
+@pytest.mark.parametrize("observation", ["vector", "nres", "pixels"])
 def test_a_run_is_the_same_bits_alone_and_in_a_chunk(observation):
+    from neorl_torch.envs.tasks import world_config
+
     params = {**SMALL, "observation": observation, "share_ovc": observation == "nres"}
+    task = "watermaze" if observation == "pixels" else "waterworld"
+    if task == "watermaze":
+        params = {**SMALL, "observation": observation, "conv_channels": 4, "conv_hidden": 16}
 
     def chunk(run_ids):
         return run(ChunkRequest(arm="PPO", kind="ppo", params=params, run_ids=run_ids, seed=3,
-                                minutes=0.1, save_agents=True))
+                                minutes=0.1, save_agents=True, task=task,
+                                world=world_config(task)))
 
     three, alone = chunk([0, 1, 2]), chunk([1])
     np.testing.assert_array_equal(three.rewards[1], alone.rewards[0])
@@ -102,10 +108,24 @@ def test_learning_computes_the_networks_acting_function(observation):
     args = Args(observation=observation, hidden=16)
     policy, value = make_networks(args, WORLD, [0, 1, 2], seed=1)
     env = WaterWorldTorchEnv(3, WORLD, seed=0)
-    obs = torch.stack([env.rollout(5, break_when_any_done=False)["observation"][:, t]
-                       for t in range(5)])  # [M=5, R=3, D]
-    for net in (policy.module, value.module):
-        torch.testing.assert_close(RunsFirst(net)(obs), net(obs), rtol=1e-5, atol=1e-6)
+    obs = env.rollout(5, break_when_any_done=False)["observation"].transpose(0, 1)  # [5, 3, D]
+    for runs_first in (policy.module, value.module):  # its QNetwork's own (vmapped) call
+        expected = runs_first.net(obs)
+        torch.testing.assert_close(runs_first(obs), expected, rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(runs_first(obs[0]), expected[0], rtol=1e-5, atol=1e-6)
+    assert isinstance(policy.module, RunsFirst)
+
+
+def test_learning_computes_the_pixel_networks_function():
+    from neorl_torch.envs.tasks import world_config
+
+    maze = world_config("watermaze")
+    policy, value = make_networks(Args(observation="pixels"), maze, [0, 1, 2], seed=1)
+    images = torch.rand(5, 3, 1, maze.image_size, maze.image_size, generator=torch.Generator()
+                        .manual_seed(0))
+    for runs_first in (policy.module, value.module):  # the grouped convolutions' call
+        for x in (images, (images * 255).round().to(torch.uint8)):  # acting, stored
+            torch.testing.assert_close(runs_first(x), runs_first.net(x), rtol=1e-5, atol=1e-6)
 
 
 def test_gradients_are_clipped_by_each_runs_own_norm():
@@ -197,3 +217,44 @@ def test_save_load_acts_and_learns_as_the_live_agent(tmp_path, observation, caps
     assert "test-ppo (ppo, 3 runs)" in capsys.readouterr().out
     values = loaded.values_at(1, td)
     assert values.shape == (3, 4) and torch.equal(values[:, 0], values[:, 3])
+
+
+def test_the_tuning_config_holds_24_settings_per_observation_on_a_tuning_seed():
+    from pathlib import Path
+
+    from neorl_torch.studies.spec import load_study
+
+    study = load_study(Path(__file__).parents[2] / "configs" / "tuning-ppo.yaml")
+    for observation in ("nres", "vector"):
+        arms = [a for a in study.arms if a.params["observation"] == observation]
+        assert len({json_key(a.params) for a in arms}) >= 24
+        assert all(a.kind == "ppo" for a in arms)
+    assert study.runs == 8 and study.minutes == 15 and study.seed in (1, 2)
+
+
+def json_key(params):
+    import json
+
+    return json.dumps(params, sort_keys=True)
+
+
+def test_a_maze_chunk_learns_on_pixels():
+    from neorl_torch.envs.tasks import world_config
+
+    params = {"observation": "pixels", "rollout_steps": 50, "minibatches": 2, "epochs": 1,
+              "conv_channels": 4, "conv_hidden": 16}
+    result = run(ChunkRequest(arm="PPO", kind="ppo", params=params, run_ids=[0, 1], seed=3,
+                              minutes=0.05, task="watermaze", world=world_config("watermaze"),
+                              save_agents=True))
+    assert result.rewards.shape[0] == 2 and "escape_latency_s" in result.metrics
+    assert int(result.agents[0]["shared"]["updates"]) == 3 * 2  # 3 rollouts x 1 epoch x 2
+    assert result.agents[0]["state"]["policy.module.net.conv1.weight"].shape == (4, 1, 4, 4)
+
+
+def test_the_study_runner_knows_the_cost_of_each_observation():
+    from neorl_torch.studies import arms
+
+    assert arms.chunk_cost("ppo", {"observation": "nres"}) is arms.CHUNK_COSTS["ppo-nres"]
+    assert arms.chunk_cost("ppo", {}) is arms.CHUNK_COSTS["ppo-vector"]  # the default input
+    assert arms.chunk_cost("ppo", {"observation": "pixels"}) is arms.CHUNK_COSTS["ppo-pixels"]
+    assert "ppo" in arms.ARM_KINDS
