@@ -196,3 +196,21 @@ def test_a_run_is_the_same_in_any_chunk_with_the_options(params, lean):
 def test_bad_options_are_refused_naming_them(params, message):
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
         dqn.validate_dqn(params, "arm DQN.params")
+
+
+def test_the_dqn_tuning_grid_has_the_issues_budget():
+    # issue 21: at least 24 settings x 8 runs x 15 game minutes per grid, on tuning seed 1
+    from collections import Counter
+    from pathlib import Path
+
+    from neorl_torch.studies.spec import load_study
+
+    study = load_study(Path(__file__).parents[2] / "configs" / "tuning-dqn.yaml")
+    grids = Counter(a.grid_of for a in study.arms)
+    assert set(grids) == {"DQN NRES options", "DQN NRES training", "DQN vector"}
+    assert min(grids.values()) >= 24
+    assert study.runs == 8 and study.minutes == 15 and study.seed == 1
+    options = {tuple(sorted(a.grid_point.items())) for a in study.arms
+               if a.grid_of == "DQN NRES options"}
+    assert (("dueling", True), ("n_step", 3), ("prioritized", True), ("share_ovc", True)) \
+        in options
