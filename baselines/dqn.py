@@ -187,6 +187,9 @@ class Args:
     dueling: bool = False
     """dueling head (Wang et al. 2016): Q = V + A - mean(A), V and A linear heads on the last
     hidden layer"""
+    linear_skip: bool = False
+    """vector, nres: add a linear map of the input to the action values (zero at the start), so
+    the network contains linear Q's model; the torchrl loop only"""
     prioritized: bool = False
     """prioritized replay (Schaul et al. 2016, proportional): a run samples its transitions with
     probability p_i^per_alpha / sum_k p_k^per_alpha, p_i = |TD error| + 1e-6 (new ones the run's
@@ -238,7 +241,13 @@ def validate_dqn(params: dict[str, Any], where: str, task: str = "waterworld") -
     check_bool(params, "share_ovc", where)
     check_number(params, "n_step", where, 1, integer=True)
     check_bool(params, "dueling", where)
+    check_bool(params, "linear_skip", where)
     check_bool(params, "prioritized", where)
+    if params.get("linear_skip") and params.get("observation") == "pixels":
+        from neorl_torch.config import ConfigError
+
+        raise ConfigError(f"{where}.linear_skip works on observation 'vector' or 'nres', not "
+                          "'pixels'")
     check_number(params, "per_alpha", where, 0)
     check_number(params, "per_beta", where, 0, 1)
     check_number(params, "per_beta_minutes", where, 0)
@@ -292,7 +301,7 @@ def make_q_network(args: Args, world: WaterWorldConfig | WaterMazeConfig, run_id
     else:
         net = QNetwork(
             args.observation, args.hidden, args.depth, world, run_ids, seed,  # type: ignore[arg-type]
-            share_ovc=args.share_ovc, dueling=args.dueling,
+            share_ovc=args.share_ovc, dueling=args.dueling, linear_skip=args.linear_skip,
         )
         in_key = keys.OBSERVATION
     return QValueActor(net, in_keys=[in_key], action_space="categorical")
@@ -1029,7 +1038,7 @@ class LeanQ:
 
 
 #: Options the lean loop does not have: a chunk with one of them on runs the torchrl loop.
-LEAN_MISSING = ("prioritized",)
+LEAN_MISSING = ("prioritized", "linear_skip")
 
 
 class LeanFallbackWarning(UserWarning):

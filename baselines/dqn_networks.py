@@ -113,11 +113,15 @@ class QNetwork(nn.Module):
     the hidden layers and are linear heads on the last one (Wang et al. give each stream a
     hidden layer of its own): the same functions as the plain head, learned differently: V
     moves with every sample, whatever its action.
+
+    With ``linear_skip`` a linear map of the input to the action values is added to the
+    output, ``Q = MLP(x) + x W_skip + b_skip`` (``W_skip`` [R, D, A], zero at the start): the
+    network contains linear Q's model on the same input, and the MLP learns what it misses.
     """
 
     def __init__(self, observation: str, hidden: int, depth: int, world: WaterWorldConfig,
                  run_ids: list[int], seed: int, share_ovc: bool = False,
-                 dueling: bool = False) -> None:
+                 dueling: bool = False, linear_skip: bool = False) -> None:
         from torchrl.modules import MultiAgentMLP
 
         super().__init__()
@@ -143,14 +147,23 @@ class QNetwork(nn.Module):
         if self.first is not None:  # weight [R, D, H]: fan_in is D
             layers.insert(0, (self.first.weight.transpose(1, 2), self.first.bias))
         init_runs(layers, run_generators(seed, run_ids, "dqn-init"))
+        # the linear term, zero at the start (its parameters stay out of init_runs' draws)
+        self.skip = RunsLinear(R, self.input.size, NUM_ACTIONS) if linear_skip else None
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Action values [..., R, A] of observations [..., R, 4 + 5C]."""
         if self.first is None:
-            out = self.mlp(self.input.vector(obs))
+            x = self.input.vector(obs)
+            out = self.mlp(x)
         else:
-            out = self.mlp(torch.relu(self.first(*self.input.sparse(obs))))
-        return dueling_q(out) if self.dueling else out
+            x = self.input.sparse(obs)
+            out = self.mlp(torch.relu(self.first(*x)))
+        q = dueling_q(out) if self.dueling else out
+        if self.skip is None:
+            return q
+        if self.first is None:  # dense input [..., R, D] through [R, D, A]
+            return q + torch.einsum("...rd,rda->...ra", x, self.skip.weight) + self.skip.bias
+        return q + self.skip(*x)
 
 
 def dueling_q(out: torch.Tensor) -> torch.Tensor:

@@ -214,3 +214,26 @@ def test_the_dqn_tuning_grid_has_the_issues_budget():
                if a.grid_of == "DQN NRES options"}
     assert (("dueling", True), ("n_step", 3), ("prioritized", True), ("share_ovc", True)) \
         in options
+
+
+@pytest.mark.parametrize("observation", ["nres", "vector"])
+def test_linear_skip_adds_a_linear_map_of_the_input(observation):
+    net = QNetwork(observation, 8, 2, WORLD, [0, 1], seed=0, linear_skip=True)
+    obs = torch.rand(3, 2, WORLD.observation_size) * WORLD.world_size  # positions in the world
+    plain = QNetwork(observation, 8, 2, WORLD, [0, 1], seed=0)
+    torch.testing.assert_close(net(obs), plain(obs))  # zero at the start: the plain network
+    with torch.no_grad():
+        net.skip.weight.normal_()
+        net.skip.bias.copy_(torch.tensor([[1.0, 2.0, 3.0, 4.0], [0.0, 0.0, 0.0, -1.0]]))
+    x = net.input.dense(obs)  # [3, 2, D]
+    linear = torch.einsum("nrd,rda->nra", x, net.skip.weight) + net.skip.bias
+    torch.testing.assert_close(net(obs), plain(obs) + linear, rtol=1e-5, atol=1e-5)
+
+
+def test_linear_skip_runs_in_the_torchrl_loop_and_says_so():
+    params = {**SMALL, "observation": "nres", "share_ovc": True, "linear_skip": True}
+    with pytest.warns(LeanFallbackWarning, match="no linear_skip"):
+        result = dqn.run(_request(params, save_agents=True))
+    state = result.agents[0]["state"]
+    skip = [k for k in state if k.endswith("skip.weight") and k.startswith("module.")]
+    assert skip and state[skip[0]].abs().sum() > 0  # it learned
