@@ -48,7 +48,7 @@ _FAST = _NO_NAN_INF
 AHEAD = 1
 #: Digest of the package modules these kernels compile in (numba's cache sees only this file):
 #: tests/test_kernel_cache.py holds it to their sources, so an edit there recompiles these.
-KERNEL_DEPENDENCIES_SHA256 = "15f231600290cd90"
+KERNEL_DEPENDENCIES_SHA256 = "9154e47c9a64bfb7"
 
 
 @njit(inline="always", fastmath=_FAST, error_model="numpy")
