@@ -462,6 +462,8 @@ def write_study_logs(study: Any, out: Path) -> None:
         experiment.update(values)
         _write_mean(root / arm.slug / MEAN_RUN, logger, window, series, values)
     _write_study_run(root / STUDY_RUN, logger, out, experiment)
+    # What a killed study left half-written (every run's logs are whole again by now).
+    shutil.rmtree(out / ".logs-tmp", ignore_errors=True)
 
 
 def _write_mean(target: Path, logger: str, window: float,
