@@ -363,8 +363,10 @@ class NeoRLTrainer:
                 recorder.record_outcome(reward, green, red, trial_steps, losses)
                 self.step += T
                 bar.update(T / 60 / self.steps_per_second)
+                # (within a millionth of a step: five maps of 1.3 / 5 game minutes add up to
+                # 3,900.0000000000005 steps, and the last map of the run was lost to rounding)
                 if recorder.logger is not None and next_map is not None \
-                        and self.step >= next_map:
+                        and self.step >= next_map - 1e-6:
                     self._log_value_map(recorder.logger, source.last_state())
                     next_map += map_every
                 if time.perf_counter() - t_checkpoint >= self.config.checkpoint_every_seconds:

@@ -421,3 +421,17 @@ def test_every_arm_of_a_grid_is_an_hparams_row_with_its_values(tmp_path):
         "LQ alpha=0.4 share_ovc=true": ("LQ", 0.4, "true"),
         "LQ alpha=0.4 share_ovc=false": ("LQ", 0.4, "false"),
     }
+
+
+def test_a_neorl_chunk_maps_its_first_runs_five_times_whatever_the_length():
+    from neorl_torch.studies.arms import run_chunk
+    from neorl_torch.train.chunks import ChunkRequest
+
+    request = ChunkRequest(arm="neo", kind="neorl", params={"agent": {"resolutions": [3]}},
+                           run_ids=[2, 4], seed=1, minutes=1.3, keep_logs=True)
+    images = [(tag, step) for kind, tag, _, step in
+              (r for r in run_chunk(request).logs if r[0] == "image")]
+    # 1.3 game minutes = 3,900 steps: a map every 780 steps, the last at the end (where five
+    # times 1.3 / 5 minutes comes to 3,900.0000000000005 steps); run 4 is past the first three
+    # runs (0-2) and gets none.
+    assert images == [("value_map/run2", step) for step in (780, 1560, 2340, 3120, 3900)]
