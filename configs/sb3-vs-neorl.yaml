@@ -35,10 +35,9 @@ arms:
   - name: DQN vector
     kind: dqn
     params: {observation: vector}
-  # The project's own PPO (kind ppo), once it is a built-in kind:
-  # - name: PPO vector
-  #   kind: ppo
-  #   params: {observation: vector}
+  - name: PPO vector
+    kind: ppo
+    params: {observation: vector}
   - name: SB3 PPO vector
     kind: sb3
     params:
