@@ -99,10 +99,11 @@ CHUNK_COSTS: dict[str, ChunkCost] = {
     # PPO (the Collector loop; acting and the env step are most of it, docs/ppo.md): one-thread
     # chunks of 5 and 20 runs x 1 game minute on a 2-core machine under a load of about 15,
     # scaled by DQN's chunks of 20 runs x 1 minute run between them (11.5 s vector, 21.4 s nres
-    # against 3.9 s and 9.0 s above); pixels from a chunk of 4 runs (93.9 s, load factor 4.3)
+    # against 3.9 s and 9.0 s above); pixels from a chunk of 4 runs (43.7 s, beside a DQN
+    # vector chunk of 20 that took 10.6 s: load factor 2.7)
     "ppo-vector": ChunkCost(fixed=3.6, per_run=0.018, max_runs=50),
     "ppo-nres": ChunkCost(fixed=5.1, per_run=0.27, max_runs=50),
-    "ppo-pixels": ChunkCost(fixed=0.0, per_run=5.5, max_runs=25),
+    "ppo-pixels": ChunkCost(fixed=0.0, per_run=4.0, max_runs=25),
     "random": ChunkCost(fixed=0.071, per_run=0.00044, max_runs=100),
     "chase": ChunkCost(fixed=0.11, per_run=0.0024, max_runs=100),
 }

@@ -251,7 +251,7 @@ def test_plot_refuses_a_window_past_every_arm_before_writing(tmp_path):
     [
         ("name: s\narms: [{name: A, kind: fake}]\nrnus: 3\n", "unknown key rnus"),
         ("name: s\narms: [{name: A, kind: fake, parms: {}}]\n", "unknown key arms[0].parms"),
-        ("name: s\narms: [{name: A, kind: ppo}]\n", "arm 'A': kind must be one of"),
+        ("name: s\narms: [{name: A, kind: sac}]\n", "arm 'A': kind must be one of"),
         ("name: s\narms: [{name: A, kind: fake}, {name: A, kind: fake}]\n",
          "arm names must be distinct"),
         ("name: s\narms: [{name: A, kind: neorl, params: {agent: {gama: 0.9}}}]\n",

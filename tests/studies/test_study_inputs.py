@@ -49,8 +49,8 @@ BAD_STUDIES = {
     "arm minutes inf": ("name: s\narms: [{name: A, kind: random, minutes: .inf}]\n",
                         "got minutes=inf"),
     "kind a list": ("name: s\narms: [{name: A, kind: [random]}]\n",
-                    "arm 'A': kind must be one of ['chase', 'dqn', 'linear-q', 'neorl', 'random'], "
-                    "got ['random']"),
+                    "arm 'A': kind must be one of ['chase', 'dqn', 'linear-q', 'neorl', 'ppo', "
+                    "'random'], got ['random']"),
     "arm named .": ("name: s\narms: [{name: ., kind: random}]\n",
                     "arms[0].name '.' cannot name a folder"),
     "arm named ..": ("name: s\narms: [{name: '..', kind: random}]\n",
