@@ -32,17 +32,17 @@ chunk (``tests/baselines/test_ppo.py`` checks the bits).
 Observations as DQN's (``observation``): ``vector`` and ``nres`` on WaterWorld (``share_ovc``:
 nres with one OVC block shared by every creep slot, 754 inputs, as linear Q, instead of one
 block per slot, 1508), ``pixels`` on the water maze. Defaults, their tuning and speed:
-docs/ppo.md.
+docs/ppo.md. The runs-first networks and the per-run clipping are
+:mod:`~neorl_torch.baselines.runs_first`; saved agents :mod:`~neorl_torch.baselines.ppo_saved`.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 
 from neorl_torch import keys
@@ -60,11 +60,11 @@ from neorl_torch.baselines.common import (
 )
 from neorl_torch.baselines.dqn import ACTION_REPEATS, ActionRepeat, check_observation, decisions
 from neorl_torch.baselines.dqn_networks import PixelQNetwork, QNetwork
+from neorl_torch.baselines.runs_first import RunsFirst, clip_grad_norm_per_run
 from neorl_torch.envs.watermaze import PIXELS, REACHED
 from neorl_torch.train.chunks import ArmResult, ChunkRequest
 from neorl_torch.train.clock import steps_per_batch, total_steps
 from neorl_torch.train.recorder import BATCH_SECONDS, Recorder
-from neorl_torch.train.saved_agent import SavedAgent
 
 OBSERVATIONS = ("vector", "nres", "pixels")
 LOGITS, LOG_PROB, VALUE = "logits", "action_log_prob", "state_value"
@@ -238,83 +238,6 @@ class CategoricalDraw(TensorDictModuleBase):
         td.set(keys.ACTION, action)
         td.set(LOG_PROB, dist.log_prob(action))
         return td
-
-
-class RunsFirst(torch.nn.Module):
-    """A network's R runs on [..., R, obs] inputs, computed in the layout [R, M, ...].
-
-    One ``baddbmm`` per layer: the dense layers, the convolutions of a ``PixelQNetwork`` (on
-    their unfolded 4 x 4 patches) and a ``QNetwork``'s nres first layer (a gather of its
-    active rows, summed). The same function with the same parameters as the network's own
-    call, but run r gets the same bits in any chunk: the vmapped ``MultiAgentMLP``'s backward,
-    ``embedding_bag``'s backward and grouped convolutions round with the number of runs, and a
-    batched matmul of one matrix takes another kernel than of several, so a chunk of one run
-    is computed beside a copy of itself (whose gradients are dropped).
-    """
-
-    def __init__(self, net: QNetwork | PixelQNetwork) -> None:
-        super().__init__()
-        self.net = net
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """Outputs [..., R, K] of observations [..., R, D_obs] (or images [..., R, 1, H, H])."""
-        net = self.net
-        pixels = isinstance(net, PixelQNetwork)
-        per_run = 3 if pixels else 1  # dims of one run's observation
-        lead, R = obs.shape[:-per_run - 1], obs.shape[-per_run - 1]
-        x = obs.reshape(-1, *obs.shape[-per_run - 1:]).transpose(0, 1)  # [R, M, ...]
-        layers = [(net.mlp.params[k]["weight"], net.mlp.params[k]["bias"])
-                  for k in sorted(net.mlp.params.keys(), key=int)]
-        first = [] if pixels or net.first is None else [(net.first.weight, net.first.bias)]
-        convs = [(net.conv1.weight, net.conv1.bias), (net.conv2.weight, net.conv2.bias)] \
-            if pixels else []
-        if R == 1:
-            x = x.expand(2, *x.shape[1:])
-            first, convs, layers = (
-                [(torch.cat([w, w.detach()]), torch.cat([b, b.detach()])) for w, b in group]
-                for group in (first, convs, layers))
-        x = x.contiguous()
-        n, M = x.shape[:2]
-        if pixels:
-            h = 1.0 - (x.float() / 255 if x.dtype == torch.uint8 else x)
-            h = h.reshape(n * M, *x.shape[2:])  # [n M, 1, H, H]
-            for w, b in convs:  # conv 4x4, stride 2, padding 1: side -> side / 2
-                side = h.shape[-1] // 2
-                patches = torch.nn.functional.unfold(h, 4, stride=2, padding=1)
-                patches = patches.view(n, M, -1, side * side).transpose(2, 3)
-                h = torch.baddbmm(b.unsqueeze(1), patches.reshape(n, M * side * side, -1),
-                                  w.flatten(2).transpose(1, 2))  # [n, M side^2, C_out]
-                h = torch.relu(h).view(n, M, side * side, -1).transpose(2, 3)
-                h = h.reshape(n * M, -1, side, side)
-            h = h.reshape(n, M, -1)
-        elif not first:
-            h = net.input.vector(x)
-        else:
-            (w, b), = first
-            index, value = net.input.sparse(x)  # [n, M, k]
-            D, H = w.shape[1:]
-            rows = (index + D * torch.arange(n).view(n, 1, 1)).reshape(-1, index.shape[-1])
-            # rows gathered, then summed (embedding_bag's backward rounds with the runs)
-            h = (w.reshape(n * D, H)[rows] * value.reshape(*rows.shape, 1)).sum(-2)
-            h = torch.relu(h.view(n, -1, H) + b.unsqueeze(1))
-        for i, (w, b) in enumerate(layers):
-            h = torch.baddbmm(b.unsqueeze(1), h, w.transpose(1, 2))
-            if i < len(layers) - 1:
-                h = torch.relu(h)
-        return h[:R].transpose(0, 1).reshape(*lead, R, -1)
-
-
-def clip_grad_norm_per_run(params: list[torch.Tensor], max_norm: float) -> torch.Tensor:
-    """``clip_grad_norm_`` run by run; returns the norms [R] before clipping.
-
-    Run r's gradients (slice r of every parameter's leading run dimension) are scaled by
-    ``min(1, max_norm / (|g_r| + 1e-6))``, |g_r| the norm of run r's slices only.
-    """
-    norms = sum(p.grad.flatten(1).square().sum(1) for p in params).sqrt()  # [R]
-    scale = (max_norm / (norms + 1e-6)).clamp(max=1.0)
-    for p in params:
-        p.grad.mul_(scale.view(-1, *[1] * (p.dim() - 1)))
-    return norms
 
 
 def make_gae(gamma: float, lmbda: float, value: TensorDictModule) -> Any:
@@ -513,99 +436,10 @@ def run(request: ChunkRequest) -> ArmResult:
         collector.shutdown()
     saved = None
     if request.save_agents:
+        from neorl_torch.baselines.ppo_saved import ppo_payloads, saved_config
+
         saved = ppo_payloads(policy, draw, learner, saved_config(request), request.run_ids, step)
     return recorder.result(saved)
-
-
-# ---------------------------------------------------------------------------- SAVED AGENTS
-def saved_config(request: ChunkRequest) -> dict[str, Any]:
-    """The JSON-able config of a PPO arm's saved agents (:mod:`neorl_torch.train.agent_file`)."""
-    return {"kind": "ppo", "arm": request.arm, "task": request.task, "params": request.params,
-            "world": dataclasses.asdict(request.world), "seed": int(request.seed),
-            "minutes": float(request.minutes)}
-
-
-def ppo_payloads(policy: ActionRepeat, draw: CategoricalDraw, learner: PPOLearner,
-                 config: dict[str, Any], run_ids: list[int], steps: int) -> list[dict[str, Any]]:
-    """One saved-agent payload per run.
-
-    Per run: its networks (``policy.*``, ``value.*``), Adam's moments and the decision held
-    (``held.*``); shared: the counters (:meth:`PPOLearner.saved_state`, the draws).
-    """
-    from neorl_torch.train.agent_file import make_payload
-
-    policy_net = policy.policy[0]
-    value_net = learner.value
-    per_run = {f"policy.{n}": p.detach() for n, p in policy_net.named_parameters()}
-    per_run.update({f"value.{n}": p.detach() for n, p in value_net.named_parameters()})
-    if policy._held is not None:
-        per_run.update({f"held.{k}": policy._held.get(k) for k in (LOGITS, keys.ACTION, LOG_PROB)})
-    adam, shared = learner.saved_state()
-    shared = {**shared, "draw_calls": torch.tensor(draw.calls),
-              "repeat_calls": torch.tensor(policy.calls)}
-    per_run.update(adam)
-    return [make_payload(config, run, steps, {k: v[r] for k, v in per_run.items()}, shared)
-            for r, run in enumerate(run_ids)]
-
-
-class SavedPPO(SavedAgent):
-    """Saved PPO runs: their policies, acting and learning on as the live ones.
-
-    They act stochastically from the saved draw streams and keep learning (value networks,
-    Adam's state, counters), starting a fresh rollout at the load.
-    """
-
-    def build(self, state: dict[str, torch.Tensor], shared: dict[str, torch.Tensor]) -> Any:
-        """The saved config's networks with the saved weights, the learner where it was."""
-        args = Args(**self.config["params"])
-        policy_net, value_net = make_networks(args, self.world(), self.run_ids,
-                                              self.config["seed"])
-        learner = PPOLearner(args, policy_net, value_net, self.config["seed"], self.run_ids,
-                             self.task == "watermaze", self.world().steps_per_second)
-        named = {f"policy.{n}": p for n, p in policy_net.named_parameters()}
-        named.update({f"value.{n}": p for n, p in value_net.named_parameters()})
-        adam, _ = learner.saved_state()
-        held = {k: v for k, v in state.items() if k.startswith("held.")}
-        self.fit({**{k: p.detach() for k, p in named.items()}, **adam},
-                 {k: v for k, v in state.items() if k not in held})
-        with torch.no_grad():
-            for name, p in named.items():
-                p.copy_(state[name])
-        learner.load_state(state, shared)
-        draw = CategoricalDraw(self.config["seed"], self.run_ids)
-        draw.calls = int(shared["draw_calls"])
-        policy = ActionRepeat(TensorDictSequential(policy_net, draw), args.action_repeat)
-        policy.calls = int(shared["repeat_calls"])
-        if held:
-            policy._held = TensorDict({k[len("held."):]: v for k, v in held.items()},
-                                      batch_size=[self.num_runs])
-        self.args, self.learner, self.value_net = args, learner, value_net
-        self.learning, self._step, self._pending = True, self.steps, None
-        return policy
-
-    def learn(self, batch: TensorDictBase) -> None:
-        """Learn from steps [R, T] this policy acted: whole decisions only (as ``SavedDQN``)."""
-        if not self.learning:
-            return
-        repeat = self.args.action_repeat
-        batch = batch.select(*self.learner.batch_keys)
-        if self._pending is None:  # the steps before the batch's first decision are left out
-            batch = batch[:, (batch.shape[1] - self.policy.calls) % repeat:]
-        else:
-            batch = torch.cat([self._pending, batch], dim=1)
-        whole = batch.shape[1] // repeat * repeat
-        self._pending = batch[:, whole:] if whole < batch.shape[1] else None
-        if whole:
-            self.learner.observe(batch[:, :whole], self._step)
-            self._step += whole
-
-    @torch.no_grad()
-    def values_at(self, run: int, states: TensorDictBase) -> torch.Tensor:
-        """Run ``run``'s state value V(s) at N states, in every one of the A columns [N, A]."""
-        x = states.get(self.value_net.in_keys[0])
-        N, R = x.shape[0], self.num_runs
-        value = self.value_net.module(x.unsqueeze(1).expand(N, R, *x.shape[1:]))[:, run]
-        return value.expand(N, 4).clone()
 
 
 def main(argv: list[str] | None = None) -> ArmResult:

@@ -28,7 +28,7 @@ def saved_agent_class(kind: str) -> type[SavedAgent]:
     """The :class:`SavedAgent` subclass of an arm kind."""
     from neorl_torch.baselines.dqn import SavedDQN
     from neorl_torch.baselines.linear_q import SavedLinearQ
-    from neorl_torch.baselines.ppo import SavedPPO
+    from neorl_torch.baselines.ppo_saved import SavedPPO
     from neorl_torch.train.neorl_saved import SavedNeoRL
 
     classes = {"neorl": SavedNeoRL, "dqn": SavedDQN, "linear-q": SavedLinearQ,

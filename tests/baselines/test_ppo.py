@@ -13,14 +13,13 @@ from neorl_torch.baselines.ppo import (
     Args,
     CategoricalDraw,
     PPOLearner,
-    RunsFirst,
-    clip_grad_norm_per_run,
     make_gae,
     make_networks,
-    ppo_payloads,
     run,
     validate_ppo,
 )
+from neorl_torch.baselines.ppo_saved import ppo_payloads
+from neorl_torch.baselines.runs_first import RunsFirst, clip_grad_norm_per_run
 from neorl_torch.cli import main
 from neorl_torch.config import ConfigError
 from neorl_torch.envs.config import WaterWorldConfig
