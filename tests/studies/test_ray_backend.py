@@ -204,7 +204,8 @@ def test_missing_ray_is_named_with_the_extra(monkeypatch, tmp_path, capsys):
     (["--address", "auto"], "--address and --chunk-cpus need --backend ray"),
     (["--backend", "ray", "--chunk-cpus", "dqn"], "--chunk-cpus must be KIND=N"),
     (["--backend", "ray", "--chunk-cpus", "dq=2"], "got 'dq=2'"),
-    (["--backend", "ray", "--retries", "-1"], "--retries must be an integer >= 0, got -1"),
+    (["--backend", "ray", "--retries", "-1"],
+     "--retries must be an integer >= 0, got --retries -1"),
 ])
 def test_backend_options_are_checked(tmp_path, capsys, argv, message):
     from neorl_torch.cli import main
