@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: install run test bench lint clean
+.PHONY: install run test bench lint clean mutate
 
 install: $(STAMP)
 
@@ -23,6 +23,12 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/bench_env.py
 	$(PY) benchmarks/bench_agent.py
+
+# Mutation testing of core modules (benchmarks/mutate.py; MODULES=metrics picks some). mutmut is
+# installed here on demand, not with the dev extra: it is slow and not run in CI.
+mutate: $(STAMP)
+	$(PY) -m pip install --quiet --disable-pip-version-check -c constraints.txt mutmut==3.8.1
+	$(PY) benchmarks/mutate.py $(MODULES)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

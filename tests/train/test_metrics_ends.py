@@ -1,8 +1,11 @@
 """The metrics' ends: the tail bins when fraction x bins is not whole, the smoothing's mirror."""
 
+import re
+
 import numpy as np
 import pytest
 
+from neorl_torch.train import metrics as m
 from neorl_torch.train.metrics import butterworth_smooth, final_proficiency
 
 
@@ -31,3 +34,39 @@ def test_smoothing_extends_each_end_by_its_mirror_image(end):
     else:
         mirrored = butterworth_smooth(np.concatenate([curve[::-1], curve]))[n:]
     np.testing.assert_allclose(smoothed, mirrored, atol=1e-7)
+
+
+R2 = np.ones((2, 10))
+
+
+@pytest.mark.parametrize("call, named", [
+    (lambda: m.steps_per_bin_for(0.0), "bin_seconds=0.0"),
+    (lambda: m.steps_per_bin_for(0.2, dt=-1.0), "dt=-1.0"),
+    (lambda: m.steps_per_bin_for(0.02, dt=0.02), None),  # one step per bin is whole: allowed
+    (lambda: m.steps_per_bin_for(0.05, dt=0.02), "bin_seconds=0.05 (2.5 steps)"),
+    (lambda: m.RewardBinner(2, 0), "steps_per_bin"),
+    (lambda: m.RewardBinner(2, 5).update(np.ones((3, 4))), "rewards"),
+    (lambda: m.reward_rate("x"), "binned"),
+    (lambda: m.reward_rate(R2, bin_seconds=0.0), "bin_seconds"),
+    (lambda: m.bin_minutes(-1), "nbins"),
+    (lambda: m.bin_minutes(0), None),  # no bins: an empty axis
+    (lambda: m.bin_minutes(True), "nbins"),
+    (lambda: m.bin_minutes(3, bin_seconds=-1.0), "bin_seconds"),
+    (lambda: m.nyquist_fraction(0.0), "cutoff_per_minute"),
+    (lambda: m.nyquist_fraction(1.0, bin_seconds=0.0), "bin_seconds"),
+    (lambda: m.butterworth_smooth("x"), "curve"),
+    (lambda: m.butterworth_smooth(np.ones(5), cutoff=2.0), "cutoff"),
+    (lambda: m.mean_interval("x"), "values"),
+    (lambda: m.mean_interval([1.0, np.nan]), "values"),
+    (lambda: m.mean_interval([1.0, 2.0], confidence=1.0), "confidence"),
+    (lambda: m.window_rate(R2, 0.0, 0.01, bin_seconds=0.0), "bin_seconds"),
+    (lambda: m.final_proficiency(R2, fraction=0.0), "fraction"),
+    (lambda: m.final_proficiency(R2, confidence=1.0), "confidence"),
+])
+def test_bad_arguments_are_refused_naming_the_parameter(call, named):
+    # the message names the parameter as the caller spelled it (lower case), with its value
+    if named is None:
+        call()
+        return
+    with pytest.raises(ValueError, match=re.escape(named)):
+        call()
