@@ -70,3 +70,25 @@ def test_bad_arguments_are_refused_naming_the_parameter(call, named):
         return
     with pytest.raises(ValueError, match=re.escape(named)):
         call()
+
+
+def test_time_to_fraction_is_the_centre_of_the_first_bin_at_the_threshold():
+    # 6 s bins (0.1 min); final = the last bin's 1.0 (10 % of 10 bins); raw curve (no smoothing)
+    curve = np.array([0.0, 0.5, 0.9, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0])
+    t = m.time_to_fraction
+    assert t(curve, 6.0, 0.9, smoothing=None) == pytest.approx(0.25)  # bin 2 equals 0.9: met
+    assert t(curve, 6.0, 1.0, smoothing=None) == pytest.approx(0.35)  # fraction 1 is allowed
+    assert t(curve, 6.0, 0.5, smoothing=None, final=2.0) == pytest.approx(0.35)
+    assert np.isnan(t(curve, 6.0, 0.9, smoothing=None, final=5.0))  # never reached
+
+
+def test_time_to_fraction_smooths_with_the_bins_and_order_it_is_given():
+    rng = np.random.default_rng(3)
+    curve = np.minimum(np.arange(300) / 150, 1.0) + 0.3 * rng.standard_normal(300)
+    for bin_seconds, order in ((0.2, 2), (1.0, 4)):
+        smoothed = butterworth_smooth(curve, cutoff_per_minute=2.0, bin_seconds=bin_seconds,
+                                      order=order)
+        final = curve[-30:].mean()
+        first = np.flatnonzero(smoothed >= 0.9 * final)[0]
+        got = m.time_to_fraction(curve, bin_seconds, 0.9, smoothing=2.0, order=order)
+        assert got == pytest.approx((first + 0.5) * bin_seconds / 60)
