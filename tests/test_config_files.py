@@ -79,9 +79,12 @@ def test_read_yaml_errors_are_config_errors(tmp_path):
         (TRAIN + "env: {steps_per_second: 7}\n", [],
          "batch_seconds must be a whole number of game steps (1 / 7 s each)"),
         ("name: t\nruns: true\n", [], "runs must be int, got True"),
-        ("name: t\nminutes: .nan\n", [], "minutes must be float, got nan"),
-        (TRAIN, ["--runs", "0"], "runs must be an integer >= 1, got runs=0"),
-        (TRAIN, ["--minutes", "inf"], "minutes must be float, got inf"),
+        ("name: t\nminutes: .nan\n", [], "minutes must be a number in (0, 1e+06], got "
+                                          "minutes=nan"),
+        # Flags are named as flags (issue 23), not as the config's keys:
+        (TRAIN, ["--runs", "0"], "--runs must be an integer >= 1, got --runs=0"),
+        (TRAIN, ["--minutes", "inf"],
+         "--minutes must be a number in (0, 1e+06], got --minutes inf"),
         ("name: t\nagent: {seed: 1}\n", [], "unknown key agent.seed"),
     ],
 )
@@ -89,4 +92,4 @@ def test_train_config_errors_name_the_file(tmp_path, capsys, text, argv, message
     path = tmp_path / "t.yaml"
     path.write_text(text)
     _one_line_exit_2(capsys, ["train", "--config", str(path), "--out", str(tmp_path / "o"),
-                              *argv], f"{path}: ", message)
+                              *argv], *([] if argv else [f"{path}: "]), message)
