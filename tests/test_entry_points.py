@@ -67,7 +67,7 @@ def _parse(entry: str, argv: list[str], monkeypatch) -> None:
     if entry.startswith("neorl-torch"):
         from neorl_torch import cli
 
-        for name in ("_train", "_study", "_plot", "_eval", "_watch"):
+        for name in ("_train", "_study", "_plot", "_compare", "_eval", "_watch"):
             monkeypatch.setattr(cli, name, parsed)
         main = cli.main
     elif entry == "python -m neorl_torch.envs.maze_encoder":
@@ -76,9 +76,10 @@ def _parse(entry: str, argv: list[str], monkeypatch) -> None:
         monkeypatch.setattr(maze_encoder, "train_encoder", parsed)
         main = maze_encoder.main
     elif entry.startswith("python -m neorl_torch.baselines."):
-        from neorl_torch.baselines import dqn, linear_q, scripted
+        from neorl_torch.baselines import dqn, linear_q, ppo, scripted
 
-        module = {"dqn": dqn, "linear_q": linear_q, "scripted": scripted}[entry.split(".")[-1]]
+        module = {"dqn": dqn, "linear_q": linear_q, "ppo": ppo,
+                  "scripted": scripted}[entry.split(".")[-1]]
         monkeypatch.setattr(module, "run_script", parsed)
         main = module.main
     elif entry == "python -m neorl_torch.docs_configs":
@@ -98,7 +99,8 @@ def test_the_docs_show_commands_of_every_kind():
 
 #: Commands the prose names rather than shows ("`neorl-torch study` saves ..."): not parsed.
 NAMED_ONLY = {"neorl-torch train", "neorl-torch study", "neorl-torch plot", "neorl-torch eval",
-              "neorl-torch watch", "neorl-torch train --config", "neorl-torch plot --window A-B"}
+              "neorl-torch watch", "neorl-torch compare", "neorl-torch train --config",
+              "neorl-torch plot --window A-B"}
 
 
 @pytest.mark.parametrize("where, command", documented_commands(),
@@ -126,8 +128,10 @@ RUNS = {
     "neorl-torch study": "study configs/quickstart.yaml --runs 1 --minutes 0.05 --workers 1 "
                          "--out {tmp}/study --no-progress",
     "neorl-torch plot": "plot {tmp}/study --window 0-0.05",
+    "neorl-torch compare": "compare {tmp}/study --window 0-0.05 --out {tmp}/compared",
     "python -m neorl_torch.baselines.dqn": "--runs 1 --minutes 0.05",
     "python -m neorl_torch.baselines.linear_q": "--runs 1 --minutes 0.05",
+    "python -m neorl_torch.baselines.ppo": "--runs 1 --minutes 0.05",
     "python -m neorl_torch.baselines.scripted": "--policy chase --runs 1 --minutes 0.05",
     "python -m neorl_torch.envs.maze_encoder": "--out {tmp}/encoder.pt --epochs 1 "
                                                "--num-worlds 1 --steps-per-world 20",
@@ -168,17 +172,18 @@ def test_study_and_plot_run(tmp_path):
     assert len(arms) == 6 and "chase" in arms
     _run("neorl-torch plot", tmp_path)
     assert (tmp_path / "study" / "windows.md").exists()
+    _run("neorl-torch compare", tmp_path)
+    assert any((tmp_path / "compared").iterdir())
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="dqn.py's __main__ block runs before the functions it calls are defined "
-                          "(NameError: _lean_supported); fixed on the DQN branch", strict=False)
 def test_the_dqn_script_runs(tmp_path):
     assert "final proficiency" in _run("python -m neorl_torch.baselines.dqn", tmp_path).stdout
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("entry", ["python -m neorl_torch.baselines.linear_q",
+                                   "python -m neorl_torch.baselines.ppo",
                                    "python -m neorl_torch.baselines.scripted"])
 def test_the_cheap_baseline_scripts_run(entry, tmp_path):
     assert "final proficiency" in _run(entry, tmp_path).stdout

@@ -119,7 +119,9 @@ def test_an_import_path_kind_through_the_cli_in_two_workers(tmp_path):
          "--workers", "2", "--no-progress"], capture_output=True, text=True, env=env, timeout=300)
     assert done.returncode == 0, done.stderr
     assert "| sector Q | 2 | 0.05 |" in (out / "summary.md").read_text()
-    assert len(list((out / "tb" / "sector-Q").rglob("events.out.tfevents.*"))) == 2
+    # one log run per study run and one per arm, however the runs were chunked
+    logs = sorted(p.parent.name for p in (out / "tb" / "sector-Q").rglob("events.out.tfevents.*"))
+    assert logs == ["mean", "run_0000", "run_0001"]
 
 
 # ---------------------------------------------------------------------- entry points

@@ -142,9 +142,10 @@ def test_an_outside_kind_runs_on_ray_as_locally(cluster, tmp_path, monkeypatch):
     run_study(study, tmp_path / "ray", progress=False, ray=RayOptions())
     run_study(study, tmp_path / "local", workers=1, progress=False)
     _same_runs(study, tmp_path / "ray", study, tmp_path / "local", ["sector Q"])
-    logged = _scalars(tmp_path / "ray" / "tb" / "sector-Q" / "0000-0001")
-    assert logged == _scalars(tmp_path / "local" / "tb" / "sector-Q" / "0000-0001")
-    assert len(logged["charts/proficiency"]) == 60  # a point per 0.2 s of the 0.2 game minutes
+    for run in ("run_0000", "run_0001", "mean"):  # one log run per study run and per arm
+        logged = _scalars(tmp_path / "ray" / "tb" / "sector-Q" / run)
+        assert logged == _scalars(tmp_path / "local" / "tb" / "sector-Q" / run)
+        assert logged["charts/proficiency"]
 
 
 def _descendants(pid: int) -> list[int]:

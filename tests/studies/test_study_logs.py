@@ -373,8 +373,8 @@ def test_a_file_where_the_logs_go_is_refused_before_any_chunk(tmp_path):
     out = tmp_path / "out"
     out.mkdir()
     (out / "tb").write_text("not a folder")
-    with pytest.raises(ConfigError, match=r"tb is a file, where the study writes its "
-                                          r"tensorboard logs; move it away"):
+    with pytest.raises(ConfigError, match=r"tb is a file, where the study keeps a folder of "
+                                          r"its tb/; move it away"):
         run_study(study, out, workers=1, progress=False)
     assert not (out / "runs").exists()
 
