@@ -30,6 +30,10 @@ arms:
   - name: DQN NRES
     kind: dqn
     params: {observation: nres, share_ovc: true}
+  # the winner of DQN NRES's grid (docs/tuning.md): action repeat 2, a dueling head
+  - name: DQN NRES tuned
+    kind: dqn
+    params: {observation: nres, share_ovc: true, action_repeat: 2, dueling: true}
   - name: PPO vector
     kind: ppo
     params: {observation: vector}

@@ -207,7 +207,7 @@ def test_the_dqn_tuning_grid_has_the_issues_budget():
 
     study = load_study(Path(__file__).parents[2] / "configs" / "tuning-dqn.yaml")
     grids = Counter(a.grid_of for a in study.arms)
-    assert set(grids) == {"DQN NRES options", "DQN NRES training", "DQN vector"}
+    assert set(grids) == {"DQN NRES options", "DQN NRES", "DQN vector"}
     assert min(grids.values()) >= 24
     assert study.runs == 8 and study.minutes == 15 and study.seed == 1
     options = {tuple(sorted(a.grid_point.items())) for a in study.arms
