@@ -32,3 +32,14 @@ def write_atomically(path: str | Path, data: bytes) -> Path:
         tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+def refused_pickle_detail(error: Exception) -> str:
+    """What a file torch's weights-only unpickler refused asked to build, for an error message.
+
+    torch's message names the refused global on a line with "Unsupported ..." and ends with the
+    advice to load with ``weights_only=False``, which would run the file's code: only that
+    global is kept (at most 120 characters), never the advice.
+    """
+    detail = next((line.strip() for line in str(error).splitlines() if "nsupported" in line), "")
+    return detail.split(" was not an allowed global")[0].rstrip(".")[:120] or "not plain tensors"

@@ -180,6 +180,8 @@ def run_chunk_task(payload: bytes, threads: int, key: str, progress: Any) -> Any
             os.environ[name] = str(max(1, threads))
     import pickle
 
+    # The payload is this study's own driver's pickle of its request, handed over by Ray in
+    # the cluster's object store; no file or stranger's bytes come this way.
     request, runner = pickle.loads(payload)
     report = None
     if progress is not None:

@@ -35,7 +35,7 @@ from typing import Any
 import torch
 
 from neorl_torch.config import shown
-from neorl_torch.files import write_atomically
+from neorl_torch.files import refused_pickle_detail, write_atomically
 
 #: The ``format`` entry of every saved agent.
 FORMAT = "neorl-torch agent"
@@ -137,12 +137,9 @@ def read_agent_file(path: str | Path) -> dict[str, Any]:
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as error:
-        # torch's advice (load with weights_only=False) is not relayed: that runs the file's code.
-        detail = next((line.strip() for line in str(error).splitlines()
-                       if "nsupported" in line), "").split(" was not an allowed global")[0]
-        detail = detail.rstrip(".")[:120] or "not plain tensors"
         raise AgentFileError(
-            f"agent file {str(path)!r} holds pickled Python objects ({detail}), not an agent "
+            f"agent file {str(path)!r} holds pickled Python objects "
+            f"({refused_pickle_detail(error)}), not an agent "
             f"file: it is not opened, since unpickling it could run any code"
         ) from None
     except Exception as error:

@@ -31,6 +31,7 @@ import numpy as np
 import torch
 
 from neorl_torch.config import CheckpointError, shown
+from neorl_torch.files import refused_pickle_detail
 
 #: File name of a trainer's checkpoint in its folder.
 CHECKPOINT = "checkpoint.pt"
@@ -143,13 +144,8 @@ def read_checkpoint_file(path: Path) -> dict[str, Any]:
     try:
         state = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as error:
-        # torch's advice (load with weights_only=False) is not relayed: that would run the
-        # file's code. Only its first line names what the file asked to build.
-        detail = next((line.strip() for line in str(error).splitlines()
-                       if "nsupported" in line), "")
-        detail = detail.split(" was not an allowed global")[0].rstrip(".")[:120]
         raise PickledCheckpointError(
-            f"checkpoint {path} holds pickled Python objects ({detail or 'not plain tensors'}): "
+            f"checkpoint {path} holds pickled Python objects ({refused_pickle_detail(error)}): "
             f"it is not opened, since unpickling it could run any code; it is a checkpoint of "
             f"an older neorl-torch or a file from elsewhere: {_advice(path)}"
         ) from None
