@@ -57,6 +57,7 @@ from typing import Any
 
 import numpy as np
 
+from neorl_torch.studies.stats import interquartile_mean
 from neorl_torch.train.logs import LOG_FOLDERS, RunLogger
 from neorl_torch.train.metrics import (
     BIN_SECONDS,
@@ -126,13 +127,6 @@ def lag1_autocorrelation(values: np.ndarray) -> float:
     """Lag-1 autocorrelation of a series (1 for a smooth curve, about 0 for white noise)."""
     x = np.asarray(values, dtype=np.float64) - np.mean(values)
     return float(np.dot(x[:-1], x[1:]) / np.dot(x, x))
-
-
-def interquartile_mean(values: np.ndarray) -> float:
-    """IQM: the mean of the middle 50 % (scipy's ``trim_mean(x, 0.25)``; Agarwal et al. 2021)."""
-    from scipy.stats import trim_mean
-
-    return float(trim_mean(np.asarray(values, dtype=np.float64), 0.25))
 
 
 @dataclass
