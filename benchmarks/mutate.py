@@ -23,7 +23,8 @@ REPO = Path(__file__).resolve().parents[1]
 #: module name -> (source file, its tests)
 TARGETS = {
     "metrics": ("neorl_torch/train/metrics.py",
-                ["tests/train/test_metrics.py", "tests/train/test_metrics_ends.py"]),
+                ["tests/train/test_metrics.py", "tests/train/test_metrics_ends.py",
+                 "tests/train/test_metrics_exact.py"]),
     "tile_map": ("neorl_torch/nres/tile_map.py", ["tests/nres/test_tile_map.py"]),
     "ovf": ("neorl_torch/agent/ovf.py", ["tests/agent/test_ovf.py"]),
     "policy": ("neorl_torch/agent/policy.py",
@@ -35,6 +36,24 @@ CONFIG = """
 source_paths = ["{source}"]
 also_copy = ["neorl_torch/", "baselines/", "tests/"]
 pytest_add_cli_args_test_selection = {tests}
+"""
+
+
+#: Writes survivors.txt: the diff of every mutant that survived or that no test ran.
+SURVIVORS = """
+from pathlib import Path
+from mutmut.__main__ import status_by_exit_code, walk_mutatable_files
+from mutmut.mutation.data import SourceFileMutationData
+from mutmut.mutation.diff_apply import get_diff_for_mutant
+out = []
+for path in walk_mutatable_files():
+    data = SourceFileMutationData(path=path)
+    data.load()
+    for mutant, code in data.exit_code_by_key.items():
+        state = status_by_exit_code[code]
+        if state in ("survived", "no tests"):
+            out.append(f"## {mutant} ({state})\\n{get_diff_for_mutant(mutant, path=data.path)}\\n")
+Path("survivors.txt").write_text("\\n".join(out))
 """
 
 
@@ -63,13 +82,8 @@ def mutate(name: str, work: Path, children: int) -> None:
     killed = counts.get("killed", 0)
     print(f"{name} ({source}): {total} mutants, {killed} killed ({100 * killed / total:.1f} %); "
           + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
-    survivors = []
-    for mutant, state in status:
-        if state.strip() in ("survived", "no tests"):
-            diff = subprocess.run([*mutmut, "show", mutant.strip()], cwd=folder,
-                                  capture_output=True, text=True).stdout
-            survivors.append(f"## {mutant.strip()} ({state.strip()})\n{diff}")
-    (folder / "survivors.txt").write_text("\n".join(survivors))
+    # One process for every diff (``mutmut show`` per mutant starts Python each time).
+    subprocess.run([sys.executable, "-c", SURVIVORS], cwd=folder, check=True)
     print(f"  survivors' diffs: {folder / 'survivors.txt'}")
 
 

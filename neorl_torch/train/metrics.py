@@ -284,8 +284,6 @@ class RewardBinner:
         rest = chunk[:, head.shape[1] :]
         if self._pending == size:
             completed.append(self._partial[:, None])
-            self._partial = np.zeros(self.num_runs)
-            self._pending = 0
             # Whole bins inside the chunk, then the new pending tail.
             nfull = rest.shape[1] // size
             if nfull:
@@ -402,7 +400,8 @@ def butterworth_smooth(
 
     Ends: the curve is first extended at each end by its mirror image (``np.pad`` mode
     ``"symmetric"``, repeated as often as needed) over about three filter time constants
-    (``ceil(3 / fraction of Nyquist)`` bins), then filtered, then cut back. Mirroring keeps the
+    (``ceil(3 / fraction of Nyquist)`` bins, at least scipy's own ``3 * (2 * sections + 1)``),
+    then filtered (with no further padding), then cut back. Mirroring keeps the
     level at each end a local average, where scipy's default odd extension would pin the end of
     the curve to its last, noisy, bin. Because the mirror may repeat, any length works: a curve
     shorter than the filter's reach is not an error, it comes out close to its own mean. An empty
