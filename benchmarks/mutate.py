@@ -14,6 +14,7 @@ testing", lists the last run's results.
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import subprocess
 import sys
@@ -29,7 +30,8 @@ TARGETS = {
     "ovf": ("neorl_torch/agent/ovf.py", ["tests/agent/test_ovf.py"]),
     "policy": ("neorl_torch/agent/policy.py",
                ["tests/agent/test_policy.py", "tests/agent/test_anticipated_desire.py"]),
-    "linear_q": ("baselines/linear_q.py", ["tests/baselines/test_baselines.py"]),
+    # Not tests/baselines/test_baselines.py: its game-minute runs take 10 minutes per mutant.
+    "linear_q": ("baselines/linear_q.py", ["tests/baselines/test_linear_q_exact.py"]),
 }
 CONFIG = """
 [tool.mutmut]
@@ -66,12 +68,21 @@ def mutate(name: str, work: Path, children: int) -> None:
     for file in files:
         (folder / file).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(REPO / file, folder / file)
+    if source.startswith("baselines/"):
+        # baselines/ installs as neorl_torch.baselines through the editable install's finder,
+        # which would import the work tree's file, not mutmut's mutant: put the copy where
+        # the import system looks first (mutants/neorl_torch/baselines).
+        shutil.copytree(folder / "baselines", folder / "neorl_torch" / "baselines")
+        source = f"neorl_torch/{source}"
     pyproject = folder / "pyproject.toml"
     pyproject.write_text(pyproject.read_text()
                          + CONFIG.format(source=source, tests=str(tests).replace("'", '"')))
     mutmut = [sys.executable, "-m", "mutmut"]
+    # One math thread per mutant: mutmut's timeout is in CPU seconds, which idle-spinning
+    # OpenMP threads would fill on a loaded machine (a false "timeout").
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     subprocess.run([*mutmut, "run", "--max-children", str(children)], cwd=folder,
-                   stdout=subprocess.DEVNULL, check=True)
+                   stdout=subprocess.DEVNULL, check=True, env=env)
     results = subprocess.run([*mutmut, "results", "--all", "true"], cwd=folder,
                              capture_output=True, text=True).stdout.splitlines()
     status = [line.rsplit(":", 1) for line in results if ":" in line]
