@@ -165,3 +165,45 @@ def test_feature_tables_are_the_maps_boxes_resolutions_and_offsets():
         assert res_f.tolist() == res_i.tolist() == [2, 3, 5, 7, 11, 13]
         assert offsets.dtype == np.int64 and offsets.tolist() == [0, 4, 13, 38, 87, 208]
         assert blocks.tolist() == ([0, 377, 377] if share else [0, 377, 754])
+
+
+def test_saved_runs_keep_their_weights_counter_and_config_and_learn_on():
+    from neorl_torch.train.chunks import ChunkRequest
+
+    world = WaterWorldConfig()
+    request = ChunkRequest(arm="lq", kind="linear-q", params={"alpha": 0.2, "gamma": 0.5},
+                           run_ids=[3, 5], seed=9, minutes=0.5, world=world)
+    config = linear_q.saved_config(request)
+    assert config["kind"] == "linear-q" and config["arm"] == "lq" and config["seed"] == 9
+    assert config["params"] == {"alpha": 0.2, "gamma": 0.5} and config["minutes"] == 0.5
+    assert config["world"]["num_creeps"] == world.num_creeps and config["task"] == "waterworld"
+    features = NRESFeatures(world, True)
+    live = linear_q.LinearQ(features, 2, 0.2, 0.5, 0.0, 9, [3, 5])
+    live.W.copy_(torch.arange(2 * 4 * features.num_features, dtype=torch.float32)
+                 .view(2, 4, -1) % 7 - 3)
+    live.calls = 11
+    payloads = linear_q.linear_q_payloads(live, config, [3, 5], 250)
+    assert [p["run"] for p in payloads] == [3, 5] and payloads[1]["steps"] == 250
+    assert torch.equal(payloads[1]["state"]["W"], live.W[1])
+    assert int(payloads[0]["shared"]["calls"]) == 11
+    saved = linear_q.SavedLinearQ([{**p, "path": f"run_{p['run']}.pt"} for p in payloads])
+    agent = saved.policy
+    assert torch.equal(agent.W, live.W) and agent.calls == 11
+    assert (agent.alpha, agent.gamma, agent.epsilon) == (0.2, 0.5, 0.05)  # epsilon: the default
+    env = linear_q.make_env(request)
+    assert env.batch_size == torch.Size([2])
+    states = env.reset()
+    index, value = features(states)
+    for run in (0, 1):
+        want = [sum(float(value[run, j]) * float(live.W[run, a, index[run, j]])
+                    for j in range(index.shape[1])) for a in range(4)]
+        torch.testing.assert_close(saved.values_at(run, states[run : run + 1])[0],
+                                   torch.tensor(want))
+    batch = env.rollout(3, saved, break_when_any_done=False)  # [R, T]
+    before = agent.W.clone()
+    saved.learning = False
+    saved.learn(batch)
+    assert torch.equal(agent.W, before)
+    saved.learning = True
+    saved.learn(batch)
+    assert not torch.equal(agent.W, before)

@@ -6,7 +6,9 @@ every test here fails on at least one small planted bug the older tests let thro
 
 from __future__ import annotations
 
+import math
 import re
+import warnings
 
 import pytest
 import torch
@@ -38,6 +40,55 @@ def test_a_tile_map_covers_the_unit_square_by_default():
     m = TileMap(4)
     assert m.lo.tolist() == [0.0, 0.0] and m.hi.tolist() == [1.0, 1.0]
     assert m.indices(torch.tensor([[0.3, 0.8], [0.99, 0.01]])).squeeze(-1).tolist() == [13, 3]
+
+
+def test_a_stack_covers_the_unit_square_by_default_and_takes_one_resolution_as_an_int():
+    m = MultiResolutionMap(3)
+    assert m.resolutions == (3,) and m.num_features == 9
+    assert m.lo.tolist() == [0.0, 0.0] and m.hi.tolist() == [1.0, 1.0]
+
+
+def test_the_index_formula_runs_in_float64_from_the_bounds_as_given():
+    # 0.1, 0.3, 0.7 and 1.3 are not float32 numbers: rounded to float32, the point 0.2 on the
+    # middle line of N = 2 would fall below it (0.99999994), in float64 it is 1.0000000000000002.
+    lo, hi = (0.1, 0.7), (0.3, 1.3)
+    m = MultiResolutionMap((2, 3, 5, 7), lo, hi)
+    assert m.lo.dtype == m.hi.dtype == torch.float64
+    points = [(0.2, 1.0), (0.1 + 0.2 / 3, 0.7 + 0.6 / 5), (0.29, 0.71), (0.15, 1.2)]
+    got = m.indices(torch.tensor(points, dtype=torch.float64)).tolist()
+    offset, want = 0, [[] for _ in points]
+    for n in m.resolutions:
+        for row, point in zip(want, points, strict=True):
+            i = [min(max(math.floor((point[a] - lo[a]) / (hi[a] - lo[a]) * n), 0), n - 1)
+                 for a in (0, 1)]
+            row.append(offset + i[1] * n + i[0])
+        offset += n * n
+    assert got == want
+    assert got[0][0] == 1 + 2 * 1  # (i_x, i_y) = (1, 1) at N = 2
+
+
+def test_tile_centres_are_exact_in_float64_and_warn_nothing():
+    m = MultiResolutionMap((3, 7), (0.1, -1.0), (0.4, 2.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        centres = m.tile_centres()
+    assert centres.dtype == torch.float64 and centres.shape == (9 + 49, 2)
+    want = []
+    for n in (3, 7):
+        for iy in range(n):
+            for ix in range(n):
+                want.append([0.1 + (ix + 0.5) / n * (0.4 - 0.1), -1.0 + (iy + 0.5) / n * 3.0])
+    torch.testing.assert_close(centres, torch.tensor(want, dtype=torch.float64), rtol=0,
+                               atol=1e-15)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA GPU: the map's move to it")
+def test_points_on_a_gpu_move_the_map_there_and_give_the_cpus_tiles():
+    m = MultiResolutionMap((2, 3, 5), 0.0, 30.0)
+    points = torch.tensor([[7.0, 22.0], [15.0, 4.0]], dtype=torch.float64)
+    want = m.indices(points)
+    got = m.indices(points.cuda())
+    assert got.device.type == "cuda" and torch.equal(got.cpu(), want)
 
 
 def test_each_feature_knows_its_resolution():
