@@ -39,6 +39,7 @@ CONFIG = """
 source_paths = ["{source}"]
 also_copy = ["neorl_torch/", "baselines/", "tests/"]
 pytest_add_cli_args_test_selection = {tests}
+timeout_multiplier = 40.0
 """
 
 
@@ -80,8 +81,10 @@ def mutate(name: str, work: Path, children: int) -> None:
                          + CONFIG.format(source=source, tests=str(tests).replace("'", '"')))
     mutmut = [sys.executable, "-m", "mutmut"]
     # One math thread per mutant: mutmut's timeout is in CPU seconds, which idle-spinning
-    # OpenMP threads would fill on a loaded machine (a false "timeout").
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    # OpenMP / OpenBLAS threads fill on a loaded machine (every mutant of the smoothing "timed
+    # out" at load 30 without this, equivalent ones included).
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+           "OPENBLAS_NUM_THREADS": "1"}
     subprocess.run([*mutmut, "run", "--max-children", str(children)], cwd=folder,
                    stdout=subprocess.DEVNULL, check=True, env=env)
     results = subprocess.run([*mutmut, "results", "--all", "true"], cwd=folder,
