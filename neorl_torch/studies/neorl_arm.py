@@ -57,6 +57,8 @@ def run_neorl(request: ChunkRequest) -> ArmResult:
         def on_phase(trainer: NeoRLTrainer, step: int) -> None:
             # Latent learning: no desire (no purposive behaviour) until the phase ends.
             trainer.agent.set_desire([0.0, 0.0] if step < after * steps_per_minute else desire)
+    elif arm.desire_schedule is not None:
+        on_phase = _scheduled_desire(arm.desire_schedule, desire, steps_per_minute)
 
     env = agents = None
     if maze:
@@ -102,6 +104,30 @@ def run_neorl(request: ChunkRequest) -> ArmResult:
         logs=None if memory is None else memory.records,
         trials=trainer.recorder.trials(),
     )
+
+
+def _scheduled_desire(schedule: list[dict[str, Any]], default: list[float],
+                      steps_per_minute: float) -> Any:
+    """An ``on_phase`` that sets the schedule's desire before each batch and logs each switch.
+
+    A switch (and the desire at step 0) is logged as the scalars ``desire/green`` and
+    ``desire/red`` at its step, so TensorBoard marks where behaviour should change.
+    """
+    from neorl_torch.train.neorl_params import desire_at
+
+    current: list[list[float]] = []
+
+    def on_phase(trainer: Any, step: int) -> None:
+        wanted = desire_at(schedule, default, step / steps_per_minute)
+        if current and current[0] == wanted:
+            return
+        trainer.agent.set_desire(wanted)
+        current[:] = [wanted]
+        logger = trainer.recorder.logger
+        if logger is not None:
+            logger.scalars({"desire/green": wanted[0], "desire/red": wanted[1]}, step)
+
+    return on_phase
 
 
 # ---------------------------------------------------------------------- the water maze

@@ -44,6 +44,11 @@ class NeoRLArmParams:
     desire_after_minutes: float | None = None
     """latent learning: desire nothing (act at random, keep learning) until this game minute;
     null: desire from the start"""
+    desire_schedule: list[dict[str, Any]] | None = None
+    """desire switches during a run: a list of {minute: m, desire: [green, red]}, minutes
+    increasing; from game minute m on, the agent desires that (before the first, agent.desire);
+    each switch is logged as the scalars desire/green and desire/red (docs/desire-switch.md);
+    null: agent.desire throughout"""
     modality: str = "pc"
     """water maze only: the navigation space, "pc" (place cells of the true position) or
     "latent" (the latent space of the maze's pixel autoencoder)"""
@@ -99,7 +104,55 @@ class NeoRLArmParams:
         require_range(f"{where}.batch_seconds", arm.batch_seconds, 0, math.inf, low_open=True)
         if arm.desire_after_minutes is not None:
             require_range(f"{where}.desire_after_minutes", arm.desire_after_minutes, 0, math.inf)
+        if arm.desire_schedule is not None:
+            if arm.desire_after_minutes is not None:
+                raise ConfigError(
+                    f"{where}.desire_schedule and {where}.desire_after_minutes both set the "
+                    f"desire over time; give one (a schedule starting with {{minute: 0, desire: "
+                    f"[0, 0]}} is the latent-learning phase)"
+                )
+            arm.desire_schedule = check_desire_schedule(arm.desire_schedule,
+                                                        f"{where}.desire_schedule")
         return arm
+
+
+def check_desire_schedule(schedule: Any, where: str) -> list[dict[str, Any]]:
+    """A desire schedule, checked: ``[{minute, desire: [green, red]}, ...]``, minutes increasing.
+
+    Raises:
+        ConfigError: naming the entry, its value and what is allowed.
+    """
+    if not isinstance(schedule, list) or not schedule:
+        raise ConfigError(f"{where} must be a non-empty list of {{minute, desire}}, got "
+                          f"{schedule!r}")
+    checked, last = [], -math.inf
+    for i, entry in enumerate(schedule):
+        name = f"{where}[{i}]"
+        if not isinstance(entry, dict) or set(entry) != {"minute", "desire"}:
+            raise ConfigError(f"{name} must be {{minute: m, desire: [green, red]}}, got {entry!r}")
+        minute, desire = entry["minute"], entry["desire"]
+        require_range(f"{name}.minute", minute, 0, math.inf)
+        if not minute > last:
+            raise ConfigError(f"{name}.minute must be after the previous entry's ({last:g}), got "
+                              f"{minute!r}")
+        if not (isinstance(desire, list) and len(desire) == 2 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                for v in desire)):
+            raise ConfigError(f"{name}.desire must be [green, red], two finite numbers, got "
+                              f"{desire!r}")
+        checked.append({"minute": float(minute), "desire": [float(v) for v in desire]})
+        last = float(minute)
+    return checked
+
+
+def desire_at(schedule: list[dict[str, Any]] | None, default: list[float], minute: float
+              ) -> list[float]:
+    """The desire a schedule gives at game ``minute`` (``default`` before its first entry)."""
+    desire = list(default)
+    for entry in schedule or []:
+        if minute + 1e-9 >= entry["minute"]:
+            desire = list(entry["desire"])
+    return desire
 
 
 #: Value maps a study logs per neoRL run (of its first few runs: trainer.VALUE_MAP_RUNS).
