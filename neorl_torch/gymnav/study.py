@@ -207,9 +207,6 @@ def _check_args(args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> list[dict]:
     """Run the study; returns the table's rows."""
-    import numpy as np
-    import torch
-
     from neorl_torch.gymnav.envs import task_for
     from neorl_torch.gymnav.learners import (
         DQNLearner,
@@ -269,18 +266,19 @@ def run(args: argparse.Namespace) -> list[dict]:
         ]
         rows.append(summarise(learner.name, learned, switched, solve_steps))
         print(f"{learner.name}: {time.time() - start:.0f} s wall", file=sys.stderr, flush=True)
-    table = markdown_table(rows)
-    settings = {"env": args.env, "runs": args.runs, "episodes": args.episodes,
-                "switch_episodes": args.switch_episodes, "seed": args.seed,
-                "resolutions": list(args.resolution_list), "velocity_tiles": args.velocity_tiles,
-                "solve_steps": solve_steps, "options": {a: options[a] for a in args.arm_list},
-                "goal": task.goal, "switch_goal": task.switch_goal}
-    (args.out / "table.md").write_text(table + "\n")
-    (args.out / "episodes.json").write_text(json.dumps({"settings": settings,
-                                                        "arms": results}) + "\n")
+        # Written after every arm, so a long study keeps what it has finished.
+        table = markdown_table(rows)
+        settings = {"env": args.env, "runs": args.runs, "episodes": args.episodes,
+                    "switch_episodes": args.switch_episodes, "seed": args.seed,
+                    "resolutions": list(args.resolution_list),
+                    "velocity_tiles": args.velocity_tiles, "solve_steps": solve_steps,
+                    "options": {a: options[a] for a in args.arm_list},
+                    "goal": task.goal, "switch_goal": task.switch_goal}
+        (args.out / "table.md").write_text(table + "\n")
+        (args.out / "episodes.json").write_text(json.dumps({"settings": settings,
+                                                            "arms": results}) + "\n")
     plot(results, args.out / "steps.png", f"{task.env_id}, seed {args.seed}, {args.runs} runs")
     print(table)
-    _ = (np, torch)
     return rows
 
 
