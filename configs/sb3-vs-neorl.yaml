@@ -47,6 +47,28 @@ arms:
       # 512-decision rollouts: 35 updates in a 30-minute run (SB3's 2,048 would give 8, and
       # none inside a 3-minute one)
       algorithm_kwargs: {n_steps: 512, batch_size: 64, gamma: 0.95}
+  # SB3's PPO at the project PPO's settings (baselines/ppo.py Args, the "PPO vector" arm above),
+  # for the agreement check: 640-step rollouts = 128 decisions, 4 minibatches of 32, 4 epochs,
+  # lr 1e-3 (Adam eps 1e-5 in both), gamma 0.99 per game step = 0.99^5 per decision, GAE lambda
+  # 0.95, clip 0.2, entropy 0.01, value 0.5, gradient norm 0.5, separate 2 x 64 ReLU networks.
+  - name: SB3 PPO vector (matched)
+    kind: sb3
+    params:
+      algorithm: PPO
+      observation: vector
+      action_repeat: 5
+      algorithm_kwargs:
+        n_steps: 128
+        batch_size: 32
+        n_epochs: 4
+        learning_rate: 0.001
+        gamma: 0.9509900499
+        gae_lambda: 0.95
+        clip_range: 0.2
+        ent_coef: 0.01
+        vf_coef: 0.5
+        max_grad_norm: 0.5
+        policy_kwargs: {net_arch: {pi: [64, 64], vf: [64, 64]}, activation_fn: ReLU}
   - name: SB3 DQN vector
     kind: sb3
     params:

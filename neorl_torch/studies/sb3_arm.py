@@ -27,6 +27,8 @@ Params:
   the learner's reward is the sum over the held steps);
 - ``algorithm_kwargs``: keyword arguments of the algorithm (``learning_rate``, ``n_steps``,
   ``gamma``, ``policy_kwargs``, ...), checked by building the model once before any run.
+  ``policy_kwargs.activation_fn`` (a class in SB3) is written by name, e.g. ``ReLU``: a
+  ``torch.nn`` activation (a YAML file cannot hold a class).
 
 The learner gets ``ceil(steps / action_repeat)`` decisions; an algorithm that rounds its budget
 up (PPO collects whole rollouts of ``n_steps``) plays on past the arm's minutes, unscored.
@@ -140,12 +142,31 @@ def run_seed(seed: int, run: int) -> int:
     return int(np.random.SeedSequence(seed, spawn_key=(run,)).generate_state(1, np.uint32)[0])
 
 
+def algorithm_kwargs(params: dict[str, Any], where: str) -> dict[str, Any]:
+    """The algorithm's keyword arguments, ``policy_kwargs.activation_fn`` by name made a class.
+
+    ``{"policy_kwargs": {"activation_fn": "ReLU"}}`` -> ``{"policy_kwargs": {"activation_fn":
+    torch.nn.ReLU}}``; a name that is not a ``torch.nn`` module is a ConfigError.
+    """
+    kwargs = dict(params["algorithm_kwargs"])
+    policy_kwargs = kwargs.get("policy_kwargs")
+    if isinstance(policy_kwargs, dict) and isinstance(policy_kwargs.get("activation_fn"), str):
+        name = policy_kwargs["activation_fn"]
+        activation = getattr(torch.nn, name, None)
+        if not (isinstance(activation, type) and issubclass(activation, torch.nn.Module)):
+            raise ConfigError(
+                f"{where}.algorithm_kwargs.policy_kwargs.activation_fn must name a torch.nn "
+                f"activation such as ReLU or Tanh, got {name!r}")
+        kwargs["policy_kwargs"] = {**policy_kwargs, "activation_fn": activation}
+    return kwargs
+
+
 def make_model(params: dict[str, Any], env: gym.Env, seed: int, where: str) -> Any:
     """The SB3 model of a run, on the CPU; a ConfigError names params SB3 refuses."""
     cls = algorithm_class(params["algorithm"], where)
+    kwargs = algorithm_kwargs(params, where)
     try:
-        return cls(params["policy"], env, seed=seed, device="cpu", verbose=0,
-                   **params["algorithm_kwargs"])
+        return cls(params["policy"], env, seed=seed, device="cpu", verbose=0, **kwargs)
     except (TypeError, ValueError, AssertionError, KeyError) as error:
         raise ConfigError(
             f"{where}: Stable-Baselines3 refuses {params['algorithm']}({params['policy']!r}, "

@@ -469,6 +469,29 @@ def test_the_sb3_kind_refuses_bad_params_before_any_run(params, message, tmp_pat
         load_study(_study(tmp_path, arm))
 
 
+def test_the_sb3_kind_takes_the_activation_by_name_and_refuses_an_unknown_one(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from neorl_torch.envs.config import WaterWorldConfig
+    from neorl_torch.envs.waterworld import WaterWorldEnv
+    from neorl_torch.studies import sb3_arm
+
+    params = {**sb3_arm.DEFAULTS, "algorithm": "PPO", "algorithm_kwargs": {
+        "n_steps": 16, "batch_size": 16,
+        "policy_kwargs": {"net_arch": {"pi": [8], "vf": [8]}, "activation_fn": "ReLU"}}}
+    world = WaterWorldConfig()
+    env = sb3_arm.learner_env(WaterWorldEnv(config=world), params, world)
+    model = sb3_arm.make_model(params, env, 0, "arm 'A' params")
+    layers = [type(m) for m in model.policy.mlp_extractor.policy_net]
+    assert layers == [torch.nn.Linear, torch.nn.ReLU]  # SB3's default would be Tanh
+    assert params["algorithm_kwargs"]["policy_kwargs"]["activation_fn"] == "ReLU"  # not mutated
+    arm = ("- {name: A, kind: sb3, params: {algorithm: PPO, algorithm_kwargs: "
+           "{policy_kwargs: {activation_fn: Relu}}}}\n")
+    with pytest.raises(ConfigError, match=re.escape(
+            "arm 'A' params.algorithm_kwargs.policy_kwargs.activation_fn must name a torch.nn "
+            "activation such as ReLU or Tanh, got 'Relu'")):
+        load_study(_study(tmp_path, arm))
+
+
 def test_the_sb3_kind_without_sb3_names_the_extra(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # import fails
     with pytest.raises(ConfigError, match=re.escape(
