@@ -493,9 +493,12 @@ def _check_or_store_config(study: StudySpec, out: Path) -> None:
         # With the defaults of fields newer than the stored study.json (checked like a config).
         stored = json.loads(json.dumps(stored_study(out).resolved()))
         # Options that cannot change a run's results may differ from the stored ones.
+        # The config through JSON too, as stored: a tuple (the maze's platform_position) reads
+        # back as a list and is the same config.
+        current = json.loads(json.dumps(resolved))
         changes = describe_changes(
             {k: v for k, v in stored.items() if k not in RUN_OPTIONS},
-            {k: v for k, v in resolved.items() if k not in RUN_OPTIONS},
+            {k: v for k, v in current.items() if k not in RUN_OPTIONS},
         )
         if changes:
             raise ConfigError(

@@ -85,6 +85,23 @@ def test_rerun_skips_finished_runs(tmp_path):
     assert run_path(out, study.arms[0], 1).stat().st_mtime_ns == stamp
 
 
+def test_a_water_maze_study_resumes_though_its_config_holds_a_tuple(tmp_path):
+    # The maze's platform_position is a tuple in the config and a list in study.json: the same.
+    path = tmp_path / "m.yaml"
+    path.write_text("name: m\ntask: watermaze\nruns: 2\nminutes: 0.1\nseed: 1\n"
+                    "env: {platform_position: [150, 90]}\narms:\n  - {name: A, kind: fake}\n")
+    out = tmp_path / "out"
+    run_study(load_study(path), out, workers=1, progress=False)
+    assert json.loads((out / "study.json").read_text())["env"]["platform_position"] == [150, 90]
+    CALLS.clear()
+    run_study(load_study(path), out, workers=1, progress=False)  # was: "holds another config"
+    assert CALLS == []
+    path.write_text(path.read_text().replace("[150, 90]", "[150, 91]"))
+    with pytest.raises(ConfigError, match=re.escape(
+            "env.platform_position: [150.0, 90.0] -> [150.0, 91.0]")):
+        run_study(load_study(path), out, workers=1, progress=False)
+
+
 def test_interrupted_study_resumes_without_redoing_or_losing_runs(tmp_path):
     study = load_study(_study_file(tmp_path))
     out = tmp_path / "out"
