@@ -23,6 +23,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/bench_env.py
 	$(PY) benchmarks/bench_agent.py
+	$(PY) benchmarks/arm_speed.py --profile "PPO NRES"
 
 # Mutation testing of core modules (benchmarks/mutate.py; MODULES=metrics picks some). mutmut is
 # installed here on demand, not with the dev extra: it is slow and not run in CI.
