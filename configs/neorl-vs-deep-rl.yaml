@@ -37,6 +37,7 @@ arms:
   - name: PPO vector
     kind: ppo
     params: {observation: vector}
+  # the winner of PPO NRES's grid (16 of its 24 settings run, docs/tuning.md) is its defaults
   - name: PPO NRES
     kind: ppo
     params: {observation: nres}
