@@ -37,7 +37,7 @@ arms:
   - name: PPO vector
     kind: ppo
     params: {observation: vector}
-  # the winner of PPO NRES's grid (18 of its 24 settings run, docs/tuning.md) is its defaults
+  # the winner of PPO NRES's grid (20 of its 24 settings run, docs/tuning.md) is its defaults
   - name: PPO NRES
     kind: ppo
     params: {observation: nres}
