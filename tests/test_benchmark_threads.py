@@ -24,7 +24,7 @@ print(numba.config.NUMBA_NUM_THREADS)
 """
 
 
-@pytest.mark.parametrize("script", ["chunk_costs.py"])
+@pytest.mark.parametrize("script", ["chunk_costs.py", "dqn_diagnostics.py"])
 def test_a_benchmark_sizes_numba_to_one_thread_before_importing_it(script):
     done = subprocess.run([sys.executable, "-c", CHECK, str(REPO / "benchmarks" / script)],
                           capture_output=True, text=True, cwd=REPO, timeout=120, check=True)
