@@ -5,10 +5,12 @@
 # value, the same unit: DQN's gamma is per game step too, a decision of 2 steps discounts by
 # gamma^2), a learning rate below the first grid's edge, the target network's pace, the replay's
 # size (5,000 decisions = 10,000 game steps = 3.3 game minutes; 100,000 never fills in 15), and
-# the network's width and depth. 8 runs x 15 game minutes per setting on tuning seed 1, as the
+# the network's width and depth. The arms run in this order (the most telling first); after the
+# replay of 5,000 won, the order was changed to try 2,000 and 10,000 next (docs/dqn-tuning.md
+# says which settings ran in the time there was). 8 runs x 15 game minutes per setting on tuning seed 1, as the
 # first stage; the control re-measures the winner on fresh worlds (each arm's worlds derive from
 # its name), free of the first stage's winner's curse.
-# This is a budget beyond the other arms' (10 more settings): a favour to deep RL, said so in
+# This is a budget beyond the other arms' (up to 11 more settings): a favour to deep RL, said so in
 # docs/tuning.md.
 # Run: neorl-torch study configs/tuning-dqn-stage2.yaml --workers 1
 #  read: neorl-torch plot results/tuning-dqn-stage2 --window 10-15
@@ -16,7 +18,7 @@ name: tuning-dqn-stage2
 description: >
   DQN NRES second stage: around the first stage's winner (lr 5e-4, action repeat 2, train_every
   4, dueling, shared OVC block), one change at a time: gamma, a lower learning rate, soft target
-  rate, replay size, width and depth. 8 runs x 15 game minutes per setting, tuning seed 1.
+  rate, replay size (2,000 to 100,000 decisions), width and depth. 8 runs x 15 game minutes per setting, tuning seed 1.
 runs: 8
 minutes: 15
 seed: 1
@@ -35,6 +37,12 @@ arms:
   - name: DQN NRES s2 buffer_size=5000
     kind: dqn
     params: {<<: *winner, buffer_size: 5000}
+  - name: DQN NRES s2 buffer_size=2000
+    kind: dqn
+    params: {<<: *winner, buffer_size: 2000}
+  - name: DQN NRES s2 buffer_size=10000
+    kind: dqn
+    params: {<<: *winner, buffer_size: 10000}
   - name: DQN NRES s2 tau=0.02
     kind: dqn
     params: {<<: *winner, tau: 0.02}
@@ -44,9 +52,6 @@ arms:
   - name: DQN NRES s2 tau=0.001
     kind: dqn
     params: {<<: *winner, tau: 0.001}
-  - name: DQN NRES s2 buffer_size=20000
-    kind: dqn
-    params: {<<: *winner, buffer_size: 20000}
   - name: DQN NRES s2 depth=1
     kind: dqn
     params: {<<: *winner, depth: 1}
