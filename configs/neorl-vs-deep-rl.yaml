@@ -34,12 +34,18 @@ arms:
   - name: DQN NRES tuned
     kind: dqn
     params: {observation: nres, share_ovc: true, action_repeat: 2, dueling: true}
-  # the winner of DQN NRES's second stage (configs/tuning-dqn-stage2.yaml, docs/dqn-tuning.md):
-  # the grid winner with a replay of 5,000 decisions (3.3 game minutes at action repeat 2)
+  # DQN NRES's second stage (configs/tuning-dqn-stage2.yaml, docs/dqn-tuning.md): the grid
+  # winner with a replay of 5,000 decisions (3.3 game minutes at action repeat 2), the first
+  # setting to beat the grid winner
   - name: DQN NRES tuned (stage 2)
     kind: dqn
     params: {observation: nres, share_ovc: true, action_repeat: 2, dueling: true,
              buffer_size: 5000}
+  # the second stage's best final R/s on the tuning seed: a replay of 10,000 decisions
+  - name: DQN NRES tuned (stage 2, replay 10000)
+    kind: dqn
+    params: {observation: nres, share_ovc: true, action_repeat: 2, dueling: true,
+             buffer_size: 10000}
   - name: PPO vector
     kind: ppo
     params: {observation: vector}
