@@ -393,6 +393,7 @@ def tb_means(folder: Path, arm: str, tags: list[str]
 # ---------------------------------------------------------------------------- the figure
 #: One colour per agent in every panel.
 COLOURS = {"linear Q": "C0", "DQN default": "C1", "DQN tuned": "C2"}
+EXTRA_COLOURS = ["C3", "C4", "C5", "C6"]  # curves added with --add-curve
 
 
 def draw(figure: Path, data: dict[str, Any]) -> None:
@@ -405,11 +406,13 @@ def draw(figure: Path, data: dict[str, Any]) -> None:
 
     fig, ax = plt.subplots(2, 3, figsize=(16, 9))
     a = ax[0, 0]
+    extra = iter(EXTRA_COLOURS)
     for name, curve in data["curves"].items():
         mean, half = np.array(curve["mean"]), np.array(curve["half95"])
         minutes = np.arange(len(mean)) + 0.5
-        a.plot(minutes, mean, label=curve["label"], color=COLOURS[name])
-        a.fill_between(minutes, mean - half, mean + half, alpha=0.2, color=COLOURS[name])
+        colour = COLOURS.get(name) or next(extra)
+        a.plot(minutes, mean, label=curve["label"], color=colour)
+        a.fill_between(minutes, mean - half, mean + half, alpha=0.2, color=colour)
     a.set(title="(d) learning curves, report seed 4711, 20 runs", xlabel="game minute",
           ylabel="R/s (95 % interval)")
     a.legend(fontsize=8)
@@ -455,7 +458,7 @@ def draw(figure: Path, data: dict[str, Any]) -> None:
     a = ax[1, 2]
     reads = np.array(data["reads_by_minute"])
     a.bar(np.arange(len(reads)) + 0.5, reads, width=0.9, color=COLOURS["DQN tuned"])
-    a.set(title="(c) DQN replay: samples drawn of a transition, by when stored",
+    a.set(title="(c) DQN replay: samples of a transition, by when stored",
           xlabel="game minute stored", ylabel="expected samples over the 15-minute run")
     fig.tight_layout()
     figure.parent.mkdir(parents=True, exist_ok=True)
@@ -490,9 +493,17 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--nice", type=int, default=3, help="nice level of the agents' study")
     parser.add_argument("--redraw", type=Path, default=None,
                         help="only redraw the figure from this script's earlier --json output")
+    parser.add_argument("--add-curve", nargs=3, action="append", default=[],
+                        metavar=("LABEL", "FOLDER", "ARM"),
+                        help="also draw this arm's learning curve in panel (d): a label, a study "
+                             "folder on the report seed and the arm's folder name under runs/")
     args = parser.parse_args(argv)
     if args.redraw is not None:
         result = json.loads(args.redraw.read_text())
+        for label, folder, arm in args.add_curve:
+            mean, half = learning_curve(Path(folder), arm, 30)
+            result["figure_data"]["curves"][label] = {
+                "label": label, "mean": mean.round(4).tolist(), "half95": half.round(4).tolist()}
         draw(args.figure, result["figure_data"])
         return result
     if None in (args.agents, args.headline, args.headline_dqn):
