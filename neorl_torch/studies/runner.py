@@ -46,6 +46,7 @@ from neorl_torch.code_paths import code_path
 from neorl_torch.config import ConfigError, require_device
 from neorl_torch.files import write_atomically
 from neorl_torch.studies.arms import chunk_cost, run_chunk
+from neorl_torch.studies.eta import StudyEta, estimate_line
 from neorl_torch.studies.report import print_outputs, write_summary
 from neorl_torch.studies.runs import (
     RUN_FILE_VERSION,
@@ -210,18 +211,23 @@ def estimated_wall_seconds(jobs: list[_Job], workers: int) -> float:
     Each chunk's CPU seconds from its kind's :class:`~neorl_torch.studies.arms.ChunkCost`
     (measured on a quiet 2-core machine, one thread a chunk), started costliest first.
     """
-    seconds = [CHUNK_START_SECONDS + chunk_cost(job.arm.kind, job.arm.params).seconds(
-        len(job.run_ids), job.request.minutes) for job in jobs]
+    seconds = [seconds for seconds, _ in chunk_estimates(jobs).values()]
     return longest_first_makespan(seconds, max(workers, 1)) if seconds else 0.0
 
 
-def _duration(seconds: float) -> str:
-    """``seconds`` for people: 40 s, 12 min, 2.5 h."""
-    if seconds < 60:
-        return f"{seconds:.0f} s"
-    if seconds < 5400:
-        return f"{seconds / 60:.0f} min"
-    return f"{seconds / 3600:.1f} h"
+def chunk_estimates(jobs: list[_Job]) -> dict[str, tuple[float, float]]:
+    """Chunk key -> (estimated CPU seconds, game minutes per run), as the ETA weighs progress."""
+    return {job.key: (CHUNK_START_SECONDS + chunk_cost(job.arm.kind, job.arm.params).seconds(
+        len(job.run_ids), job.request.minutes), job.request.minutes) for job in jobs}
+
+
+def _load() -> tuple[float | None, int | None]:
+    """The 1-minute load average and the core count (None where the system gives none)."""
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):
+        load = None
+    return load, os.cpu_count()
 
 
 def run_study(
@@ -287,8 +293,8 @@ def _run_locked(study: StudySpec, out: Path, workers: int | None, progress: bool
             for a in study.arms
         )
         where = f"{workers} Ray CPUs" if cluster is not None else f"{workers} workers"
-        estimate = f" (their work about {_duration(estimated_wall_seconds(jobs, workers))} on a " \
-            "quiet machine, from the arms' chunk costs)" if jobs else ""
+        estimate = f" ({estimate_line(estimated_wall_seconds(jobs, workers), workers, *_load())})" \
+            if jobs else ""
         print(f"study {study.name}: {len(study.arms)} arms, {total_runs} runs, {done} done, "
               f"{len(jobs)} chunks to run on {where}{estimate} -> {out}")
         failures = _execute(jobs, out, study, workers, progress, total, finished, cluster, ray)
@@ -381,15 +387,22 @@ def _execute(jobs: list[_Job], out: Path, study: StudySpec, workers: int, progre
     failures: list[tuple[str, str]] = []
     if not jobs:
         return failures
+    # The bar counts game run-minutes; its ETA is StudyEta's (tqdm's own would weigh a minute of
+    # every arm alike), the quiet-core estimate until the chunks report, then the measured rate.
     bar = tqdm(total=round(total, 2), initial=round(finished, 2), unit="run-min",
                disable=not progress, desc=study.name,
                bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} game run-min "
-               "[{elapsed}<{remaining}]")
+               "[{elapsed}{postfix}]")
     minutes = {job.key: 0.0 for job in jobs}
+    eta = StudyEta(chunk_estimates(jobs), workers, estimated_wall_seconds(jobs, workers),
+                   time.monotonic())
 
     def refresh() -> None:
         bar.n = round(finished + sum(minutes[j.key] * len(j.run_ids) for j in jobs), 2)
+        bar.set_postfix_str(eta.text(minutes, time.monotonic()), refresh=False)
         bar.refresh()
+
+    refresh()
 
     if cluster is not None:
         from neorl_torch.studies.arms import runner

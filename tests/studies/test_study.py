@@ -401,5 +401,8 @@ def test_the_wall_time_estimate_schedules_chunk_costs_on_the_workers(tmp_path):
 
 def test_a_study_prints_its_wall_time_estimate(tmp_path, capsys):
     run_study(load_study(_study_file(tmp_path)), tmp_path / "out", workers=1, progress=False)
-    assert re.search(r"4 chunks to run on 1 workers \(their work about \d+ s on a quiet machine",
-                     capsys.readouterr().out)
+    printed = capsys.readouterr().out
+    assert re.search(r"4 chunks to run on 1 workers \(their work about \d+ s on 1 quiet core "
+                     r"\(the arms' chunk costs, measured on a quiet machine\); this machine's "
+                     r"load is [\d.]+ on \d+ cores", printed)
+    assert "the progress bar's ETA follows the measured rate once chunks report" in printed
