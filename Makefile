@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: install run test bench lint clean mutate
+.PHONY: install run test bench lint clean mutate encoder
 
 install: $(STAMP)
 
@@ -29,6 +29,11 @@ bench: $(STAMP)
 mutate: $(STAMP)
 	$(PY) -m pip install --quiet --disable-pip-version-check -c constraints.txt mutmut==3.8.1
 	$(PY) benchmarks/mutate.py $(MODULES)
+
+# Train the shipped water-maze encoder again (a few minutes of one core) and check that its
+# SHA-256 is the one neorl_torch/envs/shipped_encoder.py records: rebuilt bit for bit.
+encoder: $(STAMP)
+	$(PY) -m neorl_torch.envs.shipped_encoder --rebuild --out artifacts/watermaze_encoder.rebuilt.pt
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -2,7 +2,8 @@
 # of a convolutional autoencoder trained in the project on frames of random exploration (the
 # platform is hidden and never drawn; desire is the anticipated reward learned per tile), against
 # neoRL on the true position (PC, same desire), DQN on the pixels and uniform random actions.
-# 4 arms x 10 runs x 15 game minutes. The encoder file is trained on first use (a few minutes).
+# 4 arms x 10 runs x 15 game minutes. The latent arm reads the encoder shipped in the package
+# (neorl_torch/envs/shipped_encoder.py; `encoder: PATH` would train one of its own there).
 name: latent-watermaze
 description: >
   Water maze: one hidden, fixed platform; reaching it pays +1 and restarts the agent on the edge.
@@ -24,7 +25,6 @@ arms:
     kind: neorl
     params:
       modality: latent
-      encoder: artifacts/watermaze_encoder.pt
       pairs: [[0, 1], [2, 3]]
       desire_after_minutes: 3
   - name: neoRL PC (true position)

@@ -32,7 +32,6 @@ arms:
     kind: neorl
     params:
       modality: latent
-      encoder: artifacts/watermaze_encoder.pt
       pairs: [[0, 1], [2, 3]]
       desire_after_minutes: 3
       agent: {step_size: count, gamma: 0.95, exploration_bonus: 0.1, velocity_tiles: 5}

@@ -75,6 +75,12 @@ def _parse(entry: str, argv: list[str], monkeypatch) -> None:
 
         monkeypatch.setattr(maze_encoder, "train_encoder", parsed)
         main = maze_encoder.main
+    elif entry == "python -m neorl_torch.envs.shipped_encoder":
+        from neorl_torch.envs import shipped_encoder
+
+        monkeypatch.setattr(shipped_encoder, "rebuild", parsed)
+        monkeypatch.setattr(shipped_encoder, "shipped_encoder_file", parsed)
+        main = shipped_encoder.main
     elif entry.startswith("python -m neorl_torch.baselines."):
         from neorl_torch.baselines import dqn, linear_q, ppo, scripted
 
@@ -135,6 +141,7 @@ RUNS = {
     "python -m neorl_torch.baselines.scripted": "--policy chase --runs 1 --minutes 0.05",
     "python -m neorl_torch.envs.maze_encoder": "--out {tmp}/encoder.pt --epochs 1 "
                                                "--num-worlds 1 --steps-per-world 20",
+    "python -m neorl_torch.envs.shipped_encoder": "--check",
     "python -m neorl_torch.docs_configs": "",
 }
 
@@ -190,9 +197,10 @@ def test_the_cheap_baseline_scripts_run(entry, tmp_path):
 
 
 @pytest.mark.slow
-def test_the_encoder_script_runs(tmp_path):
+def test_the_encoder_scripts_run(tmp_path):
     assert "saved to" in _run("python -m neorl_torch.envs.maze_encoder", tmp_path).stdout
     assert (tmp_path / "encoder.pt").exists()
+    assert "(as recorded)" in _run("python -m neorl_torch.envs.shipped_encoder", tmp_path).stdout
 
 
 @pytest.mark.slow

@@ -25,13 +25,16 @@ Run ``python -m neorl_torch.envs.maze_encoder --out artifacts/watermaze_encoder.
 save and print reconstruction loss and position-probe R^2. With the defaults (25,600 frames of
 16 mazes, 8 epochs, one thread; about 100 s of CPU on an idle core) we measured a held-out MSE of
 0.00061 (the mean frame: 0.0055) and a held-out linear position probe R^2 of 0.980 (x) and 0.985 (y)
-from all 4 latent dims, 0.970 and 0.982 from the best two.
+from all 4 latent dims, 0.970 and 0.982 from the best two. The package ships the encoder these
+defaults train (:mod:`neorl_torch.envs.shipped_encoder`, with its digest and the command that
+rebuilds it bit for bit).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import io
 import itertools
 import math
 import time
@@ -46,6 +49,7 @@ from torch import nn
 
 from neorl_torch.config import shown
 from neorl_torch.envs.watermaze import WaterMaze, WaterMazeConfig
+from neorl_torch.files import write_atomically
 
 #: Version of the saved file's layout.
 FORMAT_VERSION = 1
@@ -145,6 +149,26 @@ def _require_int(config: EncoderConfig, name: str, low: int) -> None:
 
 
 # ---------------------------------------------------------------------------------- networks
+def _layer(cls: type[nn.Conv2d] | type[nn.Linear], generator: torch.Generator, *args: Any,
+           **kwargs: Any) -> nn.Module:
+    """``cls(*args, **kwargs)`` with torch's default initial weights drawn from ``generator``.
+
+    The layer is built without initialising it (``skip_init``: nothing drawn from torch's global
+    generator), then given what its ``reset_parameters`` draws, in the same order and with the
+    same bounds: the weight from ``kaiming_uniform_(a=sqrt(5))``, the bias uniform in
+    ``[-1 / sqrt(fan_in), 1 / sqrt(fan_in)]``. With a generator seeded s the weights are those
+    that ``torch.manual_seed(s)`` and a plain ``cls(...)`` give.
+    """
+    layer = torch.nn.utils.skip_init(cls, *args, **kwargs)
+    with torch.no_grad():
+        nn.init.kaiming_uniform_(layer.weight, a=math.sqrt(5), generator=generator)
+        if layer.bias is not None:
+            fan_in, _ = nn.init._calculate_fan_in_and_fan_out(layer.weight)
+            bound = 1 / math.sqrt(fan_in) if fan_in > 0 else 0
+            nn.init.uniform_(layer.bias, -bound, bound, generator=generator)
+    return layer
+
+
 def _coordinate_grid(size: int) -> torch.Tensor:
     """Pixel-centre coordinates in [-1, 1], [2, size, size]: channel 0 is x, channel 1 is y."""
     c = (torch.arange(size, dtype=torch.float32) + 0.5) / size * 2.0 - 1.0
@@ -167,17 +191,22 @@ class PixelEncoder(nn.Module):
         latent_dim (int): d.
         channels (tuple of int): output channels of a stride-2 4x4 convolution, then of 3x3
             convolutions at half resolution; the last is C, the number of feature points.
+        generator (torch.Generator, optional): draws the initial weights (torch's default
+            initialisation); default a fresh generator seeded 0. torch's global generator is
+            never used.
     """
 
     def __init__(self, image_size: int = 32, latent_dim: int = 4,
-                 channels: tuple[int, ...] = (16, 16)) -> None:
+                 channels: tuple[int, ...] = (16, 16),
+                 generator: torch.Generator | None = None) -> None:
         super().__init__()
+        generator = generator if generator is not None else torch.Generator().manual_seed(0)
         self.image_size, self.latent_dim, self.channels = image_size, latent_dim, tuple(channels)
         layers: list[nn.Module] = []
         previous = 1
         for i, c in enumerate(channels):
-            conv = nn.Conv2d(previous, c, 4, stride=2, padding=1) if i == 0 \
-                else nn.Conv2d(previous, c, 3, padding=1)
+            conv = _layer(nn.Conv2d, generator, previous, c, 4, stride=2, padding=1) if i == 0 \
+                else _layer(nn.Conv2d, generator, previous, c, 3, padding=1)
             # ELU, not ReLU: a unit that no frame activates would stop learning for good.
             layers += [conv, nn.ELU()] if i < len(channels) - 1 else [conv]
             previous = c
@@ -186,7 +215,7 @@ class PixelEncoder(nn.Module):
         grid = _coordinate_grid(side).flatten(1)  # [2, side * side]: x, y of each cell
         self.register_buffer("grid", grid, persistent=False)
         self.log_temperature = nn.Parameter(torch.zeros(previous))
-        self.to_latent = nn.Linear(2 * previous, latent_dim)
+        self.to_latent = _layer(nn.Linear, generator, 2 * previous, latent_dim)
 
     def feature_points(self, pixels: torch.Tensor) -> torch.Tensor:
         """Expected (x, y) of each feature map's softmax, [N, 1, H, H] -> [N, C, 2]."""
@@ -219,19 +248,24 @@ class BroadcastDecoder(nn.Module):
         image_size (int): H.
         latent_dim (int): d.
         hidden (int): units of each of the two hidden layers of each axis' MLP.
+        generator (torch.Generator, optional): draws the initial weights; default a fresh
+            generator seeded 0 (torch's global generator is never used).
     """
 
-    def __init__(self, image_size: int = 32, latent_dim: int = 4, hidden: int = 64) -> None:
+    def __init__(self, image_size: int = 32, latent_dim: int = 4, hidden: int = 64,
+                 generator: torch.Generator | None = None) -> None:
         super().__init__()
+        g = generator if generator is not None else torch.Generator().manual_seed(0)
         self.image_size = image_size
         c = (torch.arange(image_size, dtype=torch.float32) + 0.5) / image_size * 2.0 - 1.0
         self.register_buffer("coords", c[:, None], persistent=False)  # [H, 1] in [-1, 1]
         # One MLP per axis, both evaluated at once: weights carry a leading [2 axes] dim.
-        self.from_latent = nn.Linear(latent_dim, 2 * hidden)
-        self.from_coords = nn.Parameter(torch.randn(2, 1, 1, hidden))
-        self.hidden_weight = nn.Parameter(torch.randn(2, hidden, hidden) / math.sqrt(hidden))
+        self.from_latent = _layer(nn.Linear, g, latent_dim, 2 * hidden)
+        self.from_coords = nn.Parameter(torch.randn(2, 1, 1, hidden, generator=g))
+        self.hidden_weight = nn.Parameter(
+            torch.randn(2, hidden, hidden, generator=g) / math.sqrt(hidden))
         self.hidden_bias = nn.Parameter(torch.zeros(2, 1, hidden))
-        self.out_weight = nn.Parameter(torch.randn(2, hidden, 1) / math.sqrt(hidden))
+        self.out_weight = nn.Parameter(torch.randn(2, hidden, 1, generator=g) / math.sqrt(hidden))
         # Logits of the background (set from the data's mean frame before training), of the ink,
         # and the sprite's area in image pixels (softplus; starts near a 3-pixel disc's 7).
         self.background = nn.Parameter(torch.zeros(1, 1, image_size, image_size))
@@ -257,13 +291,18 @@ class BroadcastDecoder(nn.Module):
 
 
 class ConvAutoencoder(nn.Module):
-    """Encoder and decoder together; ``forward`` returns (latent, reconstruction)."""
+    """Encoder and decoder together; ``forward`` returns (latent, reconstruction).
 
-    def __init__(self, config: EncoderConfig) -> None:
+    The initial weights are drawn from ``generator`` (default: a fresh one seeded
+    ``config.seed``), the encoder's first, then the decoder's.
+    """
+
+    def __init__(self, config: EncoderConfig, generator: torch.Generator | None = None) -> None:
         super().__init__()
         H, d = config.maze.image_size, config.latent_dim
-        self.encoder = PixelEncoder(H, d, config.channels)
-        self.decoder = BroadcastDecoder(H, d, config.decoder_hidden)
+        g = generator if generator is not None else torch.Generator().manual_seed(config.seed)
+        self.encoder = PixelEncoder(H, d, config.channels, generator=g)
+        self.decoder = BroadcastDecoder(H, d, config.decoder_hidden, generator=g)
 
     def forward(self, pixels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """[N, 1, H, H] -> (latent [N, d], reconstruction [N, 1, H, H])."""
@@ -424,11 +463,9 @@ def _train(config: EncoderConfig, path: str | Path | None, verbose: bool
         config.seed, first_world_id=config.num_worlds)
     collect_seconds = time.perf_counter() - start
 
-    # INIT NETWORK (its own generator, so the global torch RNG is neither used nor changed)
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(config.seed)
-        model = ConvAutoencoder(config)
-    generator = torch.Generator().manual_seed(config.seed)
+    # INIT NETWORK (generators of their own: torch's global one is neither used nor changed)
+    model = ConvAutoencoder(config, generator=torch.Generator().manual_seed(config.seed))
+    generator = torch.Generator().manual_seed(config.seed)  # the batch order
     x_train, x_eval = torch.from_numpy(train_px), torch.from_numpy(eval_px)
     with torch.no_grad():  # the background starts as the data's mean frame
         model.decoder.background.copy_(torch.logit(x_train.mean(0, keepdim=True).clamp(0.02, 0.98)))
@@ -485,17 +522,29 @@ def _train(config: EncoderConfig, path: str | Path | None, verbose: bool
     return model, stats
 
 
+#: Training stats of the machine rather than of the encoder (seconds spent): printed, not saved,
+#: so that a file's bytes depend only on its weights, config and the stats that they determine.
+MACHINE_STATS = ("collect_seconds", "train_seconds", "train_cpu_seconds")
+
+
 def save_encoder(model: ConvAutoencoder, config: EncoderConfig, stats: dict[str, Any],
                  path: str | Path) -> None:
-    """``torch.save`` the autoencoder with its config and training stats (plain types)."""
+    """``torch.save`` the autoencoder with its config and training stats (plain types).
+
+    The stats saved leave out :data:`MACHINE_STATS`. The bytes are written as ``torch.save``
+    makes them for an in-memory buffer (``torch.save`` to a path names the archive inside after
+    the file), so the same training gives the same file, with the same SHA-256, under any name.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    buffer = io.BytesIO()
     torch.save({
         "format_version": FORMAT_VERSION,
         "state_dict": {k: v.detach().clone() for k, v in model.state_dict().items()},
         "config": config.to_dict(),
-        "stats": stats,
-    }, path)
+        "stats": {k: v for k, v in stats.items() if k not in MACHINE_STATS},
+    }, buffer)
+    write_atomically(path, buffer.getvalue())
 
 
 def load_encoder(path: str | Path) -> tuple[PixelEncoder, dict[str, Any]]:
@@ -507,7 +556,8 @@ def load_encoder(path: str | Path) -> tuple[PixelEncoder, dict[str, Any]]:
     Returns:
         encoder (PixelEncoder): pixels [N, 1, H, H] in [0, 1] -> latent [N, d] in [-1, 1], in
             eval mode.
-        metadata (dict): ``config`` (:class:`EncoderConfig`), ``stats`` (dict), ``autoencoder``
+        metadata (dict): ``config`` (:class:`EncoderConfig`), ``stats`` (dict, less
+            :data:`MACHINE_STATS`), ``autoencoder``
             (the whole :class:`ConvAutoencoder`, decoder included) and ``format_version``.
     """
     if not Path(path).is_file():
@@ -530,6 +580,11 @@ def load_encoder(path: str | Path) -> tuple[PixelEncoder, dict[str, Any]]:
         config = EncoderConfig.from_dict(saved["config"])
         model = ConvAutoencoder(config)
         model.load_state_dict(saved["state_dict"])
+        bad = [k for k, v in model.state_dict().items() if not torch.isfinite(v).all()]
+        if bad:
+            raise ValueError(f"weights {bad[0]!r} hold values that are not finite")
+        if not isinstance(saved["stats"], dict):
+            raise TypeError(f"stats must be a dict, got {type(saved['stats']).__name__}")
     except (KeyError, TypeError, ValueError, AttributeError, RuntimeError) as error:
         cause = str(error).strip().splitlines()[0][:160] if str(error).strip() else ""
         raise ValueError(

@@ -2,7 +2,8 @@
 
 On WaterWorld the arm trains the agent its ``agent`` section describes. On the water maze
 (``task: watermaze``) it navigates by place cells or by the latent space of the maze's autoencoder
-(:mod:`neorl_torch.envs.maze_encoder`, trained once per encoder file under a lock), desires the
+(:mod:`neorl_torch.envs.maze_encoder`: the one shipped in the package by default, or a file of
+the arm's own, trained once under a lock where it is missing), desires the
 anticipated reward, and reports the escape latency of the late trials.
 """
 
@@ -123,6 +124,32 @@ def ensure_encoder(path: str | Path, maze: Any) -> Path:
     return path
 
 
+def encoder_file(encoder: str, maze: Any, where: str) -> Path:
+    """The file a latent arm's ``encoder`` names: the shipped one, or a path (trained if missing).
+
+    Raises:
+        ConfigError: ``encoder`` is "shipped" and ``maze`` draws other frames than the default
+            maze the shipped encoder was trained on (naming the field).
+    """
+    from neorl_torch.config import ConfigError
+    from neorl_torch.envs.shipped_encoder import (
+        SHIPPED,
+        frame_mismatch,
+        shipped_config,
+        shipped_encoder_file,
+    )
+
+    if encoder != SHIPPED:
+        return ensure_encoder(encoder, maze)
+    mismatch = frame_mismatch(shipped_config().maze, maze)
+    if mismatch is not None:
+        raise ConfigError(
+            f"{where}.encoder is 'shipped', an encoder of the default maze's frames, but this "
+            f"maze has {mismatch}; give {where}.encoder a file path to train one for this maze"
+        )
+    return shipped_encoder_file()
+
+
 #: The latent tiles are calibrated on random exploration of these many mazes (ids 0..7), seeded
 #: with CALIBRATION_SEED for the mazes and the actions alike, whatever the arm's seed.
 CALIBRATION_MAZES = 8
@@ -147,7 +174,7 @@ def _maze_parts(request: ChunkRequest, arm: NeoRLArmParams, seed: int) -> tuple[
                        **self_motion(agent_config))
         ]
     else:
-        encoder, _ = load_encoder(ensure_encoder(arm.encoder, maze))
+        encoder, _ = load_encoder(encoder_file(arm.encoder, maze, request.arm))
         modalities = latent_modalities(
             encoder, arm.pairs, observation_key=PIXELS,
             resolutions=agent_config.resolutions, desire_source="anticipated",

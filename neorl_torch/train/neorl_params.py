@@ -22,8 +22,9 @@ from neorl_torch.config import (
 from neorl_torch.train.chunks import TASKS, check_task
 from neorl_torch.train.clock import BATCH_SECONDS
 
-#: Where studies keep the encoder they train for the water maze (written, never downloaded).
-DEFAULT_ENCODER = "artifacts/watermaze_encoder.pt"
+#: The encoder a latent arm reads unless it names a file: the package's own
+#: (neorl_torch/envs/shipped_encoder.py).
+DEFAULT_ENCODER = "shipped"
 
 
 @dataclass
@@ -48,7 +49,8 @@ class NeoRLArmParams:
     """water maze only: the navigation space, "pc" (place cells of the true position) or
     "latent" (the latent space of the maze's pixel autoencoder)"""
     encoder: str = DEFAULT_ENCODER
-    """water maze only, latent: the encoder file (trained there first if it is missing)"""
+    """water maze only, latent: "shipped" (the encoder shipped in the package, for the default
+    maze's frames) or the path of an encoder file (trained there first if it is missing)"""
     pairs: list[list[int]] = field(default_factory=lambda: [[0, 1]])
     """water maze only, latent: pairs [i, j] of latent dimensions, each tiled as one map"""
     calibration_steps: int = 2000

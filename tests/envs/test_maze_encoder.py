@@ -9,12 +9,15 @@ import pytest
 import torch
 
 from neorl_torch.envs.maze_encoder import (
+    MACHINE_STATS,
+    BroadcastDecoder,
     ConvAutoencoder,
     EncoderConfig,
     collect_frames,
     linear_probe_r2,
     load_encoder,
     main,
+    save_encoder,
     train_encoder,
 )
 from neorl_torch.envs.watermaze import WaterMazeConfig
@@ -58,7 +61,8 @@ def test_save_load_round_trip_gives_identical_outputs(tiny_run):
     model, stats, path = tiny_run
     encoder, metadata = load_encoder(path)
     assert metadata["config"] == EncoderConfig(epochs=4, **TINY)
-    assert metadata["stats"] == stats
+    assert metadata["stats"] == {k: v for k, v in stats.items() if k not in MACHINE_STATS}
+    assert set(MACHINE_STATS) <= set(stats)  # returned, printed, but not saved
     pixels = torch.rand(7, 1, 32, 32)
     model.eval()
     with torch.no_grad():
@@ -72,6 +76,48 @@ def test_training_is_deterministic_for_a_seed(tiny_run):
     again, _ = train_encoder(EncoderConfig(epochs=4, **TINY))
     for (name, a), b in zip(model.state_dict().items(), again.state_dict().values(), strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=0, msg=name)
+
+
+def test_a_saved_file_has_the_same_bytes_under_any_name(tiny_run, tmp_path):
+    # torch.save to a path names the archive inside after the file; save_encoder does not, and
+    # saves no timings, so the same training gives the same file (what a digest can pin).
+    model, stats, path = tiny_run
+    other = dict(stats, train_seconds=stats["train_seconds"] + 1.0)
+    save_encoder(model, EncoderConfig(epochs=4, **TINY), other, tmp_path / "another-name.pt")
+    assert (tmp_path / "another-name.pt").read_bytes() == path.read_bytes()
+
+
+def test_initial_weights_are_torchs_defaults_drawn_from_the_generator():
+    # The reference: torch's own layers and randn under torch.manual_seed, in the order the
+    # encoder and then the decoder make them.
+    config = EncoderConfig(seed=11, channels=(3, 5), latent_dim=2, decoder_hidden=6)
+    torch.manual_seed(11)
+    first = torch.nn.Conv2d(1, 3, 4, stride=2, padding=1)
+    second = torch.nn.Conv2d(3, 5, 3, padding=1)
+    to_latent = torch.nn.Linear(10, 2)
+    from_latent = torch.nn.Linear(2, 12)
+    from_coords = torch.randn(2, 1, 1, 6)
+    state = torch.random.get_rng_state()
+    model = ConvAutoencoder(config)
+    assert torch.equal(torch.random.get_rng_state(), state)  # the global generator untouched
+    expected = {
+        "encoder.convs.0.weight": first.weight, "encoder.convs.0.bias": first.bias,
+        "encoder.convs.2.weight": second.weight, "encoder.convs.2.bias": second.bias,
+        "encoder.to_latent.weight": to_latent.weight, "encoder.to_latent.bias": to_latent.bias,
+        "decoder.from_latent.weight": from_latent.weight,
+        "decoder.from_latent.bias": from_latent.bias, "decoder.from_coords": from_coords,
+    }
+    got = model.state_dict()
+    for name, value in expected.items():
+        torch.testing.assert_close(got[name], value.detach(), rtol=0, atol=0, msg=name)
+    # Bounds of torch's default: weight and bias uniform in +-1 / sqrt(fan_in) (16 for conv 0).
+    assert got["encoder.convs.0.weight"].abs().max() <= 0.25
+    # A decoder alone, with no generator, is the same whatever torch's global generator holds.
+    torch.manual_seed(1)
+    a = BroadcastDecoder(8, 2, 4).state_dict()
+    torch.manual_seed(2)
+    b = BroadcastDecoder(8, 2, 4).state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
 
 
 def test_training_leaves_the_global_rng_alone():
