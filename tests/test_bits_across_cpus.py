@@ -9,8 +9,9 @@ baseline x86-64 CPU instead of this one (``NUMBA_CPU_NAME=generic``: no AVX, no 
 maths picks its non-FMA variants and numpy its non-AVX loops: what is not pinned does not depend
 on the CPU. (What is pinned cannot be tried on another CPU here; docs/reliability.md says what
 holds it.)
-Under the libraries' native code paths the same study must change with ``MKL_CBWR=COMPATIBLE``
-(what another CPU's MKL might pick), which shows the digests see such a change.
+The DQN NRES study must change when MKL runs its own choice of branch for this CPU
+(``MKL_CBWR=AUTO``, what another CPU's MKL might pick, every other pin kept), which shows the
+digests see such a change. The pinned subprocess serves both tests: three subprocesses in all.
 """
 
 import json
@@ -18,6 +19,8 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 from neorl_torch import code_paths
 
@@ -94,8 +97,13 @@ def _run(tmp_path: Path, name: str, env: dict[str, str], cases=CASES) -> dict:
     return json.loads(child.stdout.splitlines()[-1])
 
 
-def test_run_files_agents_and_encoder_do_not_depend_on_the_code_path(tmp_path):
-    pinned = _run(tmp_path, "pinned", {})
+@pytest.fixture(scope="module")
+def pinned(tmp_path_factory) -> dict:
+    """Every case with the code paths pinned (the default): the digests both tests hold to."""
+    return _run(tmp_path_factory.mktemp("bits"), "pinned", {})
+
+
+def test_run_files_agents_and_encoder_do_not_depend_on_the_code_path(pinned, tmp_path):
     assert pinned["code_path"]["mkl_branch"] in ("COMPATIBLE", None)
     assert pinned["code_path"]["torch_cpu_capability"] == "DEFAULT"
     expected = pinned["digests"]
@@ -105,14 +113,14 @@ def test_run_files_agents_and_encoder_do_not_depend_on_the_code_path(tmp_path):
     assert not changed, f"{OLDER_CPU} changed {changed}"
 
 
-def test_the_digests_see_a_native_code_path_change(tmp_path):
-    native = {code_paths.CHOICE_VARIABLE: "native"}
-    default = _run(tmp_path, "native", native, ("dqn-nres",))
-    assert default["code_path"]["choice"] == "native"
-    compatible = _run(tmp_path, "native-compatible", {**native, "MKL_CBWR": "COMPATIBLE"},
-                      ("dqn-nres",))
-    assert compatible["code_path"]["MKL_CBWR"] == "COMPATIBLE"
-    agents = [k for k in default["digests"] if "/agents/" in k]
-    assert any(default["digests"][k] != compatible["digests"][k] for k in agents), (
-        "MKL's native and COMPATIBLE branches gave the same agents: the test cannot see a "
+def test_the_digests_see_a_code_path_change(pinned, tmp_path):
+    # MKL's own choice on this CPU (AUTO, what the native code paths use) against the pinned
+    # COMPATIBLE branch, every other pin kept: one variable apart, as another CPU's MKL might be.
+    auto = _run(tmp_path, "mkl-auto", {"MKL_CBWR": "AUTO"}, ("dqn-nres",))
+    assert auto["code_path"]["MKL_CBWR"] == "AUTO" and auto["code_path"]["choice"] == "pinned"
+    assert pinned["code_path"]["MKL_CBWR"] == "COMPATIBLE"
+    agents = [k for k in auto["digests"] if "/agents/" in k]
+    assert len(agents) == 2
+    assert any(auto["digests"][k] != pinned["digests"][k] for k in agents), (
+        "MKL's AUTO and COMPATIBLE branches gave the same agents: the test cannot see a "
         "code path change on this CPU")

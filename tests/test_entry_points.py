@@ -3,11 +3,14 @@
 The README and docs/*.md show ``neorl-torch ...`` and ``python -m neorl_torch...`` commands, in
 code blocks and inline. Each one must name a known entry point and parse with the options it is
 shown with (placeholders such as CONFIG or FOLDER filled in); each entry point then runs once,
-as a subprocess, at tiny sizes (one run, a few game seconds, output in a temporary folder).
+at tiny sizes (one run, a few game seconds, output in a temporary folder), all of them one after
+another in one fresh subprocess (``python -m`` through runpy, ``neorl-torch`` through the
+installed script).
 """
 
 from __future__ import annotations
 
+import json
 import re
 import shlex
 import subprocess
@@ -118,9 +121,10 @@ def test_a_documented_command_parses(where, command, monkeypatch):
     _parse(entry, argv, monkeypatch)
 
 
-def _neorl_torch() -> list[str]:
+def _neorl_torch() -> Path | None:
+    """The installed ``neorl-torch`` script (None where the package is not installed)."""
     script = Path(sys.executable).with_name("neorl-torch")
-    return [str(script)] if script.exists() else [sys.executable, "-m", "neorl_torch.cli"]
+    return script if script.exists() else None
 
 
 #: One tiny run of each entry point, in order ({tmp}: the test's folder; later ones read what
@@ -145,65 +149,113 @@ RUNS = {
     "python -m neorl_torch.docs_configs": "",
 }
 
+#: Runs the entry points one after another in one fresh process, as their commands would: a
+#: ``python -m MODULE`` through runpy (what ``-m`` does), a ``neorl-torch`` command through the
+#: installed script itself. One process, not one per command: each would spend most of its time
+#: importing torch and loading the compiled kernels. Each run's exit status, stdout and stderr
+#: go to a JSON file; a failing run does not stop the ones after it.
+DRIVER = r"""
+import contextlib, io, json, runpy, sys, traceback
+runs, script, out = json.loads(sys.argv[1]), sys.argv[2], sys.argv[3]
+results = {}
+for entry, args in runs:
+    stdout, stderr = io.StringIO(), io.StringIO()
+    code = 0
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+        try:
+            if entry.startswith("neorl-torch"):
+                sys.argv = [script or "neorl-torch", *args]
+                if script:
+                    runpy.run_path(script, run_name="__main__")
+                else:
+                    runpy.run_module("neorl_torch.cli", run_name="__main__", alter_sys=True)
+            else:
+                sys.argv = [entry.split()[-1], *args]
+                runpy.run_module(entry.split()[-1], run_name="__main__", alter_sys=True)
+        except SystemExit as exit:
+            code = exit.code if isinstance(exit.code, int) else (0 if exit.code is None else 1)
+        except BaseException:
+            traceback.print_exc()
+            code = 1
+    results[entry] = {"returncode": code, "stdout": stdout.getvalue(),
+                      "stderr": stderr.getvalue()}
+    with open(out, "w") as handle:
+        json.dump(results, handle)
+"""
+
+
+@pytest.fixture(scope="module")
+def ran(tmp_path_factory) -> tuple[dict[str, dict], Path]:
+    """Every entry point of RUNS run once, in order, in one subprocess: (results, folder)."""
+    tmp = tmp_path_factory.mktemp("entry-points")
+    runs = [(entry, shlex.split(args.format(tmp=tmp))) for entry, args in RUNS.items()]
+    script = _neorl_torch()
+    out = tmp / "results.json"
+    subprocess.run([sys.executable, "-c", DRIVER, json.dumps(runs), str(script or ""), str(out)],
+                   cwd=ROOT, capture_output=True, text=True, timeout=300 * len(runs))
+    results = json.loads(out.read_text()) if out.exists() else {}
+    return results, tmp
+
+
+def _stdout(ran, entry: str) -> str:
+    """The stdout of ``entry``'s run, after checking that it ran and exited 0."""
+    results, _ = ran
+    assert entry in results, f"{entry} never ran (the driver stopped before it)"
+    done = results[entry]
+    assert done["returncode"] == 0, f"{entry} {RUNS[entry]} failed:\n{done['stdout']}\n" \
+                                    f"{done['stderr']}"
+    return done["stdout"]
+
 
 def test_every_documented_entry_point_has_a_run():
     entries = {_argv(command)[0] for _, command in documented_commands()}
     assert entries <= set(RUNS), f"documented but never run here: {sorted(entries - set(RUNS))}"
 
 
-def _run(entry: str, tmp_path: Path) -> subprocess.CompletedProcess:
-    args = shlex.split(RUNS[entry].format(tmp=tmp_path))
-    if entry.startswith("neorl-torch"):
-        command = _neorl_torch() + args
-    else:
-        command = [sys.executable, "-m", entry.split()[-1], *args]
-    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, f"{' '.join(command)} failed:\n{done.stdout}\n{done.stderr}"
-    return done
+def test_the_installed_command_is_there():
+    assert _neorl_torch() is not None, "the neorl-torch script is not installed beside python"
 
 
 @pytest.mark.slow
-def test_train_eval_and_watch_run(tmp_path):
-    trained = _run("neorl-torch train", tmp_path)
-    assert "final proficiency" in trained.stdout
-    assert sorted(p.name for p in (tmp_path / "train" / "agents").iterdir()) == ["run_0000.pt"]
-    assert "R/s" in _run("neorl-torch eval", tmp_path).stdout
-    _run("neorl-torch watch", tmp_path)
-    assert (tmp_path / "run0.gif").stat().st_size > 0
+def test_train_eval_and_watch_run(ran):
+    _, tmp = ran
+    assert "final proficiency" in _stdout(ran, "neorl-torch train")
+    assert sorted(p.name for p in (tmp / "train" / "agents").iterdir()) == ["run_0000.pt"]
+    assert "R/s" in _stdout(ran, "neorl-torch eval")
+    _stdout(ran, "neorl-torch watch")
+    assert (tmp / "run0.gif").stat().st_size > 0
 
 
 @pytest.mark.slow
-def test_study_and_plot_run(tmp_path):
-    _run("neorl-torch study", tmp_path)
-    arms = sorted(p.name for p in (tmp_path / "study" / "runs").iterdir())
+def test_study_and_plot_run(ran):
+    _, tmp = ran
+    _stdout(ran, "neorl-torch study")
+    arms = sorted(p.name for p in (tmp / "study" / "runs").iterdir())
     assert len(arms) == 6 and "chase" in arms
-    _run("neorl-torch plot", tmp_path)
-    assert (tmp_path / "study" / "windows.md").exists()
-    _run("neorl-torch compare", tmp_path)
-    assert any((tmp_path / "compared").iterdir())
+    _stdout(ran, "neorl-torch plot")
+    assert (tmp / "study" / "windows.md").exists()
+    _stdout(ran, "neorl-torch compare")
+    assert any((tmp / "compared").iterdir())
 
 
 @pytest.mark.slow
-def test_the_dqn_script_runs(tmp_path):
-    assert "final proficiency" in _run("python -m neorl_torch.baselines.dqn", tmp_path).stdout
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("entry", ["python -m neorl_torch.baselines.linear_q",
+@pytest.mark.parametrize("entry", ["python -m neorl_torch.baselines.dqn",
+                                   "python -m neorl_torch.baselines.linear_q",
                                    "python -m neorl_torch.baselines.ppo",
                                    "python -m neorl_torch.baselines.scripted"])
-def test_the_cheap_baseline_scripts_run(entry, tmp_path):
-    assert "final proficiency" in _run(entry, tmp_path).stdout
+def test_the_baseline_scripts_run(entry, ran):
+    assert "final proficiency" in _stdout(ran, entry)
 
 
 @pytest.mark.slow
-def test_the_encoder_scripts_run(tmp_path):
-    assert "saved to" in _run("python -m neorl_torch.envs.maze_encoder", tmp_path).stdout
-    assert (tmp_path / "encoder.pt").exists()
-    assert "(as recorded)" in _run("python -m neorl_torch.envs.shipped_encoder", tmp_path).stdout
+def test_the_encoder_scripts_run(ran):
+    _, tmp = ran
+    assert "saved to" in _stdout(ran, "python -m neorl_torch.envs.maze_encoder")
+    assert (tmp / "encoder.pt").exists()
+    assert "(as recorded)" in _stdout(ran, "python -m neorl_torch.envs.shipped_encoder")
 
 
 @pytest.mark.slow
-def test_the_config_reference_script_runs(tmp_path):
-    written = _run("python -m neorl_torch.docs_configs", tmp_path).stdout
+def test_the_config_reference_script_runs(ran):
+    written = _stdout(ran, "python -m neorl_torch.docs_configs")
     assert written == (ROOT / "docs" / "configs.md").read_text()

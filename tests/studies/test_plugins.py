@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import os
 import re
-import subprocess
 import sys
 import textwrap
 from pathlib import Path
@@ -109,15 +107,14 @@ def test_an_outside_kind_logs_the_built_in_tags_and_reports_progress():
     assert hparams["kind"] == "my_arm:SectorQ" and hparams["alpha"] == 0.1
 
 
-def test_an_import_path_kind_through_the_cli_in_two_workers(tmp_path):
+def test_an_import_path_kind_through_the_cli_in_two_workers(tmp_path, monkeypatch):
+    # The CLI in this process (a subprocess of its own would add one more start of torch to
+    # the two workers'); the workers are fresh spawned processes that must import the kind.
     config = _study(tmp_path, '- {name: sector Q, kind: "my_arm:SectorQ"}\n', runs=2,
                     extra="chunk_runs: 1\n")
     out = tmp_path / "out"
-    env = {**os.environ, "PYTHONPATH": str(EXAMPLES)}
-    done = subprocess.run(
-        [sys.executable, "-m", "neorl_torch.cli", "study", str(config), "--out", str(out),
-         "--workers", "2", "--no-progress"], capture_output=True, text=True, env=env, timeout=300)
-    assert done.returncode == 0, done.stderr
+    monkeypatch.setenv("PYTHONPATH", str(EXAMPLES))
+    assert main(["study", str(config), "--out", str(out), "--workers", "2", "--no-progress"]) == 0
     assert "| sector Q | 2 | 0.05 |" in (out / "summary.md").read_text()
     # one log run per study run and one per arm, however the runs were chunked
     logs = sorted(p.parent.name for p in (out / "tb" / "sector-Q").rglob("events.out.tfevents.*"))
