@@ -16,7 +16,8 @@ layers below it (``tests/test_layers.py`` checks every import):
    folder of the repository);
 5. :mod:`neorl_torch.studies`: comparison studies (spec, runner, run files, report, arm
    registry, the neoRL arm), and beside it :mod:`neorl_torch.playback`: saved agents used
-   (``load_agent``, ``neorl-torch eval`` and ``watch``, videos);
+   (``load_agent``, ``neorl-torch eval`` and ``watch``, videos), and :mod:`neorl_torch.gymnav`:
+   neoRL, linear Q and DQN on any Gymnasium Box state space (Mountain Car, Acrobot);
 6. :mod:`neorl_torch.cli`: the ``neorl-torch`` command (and :mod:`neorl_torch.docs_configs`,
    which writes ``docs/configs.md`` from the typed configs).
 

@@ -24,10 +24,11 @@ LAYERS = [
     ("baselines", ("neorl_torch.baselines",)),
     ("studies", ("neorl_torch.studies",)),
     ("playback", ("neorl_torch.playback",)),
+    ("gymnav", ("neorl_torch.gymnav",)),
     ("cli", ("neorl_torch.cli", "neorl_torch.docs_configs")),
 ]
 RANK = {"base": 0, "envs": 1, "nres": 1, "agent": 2, "train": 3, "baselines": 4, "studies": 5,
-        "playback": 5, "cli": 6}
+        "playback": 5, "gymnav": 5, "cli": 6}
 #: Where each package's files are in the repository.
 FOLDERS = {"neorl_torch": ROOT / "neorl_torch", "neorl_torch.baselines": ROOT / "baselines",
            "neorl_torch.configs": ROOT / "configs"}
