@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from neorl_torch.baselines import dqn
+from neorl_torch.baselines import dqn_lean
 from neorl_torch.baselines.dqn import linear_schedule, run
 from neorl_torch.envs import WaterWorldConfig
 from neorl_torch.train.chunks import ChunkRequest
@@ -27,8 +27,8 @@ def test_linear_schedule_falls_linearly_then_holds_its_end():
 def test_the_lean_loop_holds_epsilon_at_its_end_after_epsilon_minutes(monkeypatch):
     # The loop's epsilon per batch, read where the loop sets it (the explorer's eps).
     seen = []
-    real = dqn.linear_schedule
-    monkeypatch.setattr(dqn, "linear_schedule",
+    real = dqn_lean.linear_schedule
+    monkeypatch.setattr(dqn_lean, "linear_schedule",
                         lambda *a: seen.append(real(*a)) or seen[-1])
     world = WaterWorldConfig()
     request = ChunkRequest(arm="DQN", kind="dqn", run_ids=[0], seed=2, minutes=0.1, world=world,
@@ -48,7 +48,7 @@ def test_the_lean_loop_discounts_by_the_configured_gamma(monkeypatch):
     # and each stored decision reward is r_t + 0.5 r_(t+1).
     made = []
 
-    class Recording(dqn.FusedLearner):
+    class Recording(dqn_lean.FusedLearner):
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
             made.append(self)
@@ -58,7 +58,7 @@ def test_the_lean_loop_discounts_by_the_configured_gamma(monkeypatch):
             self.rewards.append(rewards.clone())
             return super().learn(inputs, actions, rewards)
 
-    monkeypatch.setattr(dqn, "FusedLearner", Recording)
+    monkeypatch.setattr(dqn_lean, "FusedLearner", Recording)
     request = ChunkRequest(arm="DQN", kind="dqn", run_ids=[0, 1], seed=4, minutes=0.1,
                            world=WaterWorldConfig(),
                            params={"observation": "nres", "hidden": 8, "gamma": 0.5,

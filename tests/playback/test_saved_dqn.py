@@ -4,6 +4,7 @@ import dataclasses
 
 import pytest
 import torch
+from tensordict.nn import TensorDictSequential
 
 from neorl_torch.baselines import dqn
 from neorl_torch.baselines.dqn import ActionRepeat, Args, DQNLearner, EpsilonGreedy
@@ -67,7 +68,7 @@ def test_a_loaded_learner_goes_on_as_the_live_one(tmp_path, extra):
     actor = dqn.make_q_network(args, WORLD, RUN_IDS, 3)
     explore = EpsilonGreedy(3, RUN_IDS)
     explore.eps = 0.3
-    live = ActionRepeat(dqn.TensorDictSequential(actor, explore), args.action_repeat)
+    live = ActionRepeat(TensorDictSequential(actor, explore), args.action_repeat)
     learner = DQNLearner(args, actor, 500, 3, False, torch.device("cpu"), 50)
     env = WaterWorldTorchEnv(len(RUN_IDS), WORLD, seed=2, world_ids=RUN_IDS)
     td, step = env.reset(), 0
