@@ -1,7 +1,11 @@
-"""Plumbing the baselines share: parameter checks, seeds, reward bins, progress, logs, the CLI.
+"""Plumbing the baselines share: typed parameters and their checks, seeds, the CLI.
 
-Nothing here is part of any algorithm. Bins, progress and logs of a chunk are the
-:class:`~neorl_torch.train.recorder.Recorder`'s (re-exported here with its helpers).
+Nothing here is part of any algorithm. Every baseline's ``Args`` is a dataclass: the fields of
+:class:`CommonArgs` (the chunk's and the script's: runs, minutes, seed ...), then its algorithm
+fields, which are the arm's ``params``. An algorithm field is declared with :func:`param`: its
+type hint and the range or choices it allows, so :func:`params_from_dict` checks a ``params``
+mapping field by field (as :func:`neorl_torch.config.from_dict` checks the neoRL arm's config)
+and builds the typed ``Args``; each arm's ``validate`` adds the checks that tie fields together.
 """
 
 from __future__ import annotations
@@ -28,17 +32,108 @@ from neorl_torch.train.metrics import (
 )
 
 
-# ---------------------------------------------------------------------------- parameter checks
-def algorithm_fields(args_cls: type) -> list[str]:
-    """Names of the ``Args`` fields that are an arm's ``params`` (after the common ones)."""
-    return [f.name for f in dataclasses.fields(args_cls) if f.metadata.get("param", True)]
-
-
+# ---------------------------------------------------------------------------- typed parameters
 def common(default: Any) -> Any:
     """An ``Args`` field that belongs to the run (runs, minutes, seed ...), not to ``params``."""
     return dataclasses.field(default=default, metadata={"param": False})
 
 
+@dataclasses.dataclass(frozen=True)
+class Allowed:
+    """What an algorithm field allows beyond its type hint (:func:`param`).
+
+    Numbers (``int`` and ``float`` fields) lie in the interval from ``low`` to ``high`` (each
+    end closed unless ``low_open`` / ``high_open``); ``choices`` (str and int fields) lists the
+    allowed values, and ``why`` says in the error why only they are.
+    """
+
+    low: float = -math.inf
+    high: float = math.inf
+    low_open: bool = False
+    high_open: bool = False
+    choices: tuple[Any, ...] | None = None
+    why: str = ""
+
+
+def param(default: Any, **allowed: Any) -> Any:
+    """An algorithm field of an ``Args`` dataclass (one of the arm's ``params``).
+
+    Args:
+        default: its default value.
+        **allowed: :class:`Allowed`'s fields, e.g. ``low=0, low_open=True`` (a number > 0) or
+            ``choices=("vector", "nres")``; none: any value of the field's type.
+    """
+    return dataclasses.field(default=default, metadata={"param": True,
+                                                        "allowed": Allowed(**allowed)})
+
+
+@dataclasses.dataclass
+class CommonArgs:
+    """The fields every baseline's ``Args`` starts with (the common arguments).
+
+    They are the chunk's and the script's, not the arm's ``params``: a study sets them from its
+    runs, minutes, seed and workers.
+    """
+
+    runs: int = common(4)
+    """independent runs (agents, each in its own world), batched"""
+    minutes: float = common(15.0)
+    """game minutes per run"""
+    seed: int = common(1)
+    """seed of the arm; run r draws from (seed, r)"""
+    threads: int = common(1)
+    """CPU threads for torch"""
+    tb_dir: str | None = common(None)
+    """TensorBoard folder (none: no logs)"""
+    task: str = common("waterworld")
+    """waterworld or watermaze (script only; the arm kind names the tasks it runs on)"""
+
+
+def algorithm_fields(args_cls: type) -> list[str]:
+    """Names of the ``Args`` fields that are an arm's ``params`` (after the common ones)."""
+    return [f.name for f in dataclasses.fields(args_cls) if f.metadata.get("param", True)]
+
+
+def params_from_dict(args_cls: type, params: dict[str, Any], where: str) -> Any:
+    """The typed ``Args`` of an arm's ``params``, each given field checked against its type.
+
+    Unknown keys, values of the wrong type (a bool is not a number, 0.5 not an integer) and
+    values outside what the field's :func:`param` allows raise :class:`ConfigError`, naming
+    the key, what is allowed and the value, e.g. ``"arm DQN.params.lr must be a number > 0, got
+    -1"``. The values are kept as given.
+    """
+    check_keys(params, algorithm_fields(args_cls), where)
+    hints = typing.get_type_hints(args_cls)
+    for f in dataclasses.fields(args_cls):
+        if f.name in params and f.metadata.get("param", True):
+            _check_field(params, f.name, where, hints[f.name],
+                         f.metadata.get("allowed", Allowed()))
+    return args_cls(**params)
+
+
+def _check_field(params: dict[str, Any], key: str, where: str, hint: Any,
+                 allowed: Allowed) -> None:
+    """Raise ConfigError unless ``params[key]`` fits its type hint and ``allowed``."""
+    options = [h for h in typing.get_args(hint) if h is not type(None)] or [hint]
+    optional = type(None) in typing.get_args(hint)
+    if optional and params[key] is None:
+        return
+    base = options[0]
+    if base is bool:
+        check_bool(params, key, where)
+    elif allowed.choices is not None:
+        check_choice(params, key, where, allowed.choices, allowed.why,
+                     integer=base is int)
+    elif base in (int, float):
+        check_number(params, key, where, allowed.low, allowed.high, low_open=allowed.low_open,
+                     high_open=allowed.high_open, integer=base is int, optional=optional)
+    elif not isinstance(params[key], base):
+        from neorl_torch.config import ConfigError
+
+        raise ConfigError(f"{where}.{key} must be a {base.__name__}, got {params[key]!r}")
+
+
+# ---------------------------------------------------------------------------- value checks
 def check_keys(params: dict[str, Any], allowed: list[str], where: str) -> None:
     """Raise ConfigError for a key of ``params`` that is not in ``allowed``."""
     from neorl_torch.config import ConfigError
@@ -94,12 +189,22 @@ def check_number(
         raise ConfigError(f"{where}.{key} must be {what}, got {value!r}")
 
 
-def check_choice(params: dict[str, Any], key: str, where: str, choices: tuple[str, ...]) -> None:
-    """Raise ConfigError unless ``params[key]`` (if present) is one of ``choices``."""
+def check_choice(params: dict[str, Any], key: str, where: str, choices: tuple[Any, ...],
+                 why: str = "", integer: bool = False) -> None:
+    """Raise ConfigError unless ``params[key]`` (if present) is one of ``choices``.
+
+    ``why`` (shown in brackets) says why only they are; ``integer``: the choices are integers,
+    and neither a bool (``True == 1``) nor a float (``5.0 == 5``) is one of them.
+    """
     from neorl_torch.config import ConfigError
 
-    if key in params and params[key] not in choices:
-        raise ConfigError(f"{where}.{key} must be one of {list(choices)}, got {params[key]!r}")
+    if key not in params:
+        return
+    value = params[key]
+    if value not in choices or (integer and (isinstance(value, bool) or not isinstance(
+            value, (int, np.integer)))):
+        because = f" ({why})" if why else ""
+        raise ConfigError(f"{where}.{key} must be one of {list(choices)}{because}, got {value!r}")
 
 
 def check_bool(params: dict[str, Any], key: str, where: str) -> None:
@@ -143,7 +248,7 @@ def runs_compiled_loop(
 
 
 def torch_seed(seed: int, purpose: str) -> int:
-    """A seed for ``torch.manual_seed`` from the arm's seed and a purpose.
+    """A seed for a ``torch.Generator`` from the arm's seed and a purpose.
 
     It does not depend on the run ids, so draws shared by all runs of a chunk (such as replay
     sample indices) are the same in every chunk of the arm.
@@ -179,7 +284,10 @@ def parse_args(args_cls: type, argv: list[str] | None = None, description: str =
         description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter
     )
     hints = typing.get_type_hints(args_cls)
-    docs = field_docs(args_cls)
+    docs: dict[str, str] = {}
+    for klass in reversed(args_cls.__mro__):  # the common fields' docs are CommonArgs'
+        if dataclasses.is_dataclass(klass):
+            docs.update(field_docs(klass))
     for f in dataclasses.fields(args_cls):
         flag = "--" + f.name.replace("_", "-")
         if hints[f.name] is bool:

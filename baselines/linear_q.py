@@ -38,12 +38,11 @@ from tensordict.nn import TensorDictModuleBase
 from neorl_torch import keys
 from neorl_torch.agent.random import run_keys, uniform
 from neorl_torch.baselines.common import (
+    CommonArgs,
     algorithm_fields,
     args_from_request,
-    check_bool,
-    check_keys,
-    check_number,
-    common,
+    param,
+    params_from_dict,
     parse_args,
     run_script,
     runs_compiled_loop,
@@ -57,50 +56,41 @@ from neorl_torch.train.saved_agent import SavedAgent
 
 
 @dataclass
-class Args:
-    """Linear Q-learning parameters; the algorithm fields are the ``linear-q`` arm's params."""
+class Args(CommonArgs):
+    """Linear Q-learning parameters; the algorithm fields are the ``linear-q`` arm's params.
 
-    # Common arguments
-    runs: int = common(4)
-    """independent runs (agents, each in its own world), batched"""
-    minutes: float = common(15.0)
-    """game minutes per run"""
-    seed: int = common(1)
-    """seed of the arm; run r draws from (seed, r)"""
-    threads: int = common(1)
-    """CPU threads for torch"""
-    tb_dir: str | None = common(None)
-    """TensorBoard folder (none: no logs)"""
+    ``task`` (a common argument): waterworld only.
+    """
+
+    # Common arguments: CommonArgs' (runs, minutes, seed, threads, tb_dir, task)
 
     # Algorithm specific arguments
-    alpha: float = 0.4
+    alpha: float = param(0.4, low=0, high=1, low_open=True)
     """step size: Q(s, a) moves by alpha * delta per update"""
-    gamma: float = 0.98
+    gamma: float = param(0.98, low=0, high=1, high_open=True)
     """discount factor (per game step)"""
-    epsilon: float = 0.05
+    epsilon: float = param(0.05, low=0, high=1)
     """exploration rate: probability of a uniformly random action"""
-    share_ovc: bool = True
+    share_ovc: bool = param(True)
     """all creep slots share one OVC weight block (as neoRL's OVC streams share OVFs)"""
-    reward_after_minutes: float | None = None
+    reward_after_minutes: float | None = param(None, low=0)
     """the learner sees reward 0 before this game minute (latent learning); none: always"""
 
 
 PARAMS = algorithm_fields(Args)
 
 
-def validate_linear_q(params: dict[str, Any], where: str, task: str = "waterworld") -> None:
+def validate_linear_q(params: dict[str, Any], where: str, task: str = "waterworld") -> Args:
     """Check a linear-Q arm's parameters (the algorithm fields of :class:`Args`) and its task.
+
+    Returns:
+        Args: the typed parameters (the common fields at their defaults).
 
     Raises:
         ConfigError: naming the bad key and value.
     """
     check_task(task, ("waterworld",), "kind 'linear-q' (its NRES features read the creeps)", where)
-    check_keys(params, PARAMS, where)
-    check_number(params, "alpha", where, 0, 1, low_open=True)
-    check_number(params, "gamma", where, 0, 1, high_open=True)
-    check_number(params, "epsilon", where, 0, 1)
-    check_bool(params, "share_ovc", where)
-    check_number(params, "reward_after_minutes", where, 0, optional=True)
+    return params_from_dict(Args, params, where)
 
 
 def make_env(request: ChunkRequest) -> WaterWorldTorchEnv:

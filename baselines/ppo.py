@@ -48,18 +48,18 @@ from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequ
 from neorl_torch import keys
 from neorl_torch.agent.random import run_keys, uniform
 from neorl_torch.baselines.common import (
+    CommonArgs,
     algorithm_fields,
     args_from_request,
-    check_bool,
-    check_choice,
-    check_keys,
-    check_number,
-    common,
+    param,
+    params_from_dict,
     parse_args,
     run_script,
 )
-from neorl_torch.baselines.dqn import ACTION_REPEATS, ActionRepeat, check_observation, decisions
+from neorl_torch.baselines.dqn_config import ACTION_REPEATS, check_observation
 from neorl_torch.baselines.dqn_networks import PixelQNetwork, QNetwork
+from neorl_torch.baselines.dqn_policy import ActionRepeat
+from neorl_torch.baselines.dqn_transitions import decisions
 from neorl_torch.baselines.runs_first import RunsFirst, clip_grad_norm_per_run
 from neorl_torch.envs.watermaze import PIXELS, REACHED
 from neorl_torch.train.chunks import ArmResult, ChunkRequest
@@ -73,108 +73,83 @@ BATCH_STEPS = 10
 
 
 @dataclass
-class Args:
+class Args(CommonArgs):
     """PPO parameters; the algorithm fields are the ``ppo`` arm's ``params``."""
 
-    # Common arguments
-    runs: int = common(4)
-    """independent runs (agents, each in its own world), batched"""
-    minutes: float = common(15.0)
-    """game minutes per run"""
-    seed: int = common(1)
-    """seed of the arm; run r draws from (seed, r)"""
-    threads: int = common(1)
-    """CPU threads for torch"""
-    tb_dir: str | None = common(None)
-    """TensorBoard folder (none: no logs)"""
-    task: str = common("waterworld")
-    """waterworld or watermaze (script only; the water maze needs observation pixels)"""
+    # Common arguments: CommonArgs' (runs, minutes, seed, threads, tb_dir, task)
 
     # Algorithm specific arguments
-    observation: str = "vector"
+    observation: str = param("vector", choices=OBSERVATIONS)
     """network input: vector or nres on WaterWorld, pixels on the water maze (as DQN's)"""
-    share_ovc: bool = False
+    share_ovc: bool = param(False)
     """nres: one OVC block shared by every creep slot (754 inputs) instead of one per slot (1508)"""
-    hidden: int = 64
+    hidden: int = param(64, low=1)
     """units per hidden layer (vector, nres), of the policy and of the value network each"""
-    depth: int = 2
+    depth: int = param(2, low=1)
     """hidden layers (vector, nres)"""
-    conv_channels: int = 8
+    conv_channels: int = param(8, low=1)
     """pixels: channels of the first convolution (the second has twice as many)"""
-    conv_hidden: int = 64
+    conv_hidden: int = param(64, low=1)
     """pixels: units of the fully connected layer after the convolutions"""
-    lr: float = 1e-3
+    lr: float = param(1e-3, low=0, low_open=True)
     """Adam learning rate (eps 1e-5, as CleanRL; CleanRL's 2.5e-4 and SB3's 3e-4 learned less
     in 5 game minutes, docs/ppo.md)"""
-    gamma: float = 0.99
+    gamma: float = param(0.99, low=0, high=1, high_open=True)
     """discount factor (per game step; gamma^action_repeat per decision)"""
-    gae_lambda: float = 0.95
+    gae_lambda: float = param(0.95, low=0, high=1)
     """GAE's lambda"""
-    rollout_steps: int = 640
+    rollout_steps: int = param(640, low=BATCH_STEPS)
     """game steps per run between two updates (a multiple of the 10 steps of a 0.2 s batch);
     rollout_steps / action_repeat decisions per run"""
-    epochs: int = 4
+    epochs: int = param(4, low=1)
     """passes over each rollout"""
-    minibatches: int = 4
+    minibatches: int = param(4, low=1)
     """minibatches per pass; each holds rollout_steps / action_repeat / minibatches decisions
     of every run"""
-    clip: float = 0.2
+    clip: float = param(0.2, low=0, low_open=True)
     """PPO's clip range of the probability ratio"""
-    entropy_coef: float = 0.01
+    entropy_coef: float = param(0.01, low=0)
     """weight of the entropy bonus"""
-    value_coef: float = 0.5
+    value_coef: float = param(0.5, low=0)
     """weight of the value loss (squared error)"""
-    max_grad_norm: float = 0.5
+    max_grad_norm: float = param(0.5, low=0, low_open=True)
     """each run's gradient is scaled to at most this norm (its own norm, not the chunk's)"""
-    normalize_advantage: bool = True
+    normalize_advantage: bool = param(True)
     """standardise the advantages per run and minibatch"""
-    action_repeat: int = 5
+    action_repeat: int = param(5, choices=ACTION_REPEATS,
+                               why=f"a divisor of the {BATCH_STEPS} game steps of a batch")
     """game steps each decision is held for (a divisor of the 10 game steps of a batch)"""
-    reward_after_minutes: float | None = None
+    reward_after_minutes: float | None = param(None, low=0)
     """the learner sees reward 0 before this game minute (latent learning); none: always"""
 
 
 PARAMS = algorithm_fields(Args)
 
 
-def validate_ppo(params: dict[str, Any], where: str, task: str = "waterworld") -> None:
+def validate_ppo(params: dict[str, Any], where: str, task: str = "waterworld") -> Args:
     """Check a PPO arm's parameters (the algorithm fields of :class:`Args`) against its task.
+
+    Returns:
+        Args: the typed parameters (the common fields at their defaults).
 
     Raises:
         ConfigError: naming the bad key, its value and what is allowed.
     """
     from neorl_torch.config import ConfigError
 
-    check_keys(params, PARAMS, where)
-    check_choice(params, "observation", where, OBSERVATIONS)
-    check_bool(params, "share_ovc", where)
-    for key in ("hidden", "depth", "conv_channels", "conv_hidden", "epochs", "minibatches"):
-        check_number(params, key, where, 1, integer=True)
-    check_number(params, "lr", where, 0, low_open=True)
-    check_number(params, "gamma", where, 0, 1, high_open=True)
-    check_number(params, "gae_lambda", where, 0, 1)
-    check_number(params, "rollout_steps", where, BATCH_STEPS, integer=True)
-    check_number(params, "clip", where, 0, low_open=True)
-    check_number(params, "entropy_coef", where, 0)
-    check_number(params, "value_coef", where, 0)
-    check_number(params, "max_grad_norm", where, 0, low_open=True)
-    check_bool(params, "normalize_advantage", where)
-    check_number(params, "reward_after_minutes", where, 0, optional=True)
-    repeat = params.get("action_repeat", Args.action_repeat)
-    if repeat not in ACTION_REPEATS or isinstance(repeat, bool):
-        raise ConfigError(f"{where}.action_repeat must be one of {list(ACTION_REPEATS)} (a "
-                          f"divisor of the {BATCH_STEPS} game steps of a batch), got {repeat!r}")
-    rollout = params.get("rollout_steps", Args.rollout_steps)
+    args = params_from_dict(Args, params, where)
+    rollout, repeat = args.rollout_steps, args.action_repeat
     if rollout % BATCH_STEPS:
         raise ConfigError(f"{where}.rollout_steps must be a multiple of the {BATCH_STEPS} game "
                           f"steps of a 0.2 s batch, got {rollout!r}")
-    per_minibatch, rest = divmod(rollout // repeat, params.get("minibatches", Args.minibatches))
+    per_minibatch, rest = divmod(rollout // repeat, args.minibatches)
     if rest or per_minibatch < 2:
         raise ConfigError(
             f"{where}.minibatches must divide the rollout's {rollout // repeat} decisions "
             f"(rollout_steps / action_repeat) into minibatches of at least 2, got "
-            f"{params.get('minibatches', Args.minibatches)!r}")
-    check_observation(task, params.get("observation", Args.observation), where)
+            f"{args.minibatches!r}")
+    check_observation(task, args.observation, where)
+    return args
 
 
 # ---------------------------------------------------------------------------- NETWORKS

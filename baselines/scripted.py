@@ -37,11 +37,13 @@ from neorl_torch import keys
 from neorl_torch.agent.random import run_keys, uniform
 from neorl_torch.baselines import _lean_arm_kernels as kernels
 from neorl_torch.baselines.common import (
+    CommonArgs,
     algorithm_fields,
     args_from_request,
     check_keys,
-    check_number,
     common,
+    param,
+    params_from_dict,
     parse_args,
     run_script,
     runs_compiled_loop,
@@ -56,35 +58,25 @@ from neorl_torch.train.recorder import Recorder
 
 
 @dataclass
-class Args:
+class Args(CommonArgs):
     """Parameters of the scripted controllers (the chase fields are the ``chase`` arm's params)."""
 
-    # Common arguments
-    runs: int = common(4)
-    """independent runs (worlds), batched"""
+    # Common arguments: CommonArgs' (runs, minutes, seed, threads, tb_dir, task), with
     minutes: float = common(3.0)
     """game minutes per run"""
-    seed: int = common(1)
-    """seed of the arm; run r draws from (seed, r)"""
-    threads: int = common(1)
-    """CPU threads for torch"""
-    tb_dir: str | None = common(None)
-    """TensorBoard folder (none: no logs)"""
     policy: str = common("chase")
     """which controller: random or chase (script only)"""
-    task: str = common("waterworld")
-    """waterworld or watermaze (script only)"""
 
     # Chase arguments
-    speed: float = 600.0
+    speed: float = param(600.0, low=0, low_open=True)
     """desired speed toward the target (px/s)"""
-    gain: float = 8.0
+    gain: float = param(8.0, low=0, low_open=True)
     """desired speed per px of distance near the target (1/s): speed = min(speed, gain * dist)"""
-    lead: float = 1.0
+    lead: float = param(1.0, low=0)
     """aim at the creep's position lead * (dist / speed) seconds ahead (0: at the creep)"""
-    avoid: float = 0.5
+    avoid: float = param(0.5, low=0)
     """weight of the push away from a red creep, relative to speed (0: ignore red creeps)"""
-    avoid_radius: float = 50.0
+    avoid_radius: float = param(50.0, low=0, low_open=True)
     """red creeps closer than this push the agent away (px, between centres)"""
 
 
@@ -97,15 +89,14 @@ def validate_random(params: dict[str, Any], where: str, task: str = "waterworld"
     check_task(task, TASKS, "kind 'random'", where)
 
 
-def validate_chase(params: dict[str, Any], where: str, task: str = "waterworld") -> None:
-    """Check a chase arm's parameters (the chase fields of :class:`Args`) and its task."""
+def validate_chase(params: dict[str, Any], where: str, task: str = "waterworld") -> Args:
+    """Check a chase arm's parameters (the chase fields of :class:`Args`) and its task.
+
+    Returns:
+        Args: the typed parameters (the common fields at their defaults).
+    """
     check_task(task, TASKS, "kind 'chase'", where)
-    check_keys(params, CHASE_PARAMS, where)
-    check_number(params, "speed", where, 0, low_open=True)
-    check_number(params, "gain", where, 0, low_open=True)
-    check_number(params, "lead", where, 0)
-    check_number(params, "avoid", where, 0)
-    check_number(params, "avoid_radius", where, 0, low_open=True)
+    return params_from_dict(Args, params, where)
 
 
 def make_env(request: ChunkRequest) -> WaterWorldTorchEnv | WaterMazeTorchEnv:

@@ -265,6 +265,53 @@ def test_validate_accepts_the_defaults():
     validate_params("random", {}, "arm")
 
 
+@pytest.mark.parametrize(
+    ("kind", "params", "message"),
+    [
+        # an integer choice is not met by a bool (True == 1) or a float (5.0 == 5)
+        ("dqn", {"action_repeat": True}, "arm A.action_repeat must be one of [1, 2, 5, 10] (a "
+         "divisor of the 10 game steps of a batch), got True"),
+        ("ppo", {"action_repeat": 5.0}, "arm A.action_repeat must be one of [1, 2, 5, 10]"),
+        ("dqn", {"hidden": True}, "arm A.hidden must be an integer in [1, 16384], got True"),
+        ("dqn", {"first_layer": 1}, "arm A.first_layer must be one of ['exact', 'lazy'], got 1"),
+        ("dqn", {"runs": 4}, "unknown key arm A.runs"),  # a common argument is not a param
+        ("chase", {"lead": float("nan")}, "arm A.lead must be a number >= 0, got nan"),
+    ],
+)
+def test_each_field_is_checked_against_its_declaration(kind, params, message):
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        validate_params(kind, params, "arm A")
+
+
+def test_a_validated_params_mapping_is_the_typed_args_with_the_values_as_given():
+    from neorl_torch.baselines import dqn, linear_q, ppo, scripted
+
+    args = dqn.validate_dqn({"observation": "nres", "lr": 1, "n_step": 3}, "arm A")
+    assert isinstance(args, dqn.Args)
+    assert (args.observation, args.lr, args.n_step, args.hidden) == ("nres", 1, 3, 128)
+    assert isinstance(ppo.validate_ppo({"epochs": 2}, "arm A"), ppo.Args)
+    assert linear_q.validate_linear_q({"alpha": 0.2}, "arm A").alpha == 0.2
+    assert scripted.validate_chase({}, "arm A").speed == 600.0
+
+
+def test_the_common_arguments_are_written_once_and_every_script_takes_them():
+    import dataclasses
+
+    from neorl_torch.baselines import common, dqn, linear_q, ppo, scripted
+
+    names = [f.name for f in dataclasses.fields(common.CommonArgs)]
+    assert names == ["runs", "minutes", "seed", "threads", "tb_dir", "task"]
+    for module in (dqn, ppo, linear_q, scripted):
+        assert issubclass(module.Args, common.CommonArgs)
+        fields = [f.name for f in dataclasses.fields(module.Args)]
+        assert fields[:len(names)] == names
+        assert not set(names) & set(common.algorithm_fields(module.Args))
+    assert scripted.Args().minutes == 3.0 and dqn.Args().minutes == 15.0  # an arm's own default
+    args = common.parse_args(linear_q.Args, ["--runs", "3", "--task", "waterworld",
+                                             "--alpha", "0.2"])
+    assert (args.runs, args.task, args.alpha) == (3, "waterworld", 0.2)
+
+
 @pytest.mark.parametrize("module", ["dqn", "linear_q", "scripted"])
 def test_each_baseline_runs_as_a_script(module, capsys):
     import importlib
