@@ -26,7 +26,7 @@ from neorl_torch.train._lean_kernels import _M32, _mix32, _tile, _uniform
 
 #: Digest of the package modules these kernels compile in (numba's cache sees only this file):
 #: tests/test_kernel_cache.py holds it to their sources, so an edit there recompiles these.
-KERNEL_DEPENDENCIES_SHA256 = "d067908b45273670"
+KERNEL_DEPENDENCIES_SHA256 = "982a07b9423de6e5"
 
 
 @intrinsic
@@ -233,13 +233,56 @@ def chase_platform_actions(bodies, origin, platform, directions, accel, speed, g
         out[r] = pick
 
 
-# ---------------------------------------------------------------------------- linear Q
+# ---------------------------------------------------------------------------- NRES inputs
+@njit(inline="always")
+def _nres_active(ax, ay, cx, cy, sign, pc_lo, pc_span, ovc_lo, ovc_span, n, stride, offsets,
+                 blocks, index, value):  # pragma: no cover - compiled
+    """One state's active NRES features and values: the one compiled definition of the input.
+
+    The twin of :class:`~neorl_torch.baselines.nres_features.NRESFeatures` (linear Q's and
+    DQN's ``nres`` input), which :func:`nres_features` (engine states) and :func:`nres_sparse`
+    (flat observations) both call: per stream, PC first, then one OVC stream per creep slot,
+    one feature per resolution, at ``blocks[stream] + feature``; PC values are +1, an OVC
+    stream's its creep's sign.
+
+    Args:
+        ax (float32): the agent's x (local px).
+        ay (float32): its y.
+        cx (float32 [C]): the creeps' x (local px).
+        cy (float32 [C]): their y.
+        sign (float32 [C]): each creep's sign (+1 green, -1 red).
+        pc_lo (float64 [2]): the PC map's box corner.
+        pc_span (float64 [2]): its side.
+        ovc_lo (float64 [2]): the OVC map's box corner.
+        ovc_span (float64 [2]): its side.
+        n (float64 [M]): resolutions (both maps).
+        stride (int64 [M]): resolutions as integers.
+        offsets (int64 [M]): first feature of each resolution.
+        blocks (int64 [1 + C]): first feature of each stream's block.
+        index (int64 [(1 + C) M], out): active features.
+        value (float32 [(1 + C) M], out): their values.
+    """
+    M = n.shape[0]
+    for k in range(M):
+        index[k] = blocks[0] + _tile(np.float64(ax), np.float64(ay), pc_lo, pc_span, n[k],
+                                     n[k] - 1.0, stride[k], offsets[k])
+        value[k] = 1.0
+    for c in range(cx.shape[0]):
+        px = np.float64(np.float32(ax - cx[c]))
+        py = np.float64(np.float32(ay - cy[c]))
+        for k in range(M):
+            j = (1 + c) * M + k
+            index[j] = blocks[1 + c] + _tile(px, py, ovc_lo, ovc_span, n[k], n[k] - 1.0,
+                                             stride[k], offsets[k])
+            value[j] = sign[c]
+
+
 @njit(cache=True)
 def nres_features(
     bodies, origin, creep_kind, green_kind, pc_lo, pc_span, ovc_lo, ovc_span, n, stride,
     offsets, blocks, t, index, value,
 ):  # pragma: no cover - compiled
-    """``NRESFeatures`` of the engine's states: active features and values, at column t.
+    """``NRESFeatures`` of the engine's states (linear Q): active features and values, column t.
 
     Args:
         bodies (float64 [R, 1 + C, 4]): the engine's records (x, y, vx, vy; global px).
@@ -253,34 +296,55 @@ def nres_features(
         n (float64 [M]): resolutions (both maps).
         stride (int64 [M]): resolutions as integers.
         offsets (int64 [M]): first feature of each resolution.
-        blocks (int64 [1 + C]): first feature of each stream's block.
+        blocks (int64 [1 + C]): first feature of each stream's block
+            (:meth:`~neorl_torch.baselines.nres_features.NRESFeatures.kernel_tables`).
         t (int): the column to write.
         index (int64 [R, T', (1 + C) M], out): active features.
         value (float32 [R, T', (1 + C) M], out): their values (+1 PC, +-1 OVC by kind).
     """
     R = bodies.shape[0]
     C = creep_kind.shape[1]
-    M = n.shape[0]
+    cx = np.empty(C, dtype=np.float32)
+    cy = np.empty(C, dtype=np.float32)
+    sign = np.empty(C, dtype=np.float32)
     for r in range(R):
         ax = np.float32(bodies[r, 0, 0] - origin[r, 0])
         ay = np.float32(bodies[r, 0, 1] - origin[r, 1])
-        for k in range(M):
-            index[r, t, k] = blocks[0] + _tile(np.float64(ax), np.float64(ay), pc_lo, pc_span, n[k],
-                                            n[k] - 1.0, stride[k], offsets[k])
-            value[r, t, k] = 1.0
         for c in range(C):
-            cx = np.float32(bodies[r, 1 + c, 0] - origin[r, 0])
-            cy = np.float32(bodies[r, 1 + c, 1] - origin[r, 1])
-            px = np.float64(np.float32(ax - cx))
-            py = np.float64(np.float32(ay - cy))
-            sign = np.float32(1.0) if creep_kind[r, c] == green_kind else np.float32(-1.0)
-            for k in range(M):
-                j = (1 + c) * M + k
-                index[r, t, j] = blocks[1 + c] + _tile(px, py, ovc_lo, ovc_span, n[k], n[k] - 1.0,
-                                                    stride[k], offsets[k])
-                value[r, t, j] = sign
+            cx[c] = np.float32(bodies[r, 1 + c, 0] - origin[r, 0])
+            cy[c] = np.float32(bodies[r, 1 + c, 1] - origin[r, 1])
+            sign[c] = np.float32(1.0) if creep_kind[r, c] == green_kind else np.float32(-1.0)
+        _nres_active(ax, ay, cx, cy, sign, pc_lo, pc_span, ovc_lo, ovc_span, n, stride, offsets,
+                     blocks, index[r, t], value[r, t])
 
 
+@njit(cache=True)
+def nres_sparse(
+    obs, pc_lo, pc_span, ovc_lo, ovc_span, n, stride, offsets, blocks, index, value,
+):  # pragma: no cover - compiled
+    """``NRESFeatures.from_observation`` of flat observations (DQN's lean loop).
+
+    Args:
+        obs (float32 [N, 4 + 5C]): flat observations (agent x, y, vx, vy, then per creep x, y,
+            vx, vy and its kind sign, +1 green, -1 red).
+        pc_lo (float64 [2]): the PC map's box corner.
+        pc_span (float64 [2]): its side.
+        ovc_lo (float64 [2]): the OVC map's box corner.
+        ovc_span (float64 [2]): its side.
+        n (float64 [M]): resolutions (both maps).
+        stride (int64 [M]): resolutions as integers.
+        offsets (int64 [M]): first feature of each resolution.
+        blocks (int64 [1 + C]): first feature of each stream's block
+            (:meth:`~neorl_torch.baselines.nres_features.NRESFeatures.kernel_tables`).
+        index (int64 [N, (1 + C) M], out): active inputs.
+        value (float32 [N, (1 + C) M], out): their values.
+    """
+    for i in range(obs.shape[0]):
+        _nres_active(obs[i, 0], obs[i, 1], obs[i, 4::5], obs[i, 5::5], obs[i, 8::5], pc_lo,
+                     pc_span, ovc_lo, ovc_span, n, stride, offsets, blocks, index[i], value[i])
+
+
+# ---------------------------------------------------------------------------- linear Q
 @njit(inline="always")
 def _cascade_sum(terms, level_power):  # pragma: no cover - compiled
     """``terms.sum()`` of float32 terms [n] in torch's order over a non-innermost dimension."""

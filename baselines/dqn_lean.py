@@ -20,6 +20,7 @@ from tensordict.nn import TensorDictSequential
 from torch import nn
 
 from neorl_torch.agent.random import uniform
+from neorl_torch.baselines import _lean_arm_kernels as kernels
 from neorl_torch.baselines.common import torch_seed
 from neorl_torch.baselines.dqn_config import PARAMS, Args
 from neorl_torch.baselines.dqn_networks import QNetwork, dueling_q
@@ -27,6 +28,7 @@ from neorl_torch.baselines.dqn_policy import ActionRepeat, EpsilonGreedy, linear
 from neorl_torch.baselines.dqn_reference import make_env, make_q_network
 from neorl_torch.baselines.dqn_step import FusedLearner
 from neorl_torch.baselines.dqn_transitions import n_step_returns
+from neorl_torch.compiled import note_fallback
 from neorl_torch.envs.engine import KIND_GREEN, KIND_RED
 from neorl_torch.train.chunks import ArmResult, ChunkRequest
 from neorl_torch.train.clock import steps_per_batch, total_steps
@@ -99,13 +101,23 @@ class LeanQ:
 LEAN_MISSING = ("prioritized", "linear_skip")
 
 
+#: The component :func:`note_fallback` names where a DQN chunk runs the reference loop.
+FALLBACK = "dqn (the torchrl loop, not the compiled loop)"
+
+
 class LeanFallbackWarning(UserWarning):
     """A DQN chunk on WaterWorld's CPU runs the torchrl loop: the lean loop lacks an option."""
 
 
 def lean_supported(request: ChunkRequest, args: Args) -> bool:
-    """Whether the lean loop runs the chunk; where only an option keeps it out, say so."""
+    """Whether the lean loop runs the chunk; where it cannot, say why (:func:`note_fallback`).
+
+    It runs WaterWorld's vector and nres inputs without the options of :data:`LEAN_MISSING`;
+    a chunk with one of them also warns (:class:`LeanFallbackWarning`).
+    """
     if request.task != "waterworld" or args.observation not in ("nres", "vector"):
+        note_fallback(FALLBACK, f"observation {args.observation!r} on task {request.task!r}: the "
+                      "compiled loop runs WaterWorld's vector and nres inputs only")
         return False
     missing = [name for name in LEAN_MISSING if getattr(args, name)]
     if missing:
@@ -115,6 +127,7 @@ def lean_supported(request: ChunkRequest, args: Args) -> bool:
             f"{request.arm}: the lean DQN loop has no {' or '.join(missing)}; this chunk runs "
             "the torchrl loop (the reference; several times slower)",
             LeanFallbackWarning, stacklevel=3)
+        note_fallback(FALLBACK, f"the compiled loop has no {' or '.join(missing)}")
         return False
     return True
 
@@ -133,8 +146,6 @@ def run_lean(request: ChunkRequest, args: Args) -> ArmResult:
     target updates while its tensors are in cache). Results agree with the Collector loop's in
     distribution (float32 rounding makes runs drift apart), not bit for bit.
     """
-    from neorl_torch.train import _lean_kernels
-
     world, R = request.world, len(request.run_ids)
     T = steps_per_batch(BATCH_SECONDS, world.steps_per_second)
     repeat = args.action_repeat
@@ -143,7 +154,6 @@ def run_lean(request: ChunkRequest, args: Args) -> ArmResult:
     env = make_env(request)
     engine = env.engine
     actor = make_q_network(args, world, request.run_ids, request.seed)
-    torch.manual_seed(torch_seed(request.seed, "dqn"))
     net = next(m for m in actor.modules() if isinstance(m, QNetwork))
     lean = LeanQ(net)
     online = lean.parameters()
@@ -165,16 +175,9 @@ def run_lean(request: ChunkRequest, args: Args) -> ArmResult:
     stored, cursor = 0, 0
     generator = torch.Generator().manual_seed(torch_seed(request.seed, "dqn-replay"))
     qin = net.input
-    pc, ovc = qin.nres.pc.navigation_map, qin.nres.ovc.navigation_map
-    tables = (pc.lo.numpy(), pc._span.numpy(), ovc.lo.numpy(), ovc._span.numpy(),
-              np.array(pc.resolutions, dtype=np.float64),
-              np.array(pc.resolutions, dtype=np.int64), pc.offsets.numpy().astype(np.int64),
-              qin.nres.features_per_stream)
+    tables = qin.nres.kernel_tables()  # the maps, and each stream's block (share_ovc: one)
     C = world.num_creeps
-    n_active = (1 + C) * pc.num_resolutions
-    # The kernel writes one OVC block per creep slot; a shared block moves them all onto the first
-    slot_shift = np.repeat(np.arange(1 + C) - 1, pc.num_resolutions).clip(0) * \
-        qin.nres.features_per_stream if args.share_ovc else None
+    n_active = qin.nres.num_active
 
     def inputs(obs: torch.Tensor) -> Any:
         """Network input of observations [R, N, D_obs]."""
@@ -183,9 +186,7 @@ def run_lean(request: ChunkRequest, args: Args) -> ArmResult:
         flat = obs.reshape(-1, D_obs).numpy()
         index = np.empty((flat.shape[0], n_active), dtype=np.int64)
         value = np.empty((flat.shape[0], n_active), dtype=np.float32)
-        _lean_kernels.nres_sparse(flat, C, *tables, index, value)
-        if slot_shift is not None:
-            index -= slot_shift
+        kernels.nres_sparse(flat, *tables, index, value)
         shape = (*obs.shape[:2], n_active)
         return torch.from_numpy(index).view(shape), torch.from_numpy(value).view(shape)
 

@@ -330,7 +330,6 @@ def run_reference(request: ChunkRequest, args: Args) -> ArmResult:
     # SETUP: env, R Q-networks, exploration, loss, target updates, replay
     env = make_env(request)
     actor = make_q_network(args, world, request.run_ids, request.seed).to(device)
-    torch.manual_seed(torch_seed(request.seed, "dqn"))
     explore = EpsilonGreedy(request.seed, request.run_ids)
     policy = ActionRepeat(TensorDictSequential(actor, explore), args.action_repeat)
     learner = DQNLearner(args, actor, replay_capacity(args, request.minutes, world), request.seed,

@@ -256,17 +256,6 @@ def run(
     return recorder.result(saved)
 
 
-def feature_tables(features: NRESFeatures) -> tuple[Any, ...]:
-    """The feature map's boxes, resolutions and block offsets for the compiled kernels."""
-    import numpy as np
-
-    pc, ovc = features.pc.navigation_map, features.ovc.navigation_map
-    assert pc.resolutions == ovc.resolutions
-    return (pc.lo.numpy(), pc._span.numpy(), ovc.lo.numpy(), ovc._span.numpy(),
-            np.array(pc.resolutions, dtype=np.float64), np.array(pc.resolutions, dtype=np.int64),
-            pc.offsets.numpy().astype(np.int64), features.offsets.reshape(-1).numpy().copy())
-
-
 def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
     """:func:`run` straight on the WaterWorld engine: the same numbers, to the bit.
 
@@ -292,7 +281,7 @@ def _run_lean(request: ChunkRequest, args: Args) -> ArmResult:
     agent = LinearQ(features, R, args.alpha, args.gamma, args.epsilon, request.seed,
                     request.run_ids)
     recorder = Recorder.for_chunk(request, {name: getattr(args, name) for name in PARAMS})
-    tables = feature_tables(features)
+    tables = features.kernel_tables()
     n = (1 + world.num_creeps) * len(features.pc.navigation_map.resolutions)
     A = agent.num_actions
     W = agent.W.numpy()

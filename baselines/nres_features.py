@@ -5,10 +5,15 @@ agent's position (377 one-hot features, 6 active) and, for each creep, the multi
 object-vector map of agent - creep (377 per block, 6 active). An OVC block is signed by its
 creep's anticipated reward (+1 green, -1 red): the neoRL agent weights each OVC stream by that
 reward (its desire); without it nothing in the input tells green from red. Built from
-:mod:`neorl_torch.nres.modalities` feature indices.
+:mod:`neorl_torch.nres.modalities` feature indices. This is the reference; its compiled twin, the
+one definition every lean loop calls, is ``_nres_active`` of
+:mod:`~neorl_torch.baselines._lean_arm_kernels` (:meth:`NRESFeatures.kernel_tables` gives it the
+maps).
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -45,6 +50,27 @@ class NRESFeatures:
         blocks = [0] + ([F] * C if share_ovc else [F * (1 + c) for c in range(C)])
         self.offsets = torch.tensor(blocks).unsqueeze(-1)  # [1 + C, 1]
         self.num_features = F * (2 if share_ovc else 1 + C)
+
+    @property
+    def num_active(self) -> int:
+        """N = (1 + C) x M, the active features of a state (M resolutions)."""
+        return (1 + self.num_creeps) * self.pc.navigation_map.num_resolutions
+
+    def kernel_tables(self) -> tuple[Any, ...]:
+        """The maps' boxes, resolutions and each stream's block, as the compiled twin reads them.
+
+        ``(pc_lo, pc_span, ovc_lo, ovc_span, n, stride, offsets, blocks)``: the arguments of
+        :func:`~neorl_torch.baselines._lean_arm_kernels.nres_features` and
+        :func:`~neorl_torch.baselines._lean_arm_kernels.nres_sparse` after the states.
+        """
+        import numpy as np
+
+        pc, ovc = self.pc.navigation_map, self.ovc.navigation_map
+        assert pc.resolutions == ovc.resolutions
+        return (pc.lo.numpy(), pc._span.numpy(), ovc.lo.numpy(), ovc._span.numpy(),
+                np.array(pc.resolutions, dtype=np.float64),
+                np.array(pc.resolutions, dtype=np.int64), pc.offsets.numpy().astype(np.int64),
+                self.offsets.reshape(-1).numpy().copy())
 
     def __call__(self, state: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """Active features (LongTensor) and values (+1 PC, +-1 OVC by kind), [..., (1+C) x 6].

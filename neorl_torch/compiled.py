@@ -10,6 +10,7 @@ everywhere:
   setup. Where the setup has none (a CUDA device, a callback that needs every batch, an option
   the kernels do not cover), the reference runs, and :func:`note_fallback` says so once per
   process, naming the component and the reason;
+  (:func:`recording_fallbacks` collects these notes: a study writes them into its summary.md);
 - ``"reference"``: the reference everywhere (several times slower; the same results, to the bit
   or to the reward level as the table says).
 
@@ -26,9 +27,11 @@ Importing this module loads nothing but the standard library.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import warnings
+from collections.abc import Iterator
 
 #: The two implementations of every component.
 IMPLEMENTATIONS = ("compiled", "reference")
@@ -38,6 +41,8 @@ ENVIRONMENT_VARIABLE = "NEORL_TORCH_IMPLEMENTATION"
 
 _LOG = logging.getLogger("neorl_torch.compiled")
 _NOTED: set[tuple[str, str]] = set()
+#: The lists of :func:`recording_fallbacks` blocks now open (innermost last).
+_RECORDING: list[list[tuple[str, str]]] = []
 
 
 def resolve(implementation: str | None = None, where: str = "implementation") -> str:
@@ -114,7 +119,25 @@ def note_fallback(component: str, reason: str) -> None:
     A warning of the ``neorl_torch.compiled`` logger (printed to stderr when logging is not
     configured): ``"<component>: runs the reference code, not its compiled twin: <reason>"``.
     """
+    for noted in _RECORDING:
+        if (component, reason) not in noted:
+            noted.append((component, reason))
     if (component, reason) in _NOTED:
         return
     _NOTED.add((component, reason))
     _LOG.warning("%s: runs the reference code, not its compiled twin: %s", component, reason)
+
+
+@contextlib.contextmanager
+def recording_fallbacks() -> Iterator[list[tuple[str, str]]]:
+    """Collect the (component, reason) of every :func:`note_fallback` inside the block.
+
+    Each once, in the order noted, also those already logged earlier in the process: a study
+    chunk records what ran its reference and why, for the study's summary.md.
+    """
+    noted: list[tuple[str, str]] = []
+    _RECORDING.append(noted)
+    try:
+        yield noted
+    finally:
+        _RECORDING.remove(noted)

@@ -100,6 +100,60 @@ def test_a_fallback_is_said_once_with_its_reason(caplog):
     ]
 
 
+def test_a_recording_block_collects_every_fallback_noted_in_it_once_in_order(caplog):
+    compiled.note_fallback("OVF layer", "its weights are on cuda")  # logged before the block
+    with compiled.recording_fallbacks() as outer:
+        compiled.note_fallback("OVF layer", "its weights are on cuda")
+        with compiled.recording_fallbacks() as inner:
+            compiled.note_fallback("dqn", "no prioritized")
+            compiled.note_fallback("dqn", "no prioritized")
+        compiled.note_fallback("linear-q", "the device is cuda")
+    compiled.note_fallback("after", "the block")
+    assert inner == [("dqn", "no prioritized")]
+    assert outer == [("OVF layer", "its weights are on cuda"), ("dqn", "no prioritized"),
+                     ("linear-q", "the device is cuda")]
+    assert compiled._RECORDING == []  # closed blocks record nothing more
+
+
+def test_a_study_chunk_hands_back_what_ran_its_reference_and_why():
+    from neorl_torch.envs.config import WaterWorldConfig
+    from neorl_torch.studies.arms import run_chunk
+    from neorl_torch.train.chunks import ChunkRequest
+
+    def request(kind, params, implementation_note):
+        return ChunkRequest(arm=implementation_note, kind=kind, params=params, run_ids=[0],
+                            seed=1, minutes=0.02, world=WaterWorldConfig())
+
+    lean = run_chunk(request("dqn", {"observation": "vector", "hidden": 8}, "lean"))
+    assert lean.reference_code == []
+    with pytest.warns(UserWarning, match="no prioritized"):
+        fallback = run_chunk(request("dqn", {"observation": "vector", "hidden": 8,
+                                             "prioritized": True}, "prioritized"))
+    assert fallback.reference_code == [
+        "dqn (the torchrl loop, not the compiled loop): the compiled loop has no prioritized"]
+
+
+def test_dqn_takes_the_switch_and_its_lean_is_a_deprecated_alias(monkeypatch):
+    from neorl_torch.baselines import dqn
+    from neorl_torch.envs.config import WaterWorldConfig
+    from neorl_torch.train.chunks import ChunkRequest
+
+    ran = []
+    monkeypatch.setattr(dqn, "run_lean", lambda request, args: ran.append("compiled"))
+    monkeypatch.setattr(dqn, "run_reference", lambda request, args: ran.append("reference"))
+    request = ChunkRequest(arm="D", kind="dqn", params={"observation": "nres"}, run_ids=[0],
+                           seed=1, minutes=0.02, world=WaterWorldConfig())
+    dqn.run(request)
+    dqn.run(request, implementation="reference")
+    monkeypatch.setenv(VARIABLE, "reference")
+    dqn.run(request)  # the process default
+    monkeypatch.setenv(VARIABLE, "")
+    with pytest.warns(DeprecationWarning, match="lean=False is a deprecated alias; use "
+                                                "implementation='reference'"):
+        dqn.run(request, lean=False)
+    assert ran == ["compiled", "reference", "reference", "reference"]
+
+
 def _config(**changes):
     return TrainConfig(name="switch", runs=2, minutes=0.02, seed=1,
                        agent=AgentConfig(modalities=["pc"], resolutions=[2, 3]),

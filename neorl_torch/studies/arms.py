@@ -209,6 +209,15 @@ def validate_params(
 
 
 def run_chunk(request: ChunkRequest) -> ArmResult:
-    """Run one chunk of an arm, on ``request.threads`` threads (the one place a study sets them)."""
+    """Run one chunk of an arm, on ``request.threads`` threads (the one place a study sets them).
+
+    What ran its reference instead of its compiled twin, and why, goes to the result's
+    ``reference_code`` (the study's summary.md lists it).
+    """
+    from neorl_torch.compiled import recording_fallbacks
+
     use_threads(request.threads)
-    return runner(request.kind)(request)
+    with recording_fallbacks() as noted:
+        result = runner(request.kind)(request)
+    result.reference_code = [f"{component}: {reason}" for component, reason in noted]
+    return result

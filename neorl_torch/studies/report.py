@@ -80,6 +80,7 @@ def write_summary(
     from neorl_torch.studies.plots import plot_escape_latency_by_trial, plot_proficiency
 
     rows, curves, trials, scored = [], {}, {}, []
+    reference: dict[str, list[str]] = {}  # arm -> what ran its reference code, and why
     for arm in study.arms:
         runs = (runs_by_arm[arm.name] if runs_by_arm is not None
                 else load_arm_runs(study, out, arm))
@@ -92,6 +93,9 @@ def write_summary(
                 trials[arm.name] = [np.asarray(r["meta"]["trials"], float) for r in runs]
             summary = summarize(rewards, BIN_SECONDS)
             chunks = {r["meta"]["chunk"]: r["meta"] for r in runs}
+            notes = [note for m in chunks.values() for note in m.get("reference_code", [])]
+            if notes:
+                reference[arm.name] = list(dict.fromkeys(notes))
             scored.append(arm_scores(arm.name, arm.name, arm.kind, rewards))
             iqm = arm_iqm(scored[-1])
             row.update(
@@ -114,7 +118,8 @@ def write_summary(
         rows.append(row)
     matrix = improvement_matrix(scored)
     write_text(out / "summary.csv", _csv(rows))
-    write_text(out / "summary.md", _markdown(study, rows, improvement_section(scored, matrix)))
+    write_text(out / "summary.md",
+               _markdown(study, rows, improvement_section(scored, matrix), reference))
     if matrix:
         write_text(out / "improvement.csv", improvement_csv(scored, matrix))
     else:  # fewer than two learning arms with runs: no pairs (and no stale table)
@@ -158,7 +163,13 @@ def _csv(rows: list[dict[str, Any]]) -> str:
     return buffer.getvalue()
 
 
-def _markdown(study: StudySpec, rows: list[dict[str, Any]], improvement: list[str]) -> str:
+def _markdown(study: StudySpec, rows: list[dict[str, Any]], improvement: list[str],
+              reference: dict[str, list[str]] | None = None) -> str:
+    """The text of summary.md.
+
+    The table, what its columns mean, the arms that ran reference code (and why), and the
+    probabilities of improvement.
+    """
     lines = [
         f"# {study.name}",
         "",
@@ -196,6 +207,12 @@ def _markdown(study: StudySpec, rows: list[dict[str, Any]], improvement: list[st
               "stratified-bootstrap interval (docs/statistics.md); min to 90 %: game minutes "
               "until the smoothed mean curve first reaches 90 % of the final proficiency; "
               "agent-steps/s: per worker process (env step + action + learning).", ""]
+    if reference:  # one line per arm: what could not take its compiled twin, and why
+        lines += ["Reference code: these arms ran (part of) the readable reference code, not its "
+                  "compiled twin, for the reasons given (the same results, slower; docs/design.md, "
+                  "\"Reference code and compiled twins\"):", ""]
+        lines += [f"- {arm}: {'; '.join(notes)}" for arm, notes in reference.items()]
+        lines += [""]
     lines += improvement
     return "\n".join(lines)
 

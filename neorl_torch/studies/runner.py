@@ -468,6 +468,8 @@ def _store_chunk(job: _Job, result: ArmResult, out: Path, study: StudySpec) -> N
         # the math libraries' code paths (the workers inherit this process's environment)
         "code_path": code_path(),
     }
+    if result.reference_code:  # what ran its reference code, not its compiled twin, and why
+        meta["reference_code"] = list(result.reference_code)
     for i, run in enumerate(job.run_ids):
         metrics = {name: float(values[i]) for name, values in result.metrics.items()}
         extra = {} if result.trials is None else {"trials": result.trials[i].tolist()}

@@ -100,6 +100,9 @@ class ArmResult:
         trials (list of ndarray, optional): water maze: per run, the latency (s) of every trial
             in the order they ended, a timed-out trial counting its length (the Morris
             convention), for the escape-latency-by-trial figure.
+        reference_code (list of str): what of the chunk ran its reference code, not its compiled
+            twin, and why, one ``"component: reason"`` each (:mod:`neorl_torch.compiled`; set
+            by the study's :func:`~neorl_torch.studies.arms.run_chunk`).
     """
 
     rewards: np.ndarray
@@ -111,6 +114,7 @@ class ArmResult:
     agents: list[dict[str, Any]] | None = None
     logs: list[Any] | None = None
     trials: list[np.ndarray] | None = None
+    reference_code: list[str] = field(default_factory=list)
 
 
 def check_task(task: str, supported: tuple[str, ...], what: str, where: str) -> None:

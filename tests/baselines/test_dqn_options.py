@@ -237,3 +237,18 @@ def test_linear_skip_runs_in_the_torchrl_loop_and_says_so():
     state = result.agents[0]["state"]
     skip = [k for k in state if k.endswith("skip.weight") and k.startswith("module.")]
     assert skip and state[skip[0]].abs().sum() > 0  # it learned
+
+
+# ---------------------------------------------------------------------------- global state
+@pytest.mark.parametrize("implementation", ["compiled", "reference"])
+def test_a_dqn_chunks_bits_do_not_depend_on_torchs_global_generator(implementation):
+    # Every draw of a run comes from its own streams (seed, run id): the chunk does not seed the
+    # global generator, and gives the same bits whatever state it finds it in. (Building a
+    # torch layer draws its default initial weights from it; the networks then draw their own.)
+    params = {"observation": "nres", **SMALL}
+    results = []
+    for global_seed in (0, 12345):
+        torch.manual_seed(global_seed)
+        results.append(dqn.run(_request(params), implementation=implementation))
+    np.testing.assert_array_equal(results[0].rewards, results[1].rewards)
+    assert np.abs(results[0].rewards).sum() > 0  # something was caught: the test can fail

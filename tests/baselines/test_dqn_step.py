@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 import torch
 
+from neorl_torch.baselines import _lean_arm_kernels as kernels
 from neorl_torch.baselines.dqn import LeanQ, QNetwork
 from neorl_torch.baselines.dqn_lazy import sparse_adam_rows
 from neorl_torch.baselines.dqn_step import FusedLearner
 from neorl_torch.envs import WaterWorldConfig, WaterWorldEngine
-from neorl_torch.train import _lean_kernels
 
 WORLD = WaterWorldConfig()
 R, N, HIDDEN, LR, GAMMA = 3, 8, 16, 5e-4, 0.95
@@ -31,18 +31,10 @@ def _inputs(net, obs):
     qin = net.input
     if qin.observation == "vector":
         return obs * qin.scale
-    pc, ovc = qin.nres.pc.navigation_map, qin.nres.ovc.navigation_map
     flat = obs.reshape(-1, obs.shape[-1]).numpy()
-    n = (1 + WORLD.num_creeps) * pc.num_resolutions
+    n = qin.nres.num_active
     index, value = np.empty((flat.shape[0], n), np.int64), np.empty((flat.shape[0], n), np.float32)
-    res = np.array(pc.resolutions, dtype=np.float64)
-    _lean_kernels.nres_sparse(flat, WORLD.num_creeps, pc.lo.numpy(), pc._span.numpy(),
-                              ovc.lo.numpy(), ovc._span.numpy(), res, res.astype(np.int64),
-                              pc.offsets.numpy(), qin.nres.features_per_stream, index, value)
-    F = qin.nres.features_per_stream
-    if qin.nres.num_features == 2 * F:  # share_ovc: every creep's stream on the one OVC block
-        index[:, 2 * pc.num_resolutions:] -= np.repeat(
-            np.arange(1, WORLD.num_creeps) * F, pc.num_resolutions)
+    kernels.nres_sparse(flat, *qin.nres.kernel_tables(), index, value)
     shape = (*obs.shape[:2], n)
     return torch.from_numpy(index).view(shape), torch.from_numpy(value).view(shape)
 

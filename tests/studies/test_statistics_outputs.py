@@ -28,8 +28,11 @@ KINDS = {"A": "linear-q", "B": "dqn", "random": "random"}
 
 
 def make_folder(path, name="s", seed=1, runs=4, arms=("A", "B", "random"), minutes=0.1,
-                env=None):
-    """A study folder with a study.json and every run file, as ``neorl-torch study`` leaves it."""
+                env=None, reference_code=None):
+    """A study folder with a study.json and every run file, as ``neorl-torch study`` leaves it.
+
+    ``reference_code`` (arm -> notes): what those arms' chunks ran as reference code, and why.
+    """
     study = study_from_dict({"name": name, "runs": runs, "minutes": minutes, "seed": seed,
                              "env": env or {},
                              "arms": [{"name": a, "kind": KINDS[a]} for a in arms]})
@@ -42,6 +45,8 @@ def make_folder(path, name="s", seed=1, runs=4, arms=("A", "B", "random"), minut
                     "arm": arm.name, "chunk": f"{arm.slug}/all", "chunk_runs": runs,
                     "agent_steps_per_second": 100.0, "chunk_wall_seconds": 1.0, "run": run,
                     "metrics": {}}
+            if reference_code and arm.name in reference_code:
+                meta["reference_code"] = reference_code[arm.name]
             write_run(run_path(path, arm, run), np.full(nbins, PER_BIN[arm.name][run % 4]), meta)
     return study
 
@@ -78,6 +83,21 @@ def test_summary_gains_the_iqm_after_the_columns_it_had(tmp_path):
     ab, ba = pairs["A", "B"], pairs["B", "A"]
     assert float(ab["low95"]) == pytest.approx(1 - float(ba["high95"]))
     assert (tmp_path / "s" / "statistics.png").stat().st_size > 0
+
+
+def test_summary_names_each_arm_that_ran_reference_code_and_why(tmp_path):
+    notes = ["dqn (the torchrl loop, not the compiled loop): the compiled loop has no prioritized",
+             "OVF layer: its weights are on cuda"]
+    study = make_folder(tmp_path / "s", reference_code={"B": notes})
+    write_summary(study, tmp_path / "s")
+    summary = (tmp_path / "s" / "summary.md").read_text()
+    assert "Reference code: these arms ran" in summary
+    # one line per arm, its chunks' notes once each (every run of the chunk carries them)
+    assert f"- B: {notes[0]}; {notes[1]}" in summary.splitlines()
+    assert not any(line.startswith(("- A:", "- random:")) for line in summary.splitlines())
+    clean = make_folder(tmp_path / "c")
+    write_summary(clean, tmp_path / "c")
+    assert "Reference code" not in (tmp_path / "c" / "summary.md").read_text()
 
 
 def test_one_learning_arm_writes_no_improvement_table(tmp_path):
