@@ -26,7 +26,7 @@ from neorl_torch.train._lean_kernels import _M32, _mix32, _tile, _uniform
 
 #: Digest of the package modules these kernels compile in (numba's cache sees only this file):
 #: tests/test_kernel_cache.py holds it to their sources, so an edit there recompiles these.
-KERNEL_DEPENDENCIES_SHA256 = "d067908b45273670"
+KERNEL_DEPENDENCIES_SHA256 = "0b0fcf86f57a3f3f"
 
 
 @intrinsic

@@ -6,8 +6,10 @@ one pass per transition, in parallel over runs (each run owns its own weights, s
 share a write). ``neorl_torch.agent.ovf`` keeps a pure-torch implementation of the same maths,
 which the tests compare against these kernels and which runs wherever numba is missing.
 
-Weights are ``W [R, P]`` float32, one row per run; feature block j lives at ``offset[j]`` of a
-row as ``[F_j, A, width_j]`` and covers OVFs ``k0[j] .. k0[j] + width_j``.
+Weights are ``W [R, P]`` float32, one row per run; the row of feature f of run r, ``[A, width_j]``
+for f in feature block j (OVFs ``k0[j] .. k0[j] + width_j``), starts at ``W[r, rows[r, f]]``
+(``rows [R, F]`` int64: fixed in the dense layout; in the sparse one a feature not yet written
+points at the zero row at 0, and :func:`store_rows` appends the rows an update will write).
 """
 
 from __future__ import annotations
@@ -49,14 +51,16 @@ def _row_max(w, base, width, num_actions, gamma, out):  # pragma: no cover - com
 
 @njit(parallel=True, cache=True, fastmath=_FAST)
 def td_batch(
-    W, phi, actions, next_phi, valid, alpha, gamma,
-    f0, width, k0, offset, inv_reads, num_actions, num_ovfs, num_nav, overlapping, abs_error,
+    W, rows, phi, actions, next_phi, valid, alpha, gamma,
+    width, k0, inv_reads, num_actions, num_ovfs, num_nav, overlapping, abs_error,
     counts, count_step,
 ):  # pragma: no cover - compiled
     """Q-learning over T consecutive steps of S streams for every run, in time order.
 
     Args:
         W (float32 [R, P]): weights, one row per run, updated in place.
+        rows (int64 [R, F]): where each feature's row starts in ``W[r]``; every feature of a
+            valid transition's x has its own row (not the zero row) before the call.
         phi (int64 [R, T, S, n]): active features at x, one per feature block.
         actions (int64 [R, T]): action taken in each run at each step (shared by its streams).
         next_phi (int64 [R, T, S, n]): active features at x'; its first ``num_nav`` entries (the
@@ -64,10 +68,8 @@ def td_batch(
         valid (bool [R, T, S]): transitions to learn from (False across a reset).
         alpha (float32): step size.
         gamma (float32): discount.
-        f0 (int64 [n]): first feature of each block in the stream's feature space.
         width (int64 [n]): number of OVFs that read each block.
         k0 (int64 [n]): first OVF that reads each block.
-        offset (int64 [n]): where each block's weights start in a run's row.
         inv_reads (float32 [K]): ``1 / n_k``, n_k the number of active features OVF k reads.
         num_actions (int): A.
         num_ovfs (int): K.
@@ -99,7 +101,7 @@ def td_batch(
                     q_next[:] = 0.0
                     for j in range(n):
                         wj, kj = width[j], k0[j]
-                        base = offset[j] + (next_phi[r, t, s, j] - f0[j]) * A * wj
+                        base = rows[r, next_phi[r, t, s, j]]
                         for b in range(A):
                             q = q_next[b, kj : kj + wj]
                             row = w[base + b * wj : base + (b + 1) * wj]
@@ -109,13 +111,13 @@ def td_batch(
                 else:
                     for j in range(n):
                         wj, kj = width[j], k0[j]
-                        base = offset[j] + (next_phi[r, t, s, j] - f0[j]) * A * wj
+                        base = rows[r, next_phi[r, t, s, j]]
                         _row_max(w, base, wj, A, gamma, d[kj : kj + wj])
                 for i in range(num_nav):
                     d[next_phi[r, t, s, i]] = 1.0  # x' reached tile k: the OVF ends
                 for j in range(n):
                     wj, kj = width[j], k0[j]
-                    base = offset[j] + ((phi[r, t, s, j] - f0[j]) * A + a) * wj
+                    base = rows[r, phi[r, t, s, j]] + a * wj
                     row = w[base : base + wj]
                     dj = d[kj : kj + wj]
                     for c in range(wj):
@@ -129,7 +131,7 @@ def td_batch(
                         err += abs(d[k])
                 for j in range(n):
                     wj, kj = width[j], k0[j]
-                    base = offset[j] + ((phi[r, t, s, j] - f0[j]) * A + a) * wj
+                    base = rows[r, phi[r, t, s, j]] + a * wj
                     row = w[base : base + wj]
                     dj = d[kj : kj + wj]
                     ij = inv_reads[kj : kj + wj]
@@ -145,7 +147,7 @@ def td_batch(
 
 @njit(parallel=True, cache=True, fastmath=_FAST)
 def desire_weighted_values(
-    W, phi, tiles, desire, f0, width, k0, offset, tile_blocks, num_actions, out,
+    W, rows, phi, tiles, desire, width, k0, tile_blocks, num_actions, out,
 ):  # pragma: no cover - compiled
     """``out[r, a] = sum over s, d of desire[r, s, d] * Q_{tiles[r, s, d]}(x_{r, s}, a)``.
 
@@ -153,13 +155,12 @@ def desire_weighted_values(
 
     Args:
         W (float32 [R, P]): weights, one row per run.
+        rows (int64 [R, F]): where each feature's row starts in ``W[r]``.
         phi (int64 [R, S, n]): active features of each stream's point, one per feature block.
         tiles (int64 [R, S, D]): the OVFs (tiles) with desire; repeats add up.
         desire (float32 [R, S, D]): the desire of each entry.
-        f0 (int64 [n]): first feature of each block in the stream's feature space.
         width (int64 [n]): number of OVFs that read each block.
         k0 (int64 [n]): first OVF that reads each block.
-        offset (int64 [n]): where each block's weights start in a run's row.
         tile_blocks (int64 [K, L]): blocks reading OVF k, -1 padded.
         num_actions (int): A.
         out (float32 [R, A], out): the desire-weighted action values.
@@ -182,9 +183,52 @@ def desire_weighted_values(
                     if j < 0:
                         break
                     wj = width[j]
-                    base = offset[j] + (phi[r, s, j] - f0[j]) * A * wj + (k - k0[j])
+                    base = rows[r, phi[r, s, j]] + (k - k0[j])
                     for a in range(A):
                         out[r, a] += v * w[base + a * wj]
+
+
+@njit(parallel=True, cache=True)
+def store_rows(rows, used, phi, valid, row_length, capacity, need):  # pragma: no cover - compiled
+    """Sparse storage: a row (zeros) for every feature a TD update of these transitions writes.
+
+    Per run, the features at x of the valid transitions that still point at the zero row get
+    rows appended at ``used[r]``, in feature order (as the torch reference appends them), if they
+    fit in ``capacity``; a run they do not fit is left as it was.
+
+    Args:
+        rows (int64 [R, F]): where each feature's row starts (0: the zero row), updated.
+        used (int64 [R]): weights in use per run (the next row starts there), updated.
+        phi (int64 [R, T, S, n]): active features at x.
+        valid (bool [R, T, S]): transitions learned from.
+        row_length (int64 [F]): length of each feature's row (A * width of its block).
+        capacity (int): weights the pool holds per run.
+        need (int64 [R], out): weights run r needs with its new rows (above ``capacity``: grow
+            the pool and call again).
+    """
+    R, T, S, n = phi.shape
+    for r in prange(R):
+        new = np.empty(T * S * n, dtype=np.int64)
+        count = 0
+        for t in range(T):
+            for s in range(S):
+                if valid[r, t, s]:
+                    for j in range(n):
+                        f = phi[r, t, s, j]
+                        if rows[r, f] == 0:
+                            new[count] = f
+                            count += 1
+        features = np.unique(new[:count])
+        end = used[r]
+        for f in features:
+            end += row_length[f]
+        need[r] = end
+        if end <= capacity:
+            end = used[r]
+            for f in features:
+                rows[r, f] = end
+                end += row_length[f]
+            used[r] = end
 
 
 @njit(cache=True)

@@ -15,7 +15,7 @@ from neorl_torch.agent.ovf import (
     check_device,
     check_numba_backend,
 )
-from neorl_torch.agent.policy import ANTICIPATIONS, NeoRLAgent
+from neorl_torch.agent.policy import ANTICIPATIONS, OVF_STORAGES, NeoRLAgent
 from neorl_torch.config import (
     ConfigError,
     is_number,
@@ -82,6 +82,10 @@ class AgentConfig:
     step_size: str = "constant"
     """option: "constant" (alpha) or "count" (a (feature, action) row's n-th TD update steps by
     max(alpha, 1/n): sample averages while a tile is new, then alpha)"""
+    ovf_storage: str = "auto"
+    """layout of the OVF weights: "dense" (every feature's row held from the start), "sparse"
+    (only the rows a run has written; the same values, docs/design.md "OVF storage") or "auto"
+    (sparse for the modalities with velocity_tiles, dense otherwise)"""
     exploration_bonus: float = 0.0
     """option: count-based exploration, adds this times 1 / sqrt(1 + n) to each action's
     desire-weighted value, n the TD updates so far of the state's (feature, action) rows
@@ -143,6 +147,7 @@ class AgentConfig:
                 f"{MAX_WEIGHT_BYTES_PER_RUN / 1e9:.3g} GB (fewer or coarser resolutions)"
             )
         require_choice(f"{where}.step_size", self.step_size, STEP_SIZES)
+        require_choice(f"{where}.ovf_storage", self.ovf_storage, OVF_STORAGES)
         require_range(f"{where}.exploration_bonus", self.exploration_bonus, 0, math.inf,
                       high_open=True)
         if self.exploration_bonus and self.step_size != "count":
@@ -261,6 +266,7 @@ def build_agent(
         device=agent.device,
         step_size=agent.step_size,
         exploration_bonus=agent.exploration_bonus,
+        ovf_storage=agent.ovf_storage,
     )
 
 

@@ -12,11 +12,26 @@ Which features an OVF reads is the *coupling*, a block mask over (OVF resolution
   feature map), so each resolution is a tabular learner, as in the paper's multi-resolution agent;
 - ``"all-maps"``: every OVF reads every active feature (tile coding).
 
-Storage: ``weights [R, P]``, one row per run. Feature block j (one resolution of one feature map)
-holds the weights of the OVFs that read it as ``[F_j, A, width_j]`` (features of the block,
-actions, OVFs ``k0_j .. k0_j + width_j``). A lookup for one point reads one row ``[A, width_j]``
-per active feature; a TD update adds into one row ``[width_j]`` per active feature. Nothing dense
-in the number of features is ever built.
+Storage: ``weights [R, P]``, one row per run, and a row table ``rows [R, F]``. The weights of
+feature f (in block j: one resolution of one feature map) are one *feature row* ``[A, width_j]``
+(actions, OVFs ``k0_j .. k0_j + width_j``) starting at ``weights[r, rows[r, f]]``. A lookup for
+one point reads one feature row per active feature; a TD update adds into one action's
+``[width_j]`` of it per active feature. Nothing dense in the number of features is ever built.
+Two layouts (``storage``):
+
+- ``"dense"``: every feature row held from the start, block after block (block j's rows as
+  ``[F_j, A, width_j]`` at ``offset_j``); ``rows`` is fixed;
+- ``"sparse"``: a run holds only the rows it has written. ``weights[r, :Z]`` is the *zero row*
+  (Z the longest feature row), never written, where every feature not yet stored points
+  (``rows == UNSTORED``, 0), so it reads the initial value 0 exactly as a dense row would; the
+  first TD update that writes feature f appends its row (zeros) to the run's pool and points
+  ``rows[r, f]`` at it. The rows an update call writes are appended in feature order. The pool
+  grows (for all runs at once) when a run needs more room.
+
+Both hold the same values at every step, so values, TD errors and actions are the same to the
+bit; the sparse layout holds less where many features are never visited (position x velocity
+tiles: about half of the recommended agent's dense bytes after 30 game minutes), the dense one
+skips the bookkeeping.
 
 Learning is closed-form off-policy Q-learning (semi-gradient), no autograd (docs/design.md, "TD
 learning of the OVFs").
@@ -43,6 +58,13 @@ COUPLINGS = ("per-map", "all-maps")
 #: Step sizes of the TD update: ``"constant"`` (alpha) or ``"count"`` (``max(alpha, 1 / n)`` at a
 #: (feature, action) row's n-th update: sample averages while a row is new, then alpha).
 STEP_SIZES = ("constant", "count")
+#: Layouts of the weights: every feature row held (``"dense"``) or the rows written so far only
+#: (``"sparse"``); see the module docstring.
+STORAGES = ("dense", "sparse")
+#: ``rows[r, f]`` of a feature run r has not written (sparse storage): the zero row at 0.
+UNSTORED = 0
+#: Growth factor of the sparse pool when a run needs more room (amortised copies).
+POOL_GROWTH = 1.25
 #: The deprecated ``backend`` names and the implementation each means (None: the default).
 BACKENDS = ("auto", "numba", "torch")
 BACKEND_IMPLEMENTATIONS = {"auto": None, "numba": "compiled", "torch": "reference"}
@@ -134,6 +156,8 @@ class OVFLayer(nn.Module):
         implementation (str, optional): ``"compiled"`` (numba kernels on the CPU, the torch
             reference elsewhere, said once) or ``"reference"``; None: the process default
             (:mod:`neorl_torch.compiled`).
+        storage (str): ``"dense"`` (every feature row held) or ``"sparse"`` (the rows a run
+            has written; :data:`STORAGES`, the module docstring).
 
     A stream's active features ``phi`` are a LongTensor ``[..., n]``, n the number of resolutions
     summed over the maps; entry j is the active feature of block j in the stream's feature space
@@ -158,9 +182,13 @@ class OVFLayer(nn.Module):
         device: str | torch.device = "cpu",
         step_size: str = "constant",
         implementation: str | None = None,
+        storage: str = "dense",
     ) -> None:
         super().__init__()
         device = check_device(device)
+        if storage not in STORAGES:
+            raise ValueError(f"storage must be one of {STORAGES}, got storage={storage!r}")
+        self.storage = storage
         if step_size not in STEP_SIZES:
             raise ValueError(f"step_size must be one of {STEP_SIZES}, got step_size={step_size!r}")
         self.step_size = step_size
@@ -229,7 +257,23 @@ class OVFLayer(nn.Module):
         # block's weights, or memory the layer does not own).
         self._feature_low = torch.tensor([b.f0 for b in blocks], dtype=torch.long)
         self._feature_high = torch.tensor([b.f0 + b.size for b in blocks], dtype=torch.long)
-        self.register_buffer("weights", torch.zeros(num_runs, offset, dtype=torch.float32))
+        # Where each feature's row [A, width_j] starts in the dense layout, and its length.
+        dense_rows = self._dense_rows()
+        self.register_buffer("row_length", torch.cat(
+            [torch.full((b.size,), num_actions * b.width) for b in blocks]), persistent=False)
+        if storage == "dense":
+            self.register_buffer("weights", torch.zeros(num_runs, offset, dtype=torch.float32))
+            # The same table for every run: a stride-0 view keeps one copy in the cache.
+            self.register_buffer("rows", dense_rows.expand(num_runs, -1), persistent=False)
+        else:
+            self.zero_row_length = int(self.row_length.max())
+            self.register_buffer(
+                "weights", torch.zeros(num_runs, self.zero_row_length, dtype=torch.float32))
+            self.register_buffer("rows", torch.full((num_runs, f_start), UNSTORED,
+                                                    dtype=torch.long))
+        # How much of each run's weights is in use (sparse: the zero row and the stored rows).
+        self.register_buffer("used", torch.full((num_runs,), self.weights.shape[1],
+                                                dtype=torch.long), persistent=False)
         if step_size == "count":
             # Updates so far of each (feature, action) row, for the count-based step size.
             self.register_buffer(
@@ -244,14 +288,19 @@ class OVFLayer(nn.Module):
 
     # ------------------------------------------------------------------ storage
     def block_weights(self, j: int) -> torch.Tensor:
-        """Weights of feature block j, a view [R, F_j, A, width_j]."""
+        """Weights of feature block j, a view [R, F_j, A, width_j] (dense storage only)."""
+        if self.storage != "dense":
+            raise ValueError(
+                "block_weights views the dense layout; storage='sparse' holds feature rows in "
+                "a pool (read them with dense_weights() or values())"
+            )
         b = self.blocks[j]
         region = self.weights[:, b.offset : b.offset + b.size * self.num_actions * b.width]
         return region.view(self.num_runs, b.size, self.num_actions, b.width)
 
     def num_parameters(self) -> int:
-        """Weights per run."""
-        return self.weights.shape[1]
+        """Weights per run of the dense layout (every feature row)."""
+        return sum(b.size * self.num_actions * b.width for b in self.blocks)
 
     def bytes_touched_per_transition(self) -> int:
         """Bytes of weights one TD update reads and writes per stream transition.
@@ -262,16 +311,184 @@ class OVFLayer(nn.Module):
         per_action = sum(b.width for b in self.blocks)
         return self.weights.element_size() * per_action * (self.num_actions + 2)
 
+    def stored_bytes(self) -> torch.Tensor:
+        """Bytes of weights each run holds in use, [R] int64 (sparse: zero row and rows written).
+
+        The row table adds ``8 * num_features`` bytes a run; the pool's spare room
+        (``weights.shape[1] - used``) is not counted.
+        """
+        return self.used.cpu() * self.weights.element_size()
+
+    def _read_rows(self, runs: torch.Tensor, features: torch.Tensor, b: Block,
+                   actions: torch.Tensor | None = None) -> torch.Tensor:
+        """Feature rows of block b: [..., A, width] at ``features`` [...] of ``runs`` [...].
+
+        With ``actions`` [...], only those actions' rows: [..., width].
+        """
+        base = self.rows[runs, features]
+        if actions is None:
+            columns = torch.arange(self.num_actions * b.width, device=self.device)
+            flat = self.weights[runs.unsqueeze(-1), base.unsqueeze(-1) + columns]
+            return flat.view(*base.shape, self.num_actions, b.width)
+        return self.weights[runs.unsqueeze(-1), self._action_row(base, actions, b)]
+
+    def _action_row(self, base: torch.Tensor, actions: torch.Tensor, b: Block) -> torch.Tensor:
+        """Indices [..., width] of the weights of action ``actions`` in the rows at ``base``."""
+        columns = torch.arange(b.width, device=self.device)
+        return (base + actions * b.width).unsqueeze(-1) + columns
+
     def dense_weights(self) -> torch.Tensor:
         """The layer as a dense tensor W [R, K, A, F] (zeros where the coupling masks).
 
         For tests.
         """
         R, A = self.num_runs, self.num_actions
-        dense = torch.zeros(R, self.num_ovfs, A, self.num_features, dtype=self.weights.dtype)
-        for j, b in enumerate(self.blocks):
-            block = self.block_weights(j).permute(0, 3, 2, 1)  # [R, width, A, F_j]
-            dense[:, b.k0 : b.k0 + b.width, :, b.f0 : b.f0 + b.size] += block
+        dense = torch.zeros(R, self.num_ovfs, A, self.num_features, dtype=self.weights.dtype,
+                            device=self.device)
+        runs = torch.arange(R, device=self.device).view(R, 1)
+        for b in self.blocks:
+            features = torch.arange(b.f0, b.f0 + b.size, device=self.device).expand(R, -1)
+            block = self._read_rows(runs.expand(R, b.size), features, b)  # [R, F_j, A, width]
+            dense[:, b.k0 : b.k0 + b.width, :, b.f0 : b.f0 + b.size] += block.permute(0, 3, 2, 1)
+        return dense.cpu()
+
+    def _store_rows(self, phi: torch.Tensor, valid: torch.Tensor) -> None:
+        """Sparse storage: give every feature a TD update will write a row (zeros), if it has none.
+
+        Args:
+            phi (LongTensor, [R, T, S, n]): active features at x of the update's transitions.
+            valid (BoolTensor, [R, T, S]): the transitions learned from (only theirs are written).
+
+        A run's new rows are appended to its pool in feature order; the pool grows first where a
+        run needs more room.
+        """
+        R = self.num_runs
+        if self.backend == "numba":
+            from neorl_torch.agent import _ovf_kernels
+
+            need = np.zeros(R, dtype=np.int64)
+            phi_np, valid_np = phi.contiguous().numpy(), valid.contiguous().numpy()
+            while True:
+                _ovf_kernels.store_rows(
+                    self.rows.numpy(), self.used.numpy(), phi_np, valid_np,
+                    self.row_length.numpy(), self.weights.shape[1], need,
+                )
+                if int(need.max()) <= self.weights.shape[1]:
+                    return
+                self._reserve(int(need.max()))
+        written = torch.zeros(R, self.num_features, dtype=torch.long, device=self.device)
+        written.scatter_add_(1, phi.reshape(R, -1),
+                             valid.unsqueeze(-1).expand(phi.shape).reshape(R, -1).long())
+        new = (written > 0) & (self.rows == UNSTORED)
+        length = self.row_length * new  # [R, F]
+        end = self.used.unsqueeze(1) + length.cumsum(dim=1)
+        self._reserve(int(end[:, -1].max()))
+        self.rows = torch.where(new, end - length, self.rows)
+        self.used = end[:, -1].clone()
+
+    def _reserve(self, size: int) -> None:
+        """Sparse storage: make the pool hold at least ``size`` weights a run.
+
+        It grows by :data:`POOL_GROWTH` at least, in whole 4 KiB pages, for all runs at once.
+        """
+        held = self.weights.shape[1]
+        if size <= held:
+            return
+        size = max(size, int(held * POOL_GROWTH))
+        size = -(-size // 1024) * 1024
+        grown = torch.zeros(self.num_runs, size, dtype=self.weights.dtype, device=self.device)
+        grown[:, :held] = self.weights
+        self.weights = grown
+
+    def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing_keys,
+                              unexpected_keys, error_msgs) -> None:
+        """Load either layout into this one (older files and checkpoints hold dense weights).
+
+        A sparse state (``weights`` [R, L] with ``rows`` [R, F]) is checked (every row inside
+        the pool, the zero row zero) before use; its pool may have any length.
+        """
+        weights, rows = state_dict.get(prefix + "weights"), state_dict.get(prefix + "rows")
+        if torch.is_tensor(weights) and weights.dim() == 2 and weights.shape[0] == self.num_runs:
+            if rows is not None:
+                self._check_sparse_state(weights, rows)
+            if self.storage == "sparse":
+                if rows is None and weights.shape[1] == self.num_parameters():
+                    weights, rows = self._sparse_from_dense(weights)
+                if rows is not None:
+                    state_dict[prefix + "rows"] = rows
+                    self.weights = torch.zeros_like(weights, device=self.device)
+                    self.used = self._used_of(rows)
+            elif rows is not None:
+                weights = self._dense_from_sparse(weights, rows)
+                del state_dict[prefix + "rows"]
+            state_dict[prefix + "weights"] = weights
+        super()._load_from_state_dict(state_dict, prefix, local_metadata, strict, missing_keys,
+                                      unexpected_keys, error_msgs)
+
+    def _check_sparse_state(self, weights: torch.Tensor, rows: torch.Tensor) -> None:
+        """Raise ValueError unless ``rows`` [R, F] points inside the pool ``weights`` [R, L]."""
+        R, F = self.num_runs, self.num_features
+        if not torch.is_tensor(rows) or rows.dtype not in (torch.int32, torch.int64) \
+                or tuple(rows.shape) != (R, F):
+            raise ValueError(
+                f"the sparse OVF state's rows must be an integer tensor [R={R}, F={F}], got "
+                f"{getattr(rows, 'dtype', type(rows).__name__)} "
+                f"{list(getattr(rows, 'shape', ()))}"
+            )
+        rows = rows.long().cpu()
+        zero = int(self.row_length.max())
+        end = rows + self.row_length.cpu()
+        bad = (rows != UNSTORED) & ((rows < zero) | (end > weights.shape[1]))
+        if bool(bad.any()):
+            r, f = bad.nonzero()[0].tolist()
+            raise ValueError(
+                f"the sparse OVF state's rows[{r}, {f}] = {int(rows[r, f])} points outside its "
+                f"pool of {weights.shape[1]} weights (stored rows lie in {zero}.."
+                f"{weights.shape[1] - int(self.row_length[f])})"
+            )
+        if weights.shape[1] < zero or bool((weights[:, :zero] != 0).any()):
+            raise ValueError(
+                f"the sparse OVF state's pool must start with {zero} zeros (the zero row of "
+                f"unstored features), got a pool of {weights.shape[1]} weights that does not"
+            )
+
+    def _used_of(self, rows: torch.Tensor) -> torch.Tensor:
+        """Weights in use per run [R]: the zero row and the end of the last stored row."""
+        zero = int(self.row_length.max())
+        end = (rows.long().cpu() + self.row_length.cpu()) * (rows.cpu() != UNSTORED)
+        return end.amax(dim=1).clamp_min(zero).to(self.device)
+
+    def _dense_rows(self) -> torch.Tensor:
+        """Where each feature's row starts in the dense layout, [F]."""
+        return torch.cat([b.offset + torch.arange(b.size) * self.num_actions * b.width
+                          for b in self.blocks])
+
+    def _sparse_from_dense(self, dense: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """A dense state [R, P] as a sparse one: the rows holding a non-zero, in feature order."""
+        dense = dense.cpu()
+        zero = int(self.row_length.max())
+        starts, lengths = self._dense_rows(), self.row_length.cpu()
+        held = torch.cat([  # [R, F]: whether feature f's row holds a non-zero weight
+            dense[:, b.offset : b.offset + b.size * self.num_actions * b.width]
+            .view(self.num_runs, b.size, -1).ne(0).any(dim=-1) for b in self.blocks
+        ], dim=1)
+        length = lengths * held
+        end = zero + length.cumsum(dim=1)
+        rows = torch.where(held, end - length, UNSTORED)
+        weights = torch.zeros(self.num_runs, int(end[:, -1].max()), dtype=dense.dtype)
+        for r, f in held.nonzero().tolist():
+            at, start, n = int(rows[r, f]), int(starts[f]), int(lengths[f])
+            weights[r, at : at + n] = dense[r, start : start + n]
+        return weights, rows
+
+    def _dense_from_sparse(self, weights: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+        """A sparse state (pool [R, L], rows [R, F]) in the dense layout [R, P]."""
+        weights, rows = weights.cpu(), rows.long().cpu()
+        dense = torch.zeros(self.num_runs, self.num_parameters(), dtype=weights.dtype)
+        starts, lengths = self._dense_rows().tolist(), self.row_length.cpu().tolist()
+        for r, f in (rows != UNSTORED).nonzero().tolist():
+            start, length, at = starts[f], lengths[f], int(rows[r, f])
+            dense[r, start : start + length] = weights[r, at : at + length]
         return dense
 
     def _check(self, phi: torch.Tensor, name: str, dims: int) -> None:
@@ -334,7 +551,7 @@ class OVFLayer(nn.Module):
         q = torch.zeros(R, Q, self.num_actions, self.num_ovfs, dtype=self.weights.dtype,
                         device=self.device)
         for j, b in enumerate(self.blocks):
-            q[..., b.k0 : b.k0 + b.width] += self.block_weights(j)[runs, phi[..., j] - b.f0]
+            q[..., b.k0 : b.k0 + b.width] += self._read_rows(runs, phi[..., j], b)
         return q
 
     def values_of_run(self, run: int, phi: torch.Tensor) -> torch.Tensor:
@@ -358,8 +575,9 @@ class OVFLayer(nn.Module):
         phi = phi.to(self.device)
         q = torch.zeros(phi.shape[0], self.num_actions, self.num_ovfs, dtype=self.weights.dtype,
                         device=self.device)
+        runs = torch.full(phi.shape[:1], run, device=self.device)
         for j, b in enumerate(self.blocks):
-            q[..., b.k0 : b.k0 + b.width] += self.block_weights(j)[run][phi[:, j] - b.f0]
+            q[..., b.k0 : b.k0 + b.width] += self._read_rows(runs, phi[:, j], b)
         return q.cpu()
 
     def action_values(
@@ -392,25 +610,31 @@ class OVFLayer(nn.Module):
             out = torch.empty(self.num_runs, self.num_actions, dtype=torch.float32)
             t = self._tables
             _ovf_kernels.desire_weighted_values(
-                self.weights.numpy(), phi.contiguous().numpy(), tiles.contiguous().numpy(),
-                desire.to(torch.float32).contiguous().numpy(), t["f0"], t["width"], t["k0"],
-                t["offset"], t["tile_blocks"], self.num_actions, out.numpy(),
+                self.weights.numpy(), self.rows.numpy(), phi.contiguous().numpy(),
+                tiles.contiguous().numpy(), desire.to(torch.float32).contiguous().numpy(),
+                t["width"], t["k0"], t["tile_blocks"], self.num_actions, out.numpy(),
             )
             return out
-        q = self._values_at(phi.to(self.device), tiles.to(self.device))  # [R, S, D, A]
+        R, S, D = tiles.shape
+        runs = torch.arange(R, device=self.device).view(R, 1, 1).expand(R, S, D)
+        q = self.values_at(runs, phi.to(self.device), tiles.to(self.device))  # [R, S, D, A]
         return torch.einsum("rsda,rsd->ra", q, desire.to(self.device, q.dtype)).cpu()
 
-    def _values_at(self, phi: torch.Tensor, tiles: torch.Tensor) -> torch.Tensor:
-        """Q [R, S, D, A] of the OVFs ``tiles`` [R, S, D] at points phi [R, S, n] (torch)."""
-        R, S, D = tiles.shape
-        q = torch.zeros(R, S, D, self.num_actions, dtype=self.weights.dtype, device=self.device)
-        runs = torch.arange(R, device=self.device).view(R, 1, 1).expand(R, S, D)
+    def values_at(self, runs: torch.Tensor, phi: torch.Tensor, tiles: torch.Tensor
+                  ) -> torch.Tensor:
+        """Q [N, S, D, A] of the OVFs ``tiles`` [N, S, D] at points phi [N, S, n] (torch).
+
+        Only the OVFs asked for are read; ``runs`` [N, S, D] says whose weights each entry reads.
+        """
+        q = torch.zeros(*tiles.shape, self.num_actions, dtype=self.weights.dtype,
+                        device=self.device)
+        actions = torch.arange(self.num_actions, device=self.device)
         for j, b in enumerate(self.blocks):
             local = tiles - b.k0
             inside = (local >= 0) & (local < b.width)
-            feature = (phi[..., j] - b.f0).unsqueeze(-1).expand(R, S, D)
-            w = self.block_weights(j)[runs, feature, :, local.clamp(0, b.width - 1)]
-            q += w * inside.unsqueeze(-1)
+            base = self.rows[runs, phi[..., j].unsqueeze(-1).expand(tiles.shape)]
+            at = (base + local.clamp(0, b.width - 1)).unsqueeze(-1) + actions * b.width
+            q += self.weights[runs.unsqueeze(-1), at] * inside.unsqueeze(-1)
         return q
 
     # ------------------------------------------------------------------ learning
@@ -462,6 +686,8 @@ class OVFLayer(nn.Module):
         if valid.dtype != torch.bool:
             raise ValueError(f"valid must be a BoolTensor [R, T, S], got {valid.dtype}")
         error = torch.zeros(R, dtype=torch.float64)
+        if self.storage == "sparse":
+            self._store_rows(phi.to(self.device), valid.to(self.device))
         if self.backend == "numba":
             from neorl_torch.agent import _ovf_kernels
 
@@ -470,9 +696,10 @@ class OVFLayer(nn.Module):
             counts = self.update_counts.numpy() if count_step \
                 else np.zeros((R, 1), dtype=np.float32)
             _ovf_kernels.td_batch(
-                self.weights.numpy(), phi.contiguous().numpy(), actions.contiguous().numpy(),
-                next_phi.contiguous().numpy(), valid.contiguous().numpy(), np.float32(alpha),
-                np.float32(gamma), t["f0"], t["width"], t["k0"], t["offset"], t["inv_reads"],
+                self.weights.numpy(), self.rows.numpy(), phi.contiguous().numpy(),
+                actions.contiguous().numpy(), next_phi.contiguous().numpy(),
+                valid.contiguous().numpy(), np.float32(alpha), np.float32(gamma), t["width"],
+                t["k0"], t["inv_reads"],
                 self.num_actions, self.num_ovfs, self.target_map.num_resolutions,
                 self._overlapping, error.numpy(), counts, count_step,
             )
@@ -507,16 +734,16 @@ class OVFLayer(nn.Module):
         target.scatter_(-1, next_phi[..., :M], 1.0)
         q_now = torch.zeros_like(target)
         for j, b in enumerate(self.blocks):
-            q_now[..., b.k0 : b.k0 + b.width] += self.block_weights(j)[
-                runs, phi[..., j] - b.f0, act
-            ]
+            q_now[..., b.k0 : b.k0 + b.width] += self._read_rows(runs, phi[..., j], b, act)
         delta = (target - q_now) * valid.unsqueeze(-1)
         if self.step_size == "count":
             return self._count_step(phi, act, delta, valid, alpha)
         step = alpha * (1.0 / self.reads_per_ovf) * delta
         for j, b in enumerate(self.blocks):
-            self.block_weights(j).index_put_(
-                (runs, phi[..., j] - b.f0, act), step[..., b.k0 : b.k0 + b.width], accumulate=True
+            at = self._action_row(self.rows[runs, phi[..., j]], act, b)  # [R, S, width]
+            self.weights.index_put_(
+                (runs.unsqueeze(-1).expand_as(at), at), step[..., b.k0 : b.k0 + b.width],
+                accumulate=True,
             )
         return delta.abs().sum(dim=(1, 2)).to(torch.float64)
 
@@ -539,7 +766,8 @@ class OVFLayer(nn.Module):
                 counts[runs, row] += valid[:, s].to(counts.dtype)
                 step = torch.clamp(1.0 / counts[runs, row].clamp_min(1.0), min=alpha)  # [R]
                 step = step * valid[:, s]
-                self.block_weights(j)[runs, phi[:, s, j] - b.f0, act[:, s]] += (
+                at = self._action_row(self.rows[runs, phi[:, s, j]], act[:, s], b)  # [R, width]
+                self.weights[runs.unsqueeze(-1), at] += (
                     step.unsqueeze(-1) * scaled[:, s, b.k0 : b.k0 + b.width]
                 )
         return delta.abs().sum(dim=(1, 2)).to(torch.float64)

@@ -32,6 +32,7 @@ from neorl_torch.agent.ovf import (
 )
 from neorl_torch.compiled import from_alias
 from neorl_torch.nres.modalities import Modality
+from neorl_torch.nres.tile_map import ConjunctiveMap
 
 #: Tensordict key of the agent's action values [R, A] (written by forward, for logging).
 ACTION_VALUE = "action_value"
@@ -104,6 +105,10 @@ class NeoRLAgent(TensorDictModuleBase):
             keeps the counts); 0 (the paper's agent) adds nothing.
         implementation (str, optional): ``"compiled"`` or ``"reference"`` OVF layers
             (:mod:`neorl_torch.compiled`); None: the process default.
+        ovf_storage (str): layout of the OVF weights, ``"dense"`` (every feature row held),
+            ``"sparse"`` (only the rows a run has written) or ``"auto"`` (sparse where a
+            modality has a conjunctive position x velocity map, :func:`ovf_storage_for`); the
+            same values either way (:mod:`neorl_torch.agent.ovf`).
 
     Reads the world-state keys its modalities need and writes ``"action"`` (LongTensor [R]),
     ``"action_value"`` ([R, A]) and ``("features", <modality>)`` ([R, S, n]).
@@ -131,8 +136,13 @@ class NeoRLAgent(TensorDictModuleBase):
         step_size: str = "constant",
         exploration_bonus: float = 0.0,
         implementation: str | None = None,
+        ovf_storage: str = "auto",
     ) -> None:
         super().__init__()
+        if ovf_storage not in OVF_STORAGES:
+            raise ValueError(
+                f"ovf_storage must be one of {OVF_STORAGES}, got ovf_storage={ovf_storage!r}"
+            )
         implementation = from_alias(implementation, "backend", backend, BACKEND_IMPLEMENTATIONS)
         if backend == "numba":
             check_numba_backend(backend, check_device(device))
@@ -191,7 +201,7 @@ class NeoRLAgent(TensorDictModuleBase):
                 m.name: OVFLayer(
                     m.navigation_map, m.extra_maps, coupling=coupling, num_runs=num_runs,
                     num_actions=num_actions, device=device, step_size=step_size,
-                    implementation=implementation,
+                    implementation=implementation, storage=ovf_storage_for(ovf_storage, m),
                 )
                 for m in modalities
             }
@@ -487,8 +497,22 @@ class NeoRLAgent(TensorDictModuleBase):
         getattr(self, f"reward_count_{modality.name}").scatter_add_(1, tiles, weight)
 
     def weight_bytes(self) -> int:
-        """Bytes of OVF weights held for all runs."""
+        """Bytes of OVF weights held for all runs (a sparse pool's spare room included)."""
         return sum(w.weights.numel() * w.weights.element_size() for w in self.layers.values())
+
+    def pooled_state_keys(self) -> list[str]:
+        """State-dict keys of the sparse OVF pools, whose length is the rows stored (any)."""
+        return [f"layers.{name}.weights" for name, layer in self.layers.items()
+                if layer.storage == "sparse"]
+
+    def stored_bytes(self) -> torch.Tensor:
+        """Bytes of OVF weights and row tables each run holds in use, [R] int64.
+
+        Dense layers count every weight; sparse ones the rows written so far (and the zero
+        row); the row table of each layer adds 8 bytes a feature.
+        """
+        return sum(layer.stored_bytes() + 8 * layer.num_features
+                   for layer in self.layers.values())
 
     def bytes_touched_per_agent_step(self) -> int:
         """Bytes of weights one TD update reads and writes per agent-step (all streams)."""
@@ -496,6 +520,25 @@ class NeoRLAgent(TensorDictModuleBase):
             self.layers[m.name].bytes_touched_per_transition() * m.num_streams
             for m in self.modalities
         )
+
+
+#: Values of ``ovf_storage``: the OVF layers' storage (:data:`~neorl_torch.agent.ovf.STORAGES`)
+#: or ``"auto"``.
+OVF_STORAGES = ("auto", "dense", "sparse")
+
+
+def ovf_storage_for(ovf_storage: str, modality: Modality) -> str:
+    """The OVF layer storage of a modality: ``ovf_storage``, with ``"auto"`` decided.
+
+    ``"auto"`` is sparse where the modality has a conjunctive position x velocity map (its
+    V^2 x position tiles are mostly never visited: the sparse rows hold a few per cent of the
+    dense bytes and run faster) and dense otherwise (every tile is visited, and the dense rows
+    skip the bookkeeping); docs/design.md, "OVF storage", has the measurements.
+    """
+    if ovf_storage != "auto":
+        return ovf_storage
+    conjunctive = any(isinstance(m, ConjunctiveMap) for m in modality.extra_maps)
+    return "sparse" if conjunctive else "dense"
 
 
 def _check_resolution_weights(

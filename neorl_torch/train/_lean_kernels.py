@@ -64,14 +64,14 @@ def _tile(x, y, lo, span, n, n_max, stride, offset):  # pragma: no cover - compi
 
 
 @njit(inline="always")
-def _add_values(w, phi, k, v, f0, width, k0, offset, tile_blocks, A, out):
+def _add_values(w, rows, phi, k, v, width, k0, tile_blocks, A, out):
     """out[a] += v * Q_k(x, a) over the blocks reading OVF k (as desire_weighted_values)."""
     for m in range(tile_blocks.shape[1]):  # pragma: no cover - compiled
         j = tile_blocks[k, m]
         if j < 0:
             break
         wj = width[j]
-        base = offset[j] + (phi[j] - f0[j]) * A * wj + (k - k0[j])
+        base = rows[phi[j]] + (k - k0[j])
         for a in range(A):
             out[a] += v * w[base + a * wj]
 
@@ -176,10 +176,9 @@ def pc_on_grid_line(bodies, origin, lo, span, n):  # pragma: no cover - compiled
 def act(
     bodies, origin, creep_kind, desire_by_kind, keys, counter, epsilon, num_actions,
     order, corner,
-    pc_w, pc_lo, pc_span, pc_n, pc_stride, pc_offsets, pc_f0, pc_width, pc_k0, pc_offset,
-    pc_blocks,
-    ovc_w, ovc_lo, ovc_span, ovc_n, ovc_stride, ovc_offsets, ovc_f0, ovc_width, ovc_k0,
-    ovc_offset, ovc_blocks, ovc_tiles, ovc_shares,
+    pc_w, pc_lo, pc_span, pc_n, pc_stride, pc_offsets, pc_rows, pc_width, pc_k0, pc_blocks,
+    ovc_w, ovc_lo, ovc_span, ovc_n, ovc_stride, ovc_offsets, ovc_rows, ovc_width, ovc_k0,
+    ovc_blocks, ovc_tiles, ovc_shares,
     t, actions, pc_phi, ovc_phi, pc_res_weight, ovc_res_weight, ovc_tile_res, aversion_radius2,
     aversion_balance, pc_ex_int, pc_ex_float, ovc_ex_int, ovc_ex_float, bonus, pc_counts,
     ovc_counts,
@@ -203,10 +202,9 @@ def act(
         pc_n (float64 [M]): resolutions.
         pc_stride (int64 [M]): resolutions as integers.
         pc_offsets (int64 [M]): first feature of each resolution.
-        pc_f0 (int64 [n]): the PC layer's first feature of each block.
+        pc_rows (int64 [R, F]): where each feature's row starts in the PC layer's weights.
         pc_width (int64 [n]): OVFs reading each block.
         pc_k0 (int64 [n]): first OVF reading each block.
-        pc_offset (int64 [n]): where each block's weights start.
         pc_blocks (int64 [K, L]): blocks reading each OVF.
         ovc_w (float32 [R, P]): the OVC layer's weights.
         ovc_lo (float64 [2]): as pc_lo, for OVC.
@@ -214,10 +212,9 @@ def act(
         ovc_n (float64 [M]): as pc_n, for OVC.
         ovc_stride (int64 [M]): as pc_stride, for OVC.
         ovc_offsets (int64 [M]): as pc_offsets, for OVC.
-        ovc_f0 (int64 [n]): as pc_f0, for OVC.
+        ovc_rows (int64 [R, F]): as pc_rows, for OVC.
         ovc_width (int64 [n]): as pc_width, for OVC.
         ovc_k0 (int64 [n]): as pc_k0, for OVC.
-        ovc_offset (int64 [n]): as pc_offset, for OVC.
         ovc_blocks (int64 [K, L]): as pc_blocks, for OVC.
         ovc_tiles (int64 [U]): the origin's tiles.
         ovc_shares (float32 [U]): the origin's shares.
@@ -296,8 +293,8 @@ def act(
                             v = np.float32(1.0) * value * pc_res_weight[i]
                             if v != 0.0:
                                 k = base + upper_y * stride + upper_x
-                                _add_values(pc_w[r], phi, k, v, pc_f0, pc_width, pc_k0,
-                                            pc_offset, pc_blocks, A, q)
+                                _add_values(pc_w[r], pc_rows[r], phi, k, v, pc_width, pc_k0,
+                                            pc_blocks, A, q)
                             continue
                         lower_x = upper_x - 1 if (ux == fx and ux > 0.0 and ux < n) else upper_x
                         lower_y = upper_y - 1 if (uy == fy and uy > 0.0 and uy < n) else upper_y
@@ -308,7 +305,7 @@ def act(
                             ix = lower_x if corner_index % 2 == 0 else upper_x
                             iy = lower_y if corner_index < 2 else upper_y
                             k = base + iy * stride + ix
-                            _add_values(pc_w[r], phi, k, v, pc_f0, pc_width, pc_k0, pc_offset,
+                            _add_values(pc_w[r], pc_rows[r], phi, k, v, pc_width, pc_k0,
                                         pc_blocks, A, q)
             else:
                 for c in range(C):
@@ -331,8 +328,8 @@ def act(
                         v = value * ovc_shares[d] * ovc_res_weight[ovc_tile_res[d]]
                         if v == 0.0:
                             continue
-                        _add_values(ovc_w[r], phi, ovc_tiles[d], v, ovc_f0, ovc_width, ovc_k0,
-                                    ovc_offset, ovc_blocks, A, q)
+                        _add_values(ovc_w[r], ovc_rows[r], phi, ovc_tiles[d], v, ovc_width,
+                                    ovc_k0, ovc_blocks, A, q)
             for a in range(A):
                 total[a] += q[a]
         if b32 != 0.0:

@@ -104,8 +104,9 @@ def _map_tables(modality: Any) -> tuple[np.ndarray, ...]:
 
 
 def _layer_tables(layer: Any) -> tuple[np.ndarray, ...]:
+    """What ``kernels.act`` reads of a layer; taken anew each batch (a sparse pool grows)."""
     t = layer._tables
-    return (layer.weights.numpy(), t["f0"], t["width"], t["k0"], t["offset"], t["tile_blocks"])
+    return (layer.weights.numpy(), layer.rows.numpy(), t["width"], t["k0"], t["tile_blocks"])
 
 
 class LeanLoop:
@@ -156,8 +157,8 @@ class LeanLoop:
             else:
                 self.ovc = parts
         blank_map = (np.zeros(2), np.ones(2), empty_f, empty_i, empty_i)
-        blank_layer = (np.zeros((R, 0), dtype=np.float32), empty_i, empty_i, empty_i, empty_i,
-                       np.zeros((0, 1), dtype=np.int64))
+        self._blank_layer = (np.zeros((R, 0), dtype=np.float32), np.zeros((R, 0), dtype=np.int64),
+                             empty_i, empty_i, np.zeros((0, 1), dtype=np.int64))
         blank_phi = np.zeros((R, T, 0, 0), dtype=np.int64)
         blank_valid = np.zeros((R, T, 0), dtype=bool)
         self._pc_map = self.pc["map"] if self.pc else blank_map
@@ -168,8 +169,6 @@ class LeanLoop:
         blank_counts = np.zeros((R, 0), dtype=np.float32)
         self._pc_counts = self.pc["counts"] if self.pc else blank_counts
         self._ovc_counts = self.ovc["counts"] if self.ovc else blank_counts
-        self._pc_layer = _layer_tables(self.pc["layer"]) if self.pc else blank_layer
-        self._ovc_layer = _layer_tables(self.ovc["layer"]) if self.ovc else blank_layer
         if self.ovc:
             ovc = self.ovc["modality"]
             self._ovc_origin = (ovc._origin_tiles.numpy().astype(np.int64),
@@ -218,6 +217,8 @@ class LeanLoop:
         o = self._out
         pc_map, ovc_map = self._pc_map, self._ovc_map
         pc_n = pc_map[2]
+        pc_layer = _layer_tables(self.pc["layer"]) if self.pc else self._blank_layer
+        ovc_layer = _layer_tables(self.ovc["layer"]) if self.ovc else self._blank_layer
         for t in range(self.T):
             corner = bool(pc_n.size) and kernels.pc_on_grid_line(
                 engine._bodies, engine._origin, pc_map[0], pc_map[1], pc_n
@@ -226,8 +227,8 @@ class LeanLoop:
                 engine._bodies, engine._origin, engine._creep_kind,
                 agent.desire_by_kind.numpy(), self._keys, counter, agent.epsilon,
                 agent.num_actions, self.order, corner,
-                self._pc_layer[0], *pc_map, *self._pc_layer[1:],
-                self._ovc_layer[0], *ovc_map, *self._ovc_layer[1:], *self._ovc_origin,
+                pc_layer[0], *pc_map, *pc_layer[1:],
+                ovc_layer[0], *ovc_map, *ovc_layer[1:], *self._ovc_origin,
                 t, actions, o["pc_phi"], o["ovc_phi"], self._res_weight["pc"],
                 self._res_weight["ovc"], self._ovc_tile_res, self._aversion_radius2,
                 agent.aversion_balance, *self._pc_extra, *self._ovc_extra,

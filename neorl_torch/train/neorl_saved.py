@@ -2,8 +2,11 @@
 
 What a neoRL run knows is its OVF weights, its desire, its random stream and, on the water maze,
 its anticipated reward per tile; a latent agent also needs its encoder and the tile bounds its
-calibration fixed. :func:`neorl_payloads` takes them from the live agents of a chunk, one payload
-per run; :class:`SavedNeoRL` builds the same agents from the saved config and loads them.
+calibration fixed. A sparse OVF layer saves the rows the run stored: ``layers.<m>.weights``
+[used] (the zero row, then the rows written) and ``layers.<m>.rows`` [F]; a dense one (and every
+file written before sparse storage) ``layers.<m>.weights`` [P]. Either loads into either.
+:func:`neorl_payloads` takes them from the live agents of a chunk, one payload per run;
+:class:`SavedNeoRL` builds the same agents from the saved config and loads them.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from tensordict import TensorDict, TensorDictBase
 
 from neorl_torch import keys
 from neorl_torch.agent.policy import NeoRLAgent
-from neorl_torch.train.agent_file import AgentFileError, make_payload
+from neorl_torch.train.agent_file import AgentFileError, make_payload, stack_runs
 from neorl_torch.train.saved_agent import SavedAgent, world_config
 
 #: State entries the runs of a batch share (all others are per run, dim 0).
@@ -51,8 +54,15 @@ def neorl_payloads(agent: NeoRLAgent, config: dict[str, Any], run_ids: Sequence[
             shared[f"bounds.{m.name}"] = torch.stack(
                 [m.navigation_map.lo, m.navigation_map.hi]).to(torch.float64)
     per_run = {k: v for k, v in full.items() if k not in SHARED and k not in NOT_SAVED}
+    used = {f"layers.{name}.weights": layer.used.cpu()
+            for name, layer in agent.layers.items() if layer.storage == "sparse"}
+
+    def own(key: str, value: torch.Tensor, r: int) -> torch.Tensor:
+        # a sparse pool is saved up to what the run uses, not the batch's capacity
+        return value[r, : int(used[key][r])] if key in used else value[r]
+
     return [
-        make_payload(config, run, steps, {k: v[r] for k, v in per_run.items()}, shared)
+        make_payload(config, run, steps, {k: own(k, v, r) for k, v in per_run.items()}, shared)
         for r, run in enumerate(run_ids)
     ]
 
@@ -126,11 +136,41 @@ class SavedNeoRL(SavedAgent):
     :meth:`set_desire` re-values every OVF at once, without relearning (the paper's point).
     """
 
+    def stack(self, payloads: list[dict[str, Any]]) -> tuple[dict[str, torch.Tensor],
+                                                            dict[str, torch.Tensor]]:
+        """The runs' states stacked; sparse OVF pools (one length a run) padded with zeros."""
+        first = payloads[0]["state"]
+        pools = [k[: -len("rows")] + "weights" for k in first if k.endswith(".rows")]
+        longest = {k: max(p["state"][k].numel() for p in payloads if k in p["state"])
+                   for k in pools if all(k in p["state"] for p in payloads)}
+        padded = []
+        for p in payloads:
+            state = dict(p["state"])
+            for k, n in longest.items():
+                pool = state[k]
+                if pool.dim() == 1:
+                    state[k] = torch.cat([pool, pool.new_zeros(n - pool.numel())])
+            padded.append({**p, "state": state})
+        return stack_runs(padded)
+
     def build(self, state: dict[str, torch.Tensor], shared: dict[str, torch.Tensor]) -> Any:
         """The config's agents with the saved state loaded."""
         agent = build_neorl(self.config, self.run_ids, shared, self.device)
         fresh = agent.state_dict()
         expected = {k: v for k, v in fresh.items() if k not in SHARED and k not in NOT_SAVED}
+        for name, layer in agent.layers.items():
+            # Either layout loads into either (the layer converts): a sparse state's pool has
+            # the length of its longest run's, a dense one the full layout's.
+            weights, rows = f"layers.{name}.weights", f"layers.{name}.rows"
+            R = len(self.run_ids)
+            if rows in state:
+                given = state[weights]
+                length = given.shape[1] if given.dim() == 2 else 0
+                expected[weights] = torch.zeros(R, length, dtype=torch.float32)
+                expected[rows] = torch.zeros(R, layer.num_features, dtype=torch.long)
+            else:
+                expected.pop(rows, None)
+                expected[weights] = torch.zeros(R, layer.num_parameters(), dtype=torch.float32)
         self.fit(expected, state)
         unsaved = {k: fresh[k] for k in NOT_SAVED if k in fresh}
         agent.load_state_dict({**state, **{k: shared[k] for k in SHARED}, **unsaved})
@@ -188,16 +228,9 @@ def _run_values(layer: Any, run: int, phi: torch.Tensor, tiles: torch.Tensor) ->
 
     Only the OVFs asked for are read (the few tiles of the elements, for element desire).
     """
-    N, S, D = tiles.shape
     phi, tiles = phi.to(layer.device), tiles.to(layer.device)
-    q = torch.zeros(N, S, D, layer.num_actions, dtype=layer.weights.dtype, device=layer.device)
-    for j, b in enumerate(layer.blocks):
-        local = tiles - b.k0
-        inside = (local >= 0) & (local < b.width)
-        feature = (phi[..., j] - b.f0).unsqueeze(-1).expand(N, S, D)
-        w = layer.block_weights(j)[run][feature, :, local.clamp(0, b.width - 1)]  # [N, S, D, A]
-        q += w * inside.unsqueeze(-1)
-    return q.cpu()
+    runs = torch.full(tiles.shape, run, dtype=torch.long, device=layer.device)
+    return layer.values_at(runs, phi, tiles).cpu()
 
 
 def agent_position_states(snapshot: TensorDictBase, points: torch.Tensor) -> TensorDictBase:

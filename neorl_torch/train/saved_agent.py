@@ -45,7 +45,7 @@ class SavedAgent(TensorDictModuleBase):
         self.steps = int(first["steps"])
         self.paths = [p["path"] for p in payloads]
         self.device = torch.device(device)
-        state, shared = stack_runs(payloads)
+        state, shared = self.stack(payloads)
         try:
             self.policy = self.build(state, shared)
         except AgentFileError:
@@ -61,6 +61,11 @@ class SavedAgent(TensorDictModuleBase):
         self.out_keys = list(self.policy.out_keys)
 
     # ------------------------------------------------------------------ per kind
+    def stack(self, payloads: list[dict[str, Any]]) -> tuple[dict[str, torch.Tensor],
+                                                            dict[str, torch.Tensor]]:
+        """The runs' states stacked on a new dim 0, and the shared tensors (each kind may pad)."""
+        return stack_runs(payloads)
+
     def build(self, state: dict[str, torch.Tensor], shared: dict[str, torch.Tensor]) -> Any:
         """Build the policy from ``self.config`` and load the stacked state (each kind)."""
         raise NotImplementedError

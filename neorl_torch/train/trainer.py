@@ -277,8 +277,12 @@ class NeoRLTrainer:
             )
         agent = dict(template["agent"])
         extra = agent.pop("_extra_state", None)
+        # A sparse OVF pool's length is the rows its runs stored; the layer checks its rows.
+        pooled = {k: agent.pop(k) for k in self.agent.pooled_state_keys()}
         check_like(path, "agent", sorted(state["agent"]), sorted(template["agent"]))
         check_like(path, "agent", {k: state["agent"][k] for k in agent}, agent)
+        check_like(path, "agent", {k: state["agent"][k] for k in pooled}, pooled,
+                   free_shape=True)
         if extra is not None:
             check_like(path, "agent._extra_state", state["agent"]["_extra_state"], extra,
                        free_shape=True)
