@@ -46,12 +46,12 @@ agents, coupling = int(sys.argv[1]), sys.argv[2]
 seconds, seed = float(sys.argv[3]), int(sys.argv[4])
 options = json.loads(sys.argv[5]) if len(sys.argv) > 5 else {}
 lean = len(sys.argv) <= 6 or sys.argv[6] == "lean"
+warmup = float(sys.argv[7]) if len(sys.argv) > 7 else 2.0
 import torch
 torch.set_num_threads(1)
 from neorl_torch.agent.config import AgentConfig
 from neorl_torch.train.config import TrainConfig
 from neorl_torch.train.trainer import NeoRLTrainer
-warmup = 2.0
 config = TrainConfig(name="ab", runs=agents, minutes=(seconds + warmup) / 60, seed=seed,
                      agent=AgentConfig(**{"modalities": ["pc", "ovc"], "coupling": coupling,
                                           **options}), threads=1,
@@ -125,7 +125,7 @@ print(json.dumps({"rate": runs * steps / (end - t0), "rss_mib": rss / 1024,
 
 def run_tree(tree: Path, agents: int, processes: int, coupling: str, seconds: float,
              dqn_params: dict | None = None, agent_params: dict | None = None,
-             loop: str = "lean") -> dict:
+             loop: str = "lean", warmup: float = 2.0) -> dict:
     """Agent-steps/s of ``processes`` concurrent children of ``agents / processes`` runs each.
 
     With ``dqn_params`` the children run DQN chunks on those arm parameters; otherwise neoRL
@@ -134,7 +134,8 @@ def run_tree(tree: Path, agents: int, processes: int, coupling: str, seconds: fl
     env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1",
                MKL_NUM_THREADS="1")
     if dqn_params is None:
-        extra = [json.dumps(agent_params), loop] if agent_params or loop != "lean" else []
+        extra = [json.dumps(agent_params), loop, str(warmup)] \
+            if agent_params or loop != "lean" or warmup != 2.0 else []
         commands = [[sys.executable, "-c", CHILD, str(agents // processes), coupling,
                      str(seconds), str(seed), *extra] for seed in range(processes)]
     else:
@@ -168,6 +169,9 @@ def main() -> None:
     parser.add_argument("--coupling", default="per-map")
     parser.add_argument("--seconds", type=float, default=10.0, help="game seconds measured")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--warmup", type=float, default=2.0,
+                        help="neoRL: game seconds learned before the timing starts (the agents' "
+                             "state then, e.g. a sparse layer's stored rows, is what is timed)")
     parser.add_argument("--dqn", action="store_true",
                         help="measure DQN chunks (learning phase) instead of neoRL agents")
     parser.add_argument("--before-params", default='{"observation": "nres"}',
@@ -176,6 +180,9 @@ def main() -> None:
                         help="--dqn: the after side's arm params (JSON)")
     parser.add_argument("--agent-params", default="{}",
                         help="neoRL: options of the agent on both sides (JSON, AgentConfig fields)")
+    parser.add_argument("--after-agent-params", default="{}",
+                        help="neoRL: options of the after side's agent on top of --agent-params "
+                             "(JSON), e.g. '{\"ovf_storage\": \"sparse\"}' against one tree")
     for side in ("before", "after"):
         parser.add_argument(f"--{side}-loop", choices=("lean", "collector"), default="lean",
                             help=f"neoRL: the trainer's loop on the {side} side")
@@ -184,20 +191,25 @@ def main() -> None:
     if not isinstance(agent_params, dict):
         parser.error(f"--agent-params must be a JSON object, got {args.agent_params!r}")
     loops = {"before": args.before_loop, "after": args.after_loop}
+    sides = {"before": agent_params, "after": {**agent_params,
+                                               **json.loads(args.after_agent_params)}}
     params = {"before": json.loads(args.before_params), "after": json.loads(args.after_params)}
     trees = {"before": args.before.resolve(), "after": args.after.resolve()}
     rates: dict[str, list[float]] = {"before": [], "after": []}
     cpu_rates: dict[str, list[float]] = {"before": [], "after": []}
     what = (f"DQN {params['before']} -> {params['after']}, R = {args.agents}" if args.dqn
-            else f"{args.coupling} {agent_params or ''}, B = {args.agents}, loops "
+            else f"{args.coupling} {agent_params or ''} -> {sides['after'] or ''}, B = "
+                 f"{args.agents}, loops "
                  f"{loops['before']} -> {loops['after']}")
-    print(f"{what} in {args.processes} process(es), {args.seconds:g} game s each; "
+    print(f"{what} in {args.processes} process(es), {args.seconds:g} game s each after "
+          f"{args.warmup:g} game s of warm-up; "
           f"load {os.getloadavg()[0]:.1f}")
     for repeat in range(args.repeats):
         order = ["before", "after"] if repeat % 2 == 0 else ["after", "before"]
         for name in order:
             r = run_tree(trees[name], args.agents, args.processes, args.coupling, args.seconds,
-                         params[name] if args.dqn else None, agent_params, loops[name])
+                         params[name] if args.dqn else None, sides[name], loops[name],
+                         args.warmup)
             if repeat == 0 and r["source"]:
                 print(f"  {name}: {r['source']}")
             rates[name].append(r["rate"])

@@ -1,5 +1,10 @@
 """Benchmark: agent-steps per second of B independent neoRL PC+OVC agents, learning online.
 
+Two agents: the paper's PC+OVC agent (N2-N13, dense OVF storage) and the recommended one of
+configs/neorl-recommended.yaml with the maze options (N5-N13, velocity tiles 5, count steps, ...;
+sparse OVF storage, per-map only), each after ``--warmup`` game seconds of learning (the
+recommended agent's stored rows grow with them).
+
 An agent-step is one env step of one world, the agent's action and its OVF update (a torchrl
 Collector feeding 0.2 s batches to NeoRLAgent.learn, exactly as training does). Reported for the
 per-map and all-maps couplings:
@@ -76,8 +81,14 @@ def _rss_mib() -> float:
     return float("nan")
 
 
+#: The recommended agent's options (configs/paper-scale-recommended.yaml) beyond PC+OVC.
+RECOMMENDED = {"resolutions": [5, 7, 11, 13], "aversion_balance": True, "step_size": "count",
+               "gamma": 0.95, "exploration_bonus": 0.1, "velocity_tiles": 5}
+AGENTS = {"paper": {}, "recommended": RECOMMENDED}
+
+
 def measure(agents: int, coupling: str, threads: int, game_seconds: float, seed: int = 0,
-            lean: bool = True) -> dict:
+            lean: bool = True, options: dict | None = None, warmup: float = 2.0) -> dict:
     """Train ``agents`` PC+OVC agents for ``game_seconds`` (after a warm-up); return the rates.
 
     The process's memory bandwidth is measured right after (:func:`bandwidth`); ``lean=False``
@@ -89,10 +100,9 @@ def measure(agents: int, coupling: str, threads: int, game_seconds: float, seed:
     from neorl_torch.train.config import TrainConfig
     from neorl_torch.train.trainer import NeoRLTrainer
 
-    warmup = 2.0
     config = TrainConfig(
         name="bench", runs=agents, minutes=(game_seconds + warmup) / 60, seed=seed,
-        agent=AgentConfig(modalities=["pc", "ovc"], coupling=coupling),
+        agent=AgentConfig(modalities=["pc", "ovc"], coupling=coupling, **(options or {})),
         threads=threads, value_map_every_minutes=0, checkpoint_every_seconds=1e9,
     )
     trainer = NeoRLTrainer(config, None, tensorboard=False, progress=False, lean=lean)
@@ -168,48 +178,60 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--agents", type=int, default=100, help="B, independent agents")
     parser.add_argument("--seconds", type=float, default=20.0, help="game seconds measured")
-    parser.add_argument("--couplings", default="per-map,all-maps")
+    parser.add_argument("--couplings", default="per-map,all-maps",
+                        help="couplings of the paper's agent (the recommended one: per-map)")
+    parser.add_argument("--agent-kinds", default="paper,recommended",
+                        help=f"which agents, of {sorted(AGENTS)}")
+    parser.add_argument("--warmup", type=float, default=2.0,
+                        help="game seconds learned before the timing starts")
     parser.add_argument("--scaling", help="comma-separated B values: fit fixed + B * per-agent")
     args = parser.parse_args()
     if args.scaling:
         scaling(sorted(int(b) for b in args.scaling.split(",")), args.seconds)
         return
     B = args.agents
-    print(f"neoRL PC+OVC multi-resolution (N2..N13), B = {B} agents, {args.seconds:g} game s "
-          f"after a 2 s warm-up; cores: {os.cpu_count()}; load average {os.getloadavg()[0]:.1f}")
+    print(f"neoRL PC+OVC agents, B = {B}, {args.seconds:g} game s "
+          f"after a {args.warmup:g} s warm-up; cores: {os.cpu_count()}; load average "
+          f"{os.getloadavg()[0]:.1f}")
     print("bounds: the agent-steps/s this process's memory bandwidth would allow if an agent-step "
           "cost only its bytes of weights, by a plain copy (copy) or a random 2 KiB-row gather "
           "(gather), measured in the same process right after; 'of copy' = rate / that bound")
-    print(f"{'coupling':<9} {'setup':<36} {'agent-steps/s':>14} {'ratio':>6} "
+    print(f"{'agent coupling':<17} {'setup':<36} {'agent-steps/s':>14} {'ratio':>6} "
           f"{'B/agent-step':>13} {'weights MiB':>12} {'RSS MiB':>8} {'copy GB/s':>10} "
           f"{'gather GB/s':>12} {'of copy':>8} {'of gather':>10}")
     # Every measurement runs in a fresh process, so its resident memory is its own; the
     # two-process runs size numba's and OpenMP's pools to one thread before they start, as the
     # study runner does (neorl_torch.threads.single_thread_libraries).
     context = multiprocessing.get_context("spawn")
-    for coupling in args.couplings.split(","):
-        base = _in_fresh_processes(context, 1, [(B, coupling, 1, args.seconds)])[0]
+    setups = [(kind, coupling) for kind in args.agent_kinds.split(",")
+              for coupling in (args.couplings.split(",") if kind == "paper" else ["per-map"])]
+    for kind, coupling in setups:
+        options, label = AGENTS[kind], f"{kind[:5]} {coupling}"
+        common = (options, args.warmup)
+        base = _in_fresh_processes(context, 1, [(B, coupling, 1, args.seconds, 0, True,
+                                                 *common)])[0]
         rows = [("1 process, 1 thread", base)]
-        rows.append(("1 process, 1 thread, Collector loop", _in_fresh_processes(
-            context, 1, [(B, coupling, 1, args.seconds, 0, False)])[0]))
-        rows.append(("1 process, 2 threads", _in_fresh_processes(
-            context, 1, [(B, coupling, 2, args.seconds)])[0]))
-        halves = _in_fresh_processes(context, 2, [(B // 2, coupling, 1, args.seconds, s)
-                                                  for s in (0, 1)], single_thread_libraries)
+        if kind == "paper":
+            rows.append(("1 process, 1 thread, Collector loop", _in_fresh_processes(
+                context, 1, [(B, coupling, 1, args.seconds, 0, False, *common)])[0]))
+            rows.append(("1 process, 2 threads", _in_fresh_processes(
+                context, 1, [(B, coupling, 2, args.seconds, 0, True, *common)])[0]))
+        halves = _in_fresh_processes(context, 2, [(B // 2, coupling, 1, args.seconds, s, True,
+                                                   *common) for s in (0, 1)],
+                                     single_thread_libraries)
         both = {key: sum(h[key] for h in halves) for key in halves[0]}
         both["bytes_per_agent_step"] = halves[0]["bytes_per_agent_step"]
         rows.append((f"2 processes x {B // 2} agents (sum)", both))
         for name, r in rows:
             rate, nbytes = r["agent_steps_per_s"], r["bytes_per_agent_step"]
             print(
-                f"{coupling:<9} {name:<36} {rate:>14,.0f} "
+                f"{label:<17} {name:<36} {rate:>14,.0f} "
                 f"{rate / base['agent_steps_per_s']:>5.2f}x "
                 f"{nbytes:>13,} {r['weight_mib']:>12.1f} {r['rss_mib']:>8.0f} "
                 f"{r['copy_gbps']:>10.1f} {r['gather_gbps']:>12.1f} "
                 f"{rate * nbytes / (r['copy_gbps'] * 1e9):>8.1%} "
                 f"{rate * nbytes / (r['gather_gbps'] * 1e9):>10.1%}"
             )
-
 
 if __name__ == "__main__":
     main()

@@ -530,10 +530,11 @@ OVF_STORAGES = ("auto", "dense", "sparse")
 def ovf_storage_for(ovf_storage: str, modality: Modality) -> str:
     """The OVF layer storage of a modality: ``ovf_storage``, with ``"auto"`` decided.
 
-    ``"auto"`` is sparse where the modality has a conjunctive position x velocity map (its
-    V^2 x position tiles are mostly never visited: the sparse rows hold a few per cent of the
-    dense bytes and run faster) and dense otherwise (every tile is visited, and the dense rows
-    skip the bookkeeping); docs/design.md, "OVF storage", has the measurements.
+    ``"auto"`` is sparse where the modality has a conjunctive position x velocity map (many of
+    its V^2 x position tiles are never visited: about half the dense bytes after 30 game
+    minutes, at about a fifth less speed) and dense otherwise (every tile is visited within
+    minutes, and the dense rows skip the bookkeeping); docs/design.md, "OVF storage", has the
+    measurements.
     """
     if ovf_storage != "auto":
         return ovf_storage
