@@ -97,9 +97,14 @@ def test_pc_maze_agent_with_velocity_tiles_saves_and_loads(tmp_path):
     loaded = load_agent(folder)
     assert [len(m.extra_maps) for m in loaded.policy.modalities] == [1]
     assert loaded.policy.exploration_bonus == 0.1
+    pooled = set(live.pooled_state_keys())  # velocity tiles: sparse OVF storage
+    assert pooled
     for name, value in live.state_dict().items():
         if name != "_extra_state":
-            assert torch.equal(loaded.policy.state_dict()[name], value), name
+            got = loaded.policy.state_dict()[name]
+            if name in pooled:  # the loaded pool is as long as its longest run's rows
+                value = value[:, : got.shape[1]]
+            assert torch.equal(got, value), name
     assert_acts_alike(live, loaded, env, td)
 
 
@@ -107,9 +112,13 @@ def test_latent_save_load_acts_as_the_live_agent(trained_latent):
     live, env, td, folder = trained_latent
     loaded = load_agent(folder)
     assert loaded.task == "watermaze" and loaded.config["encoder"]["latent_dim"] > 0
+    pooled = set(live.pooled_state_keys())  # velocity tiles: sparse OVF storage
     for name, value in live.state_dict().items():
         if name != "_extra_state":
-            assert torch.equal(loaded.policy.state_dict()[name], value), name
+            got = loaded.policy.state_dict()[name]
+            if name in pooled:  # the loaded pool is as long as its longest run's rows
+                value = value[:, : got.shape[1]]
+            assert torch.equal(got, value), name
     for mine, theirs in zip(live.modalities, loaded.policy.modalities, strict=True):
         assert torch.equal(mine.navigation_map.lo, theirs.navigation_map.lo)
         assert torch.equal(mine.navigation_map.hi, theirs.navigation_map.hi)
