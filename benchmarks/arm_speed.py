@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -40,10 +41,13 @@ from typing import Any
 
 from neorl_torch.threads import single_thread_libraries
 
-# First: numba reads its pool size when it is imported (benchmarks/chunk_costs.py says why).
-single_thread_libraries()
+# First: numba reads its pool size when it is imported (benchmarks/chunk_costs.py says why). A
+# process that has numba already (a test importing this file) keeps its pool and environment:
+# numba re-reads the variables at each compilation and refuses a size its started pool lacks.
+if "numba" not in sys.modules:
+    single_thread_libraries()
 
-from neorl_torch.train.chunks import ChunkRequest  # noqa: E402  (imports the envs, and numba)
+from neorl_torch.train.chunks import ChunkRequest
 
 DEFAULT_ARMS = "PPO vector,PPO NRES,DQN vector,DQN NRES,DQN NRES tuned,linear Q NRES"
 

@@ -147,6 +147,11 @@ RUNS = {
                                                "--num-worlds 1 --steps-per-world 20",
     "python -m neorl_torch.envs.shipped_encoder": "--check",
     "python -m neorl_torch.docs_configs": "",
+    "python -m neorl_torch.gymnav": "--env mountain-car --runs 1 --episodes 1 --switch-episodes 0 "
+                                    "--arms linear-q --max-episode-steps 50 --out {tmp}/gymnav",
+    # Its measure needs a study with desire switches, minutes long: tests/studies/
+    # test_desire_switch.py runs it on one; here the entry point and its parser.
+    "python -m neorl_torch.studies.desire_switch": "--help",
 }
 
 #: Runs the entry points one after another in one fresh process, as their commands would: a

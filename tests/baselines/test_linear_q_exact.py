@@ -149,12 +149,12 @@ def test_validate_accepts_the_edges_of_each_range():
     linear_q.validate_linear_q({"epsilon": 1, "reward_after_minutes": 0}, "arm A.params")
 
 
-def test_feature_tables_are_the_maps_boxes_resolutions_and_offsets():
+def test_kernel_tables_are_the_maps_boxes_resolutions_and_offsets():
     world = WaterWorldConfig(world_size=100.0, num_creeps=2)
     for share in (True, False):
         features = NRESFeatures(world, share)
         pc_lo, pc_span, ovc_lo, ovc_span, res_f, res_i, offsets, blocks = \
-            linear_q.feature_tables(features)
+            features.kernel_tables()
         pc = features.pc.navigation_map
         np.testing.assert_array_equal(pc_lo, pc.lo.numpy())
         np.testing.assert_array_equal(pc_span, (pc.hi - pc.lo).numpy())
