@@ -91,6 +91,16 @@ def _parse(entry: str, argv: list[str], monkeypatch) -> None:
                   "scripted": scripted}[entry.split(".")[-1]]
         monkeypatch.setattr(module, "run_script", parsed)
         main = module.main
+    elif entry == "python -m neorl_torch.gymnav":
+        from neorl_torch.gymnav import study
+
+        monkeypatch.setattr(study, "run", parsed)
+        main = study.main
+    elif entry == "python -m neorl_torch.studies.desire_switch":
+        from neorl_torch.studies import desire_switch
+
+        monkeypatch.setattr(desire_switch, "study_table", parsed)
+        main = desire_switch.main
     elif entry == "python -m neorl_torch.docs_configs":
         assert argv == [], "docs_configs takes no arguments"
         return

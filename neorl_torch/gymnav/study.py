@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -284,8 +283,8 @@ def run(args: argparse.Namespace) -> list[dict]:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; bad options exit 2 with the message, no traceback."""
-    single_thread_libraries()
-    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    if "numba" not in sys.modules:  # its pool is sized once, at import; a caller's stays as is
+        single_thread_libraries()
     args = build_parser().parse_args(argv)
     try:
         _check_args(args)

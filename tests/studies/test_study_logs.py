@@ -147,9 +147,9 @@ def test_log_window_is_checked(tmp_path):
 # ---------------------------------------------------------------------- a tiny study
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    """linear Q and random, 3 runs x 1 game minute, chunks of 3, one worker."""
+    """linear Q and random, 3 runs x 1.5 game minutes, chunks of 3, one worker."""
     tmp = tmp_path_factory.mktemp("reference")
-    study = _study(tmp, ["linear Q", "random"], runs=3, minutes=1.0, chunk_runs=3)
+    study = _study(tmp, ["linear Q", "random"], runs=3, minutes=1.5, chunk_runs=3)
     rows = run_study(study, tmp / "out", workers=1, progress=False)
     return study, tmp / "out", rows
 
@@ -180,8 +180,8 @@ def test_proficiency_is_a_curve_in_game_seconds_from_the_run_file(reference):
     arm = study.arms[0]
     for run in range(3):
         points = multiplexer.Scalars(f"linear-Q/run_{run:04d}", "charts/proficiency")
-        # 1 game minute, x in game seconds, from the first whole 30 s window on.
-        assert [p.step for p in points] == list(range(30, 61))
+        # 1.5 game minutes, x in game seconds, from the first whole 30 s window on.
+        assert [p.step for p in points] == list(range(30, 91))
         with np.load(run_path(out, arm, run)) as data:
             bins = data["rewards"].astype(np.float64)
         # The point at 45 s: the bins ending in (15 s, 45 s] over 30 s (window 30 s default).
@@ -205,9 +205,8 @@ def test_proficiency_is_a_curve_in_game_seconds_from_the_run_file(reference):
 def test_the_same_runs_whatever_the_chunks_and_workers(reference, tmp_path):
     _, out, _ = reference
     want = _multiplexer(out / "tb")
-    # Two workers, chunks of 2 and a lone run, against one worker and chunks of 3.
-    for workers, chunk_runs in ((2, 2),):
-        other = _study(tmp_path, ["linear Q", "random"], runs=3, minutes=1.0,
+    for workers, chunk_runs in ((1, 1), (2, 2)):
+        other = _study(tmp_path, ["linear Q", "random"], runs=3, minutes=1.5,
                        chunk_runs=chunk_runs)
         folder = tmp_path / f"out-{workers}-{chunk_runs}"
         run_study(other, folder, workers=workers, progress=False)
@@ -249,7 +248,7 @@ def test_hparams_one_row_per_arm_with_its_final_proficiency_iqm_and_time_to_90(r
         per_run = []
         for run in range(3):
             with np.load(run_path(out, arm, run)) as data:
-                per_run.append(data["rewards"][-30:].sum() / 6.0)  # last 10 %: 30 bins, 6 s
+                per_run.append(data["rewards"][-45:].sum() / 9.0)  # last 10 %: 45 bins, 9 s
         iqm = multiplexer.Scalars(f"{arm.slug}/mean", "hparams/iqm_final_proficiency")
         assert iqm[0].value == pytest.approx(stats.trim_mean(per_run, 0.25), rel=1e-4)
 
@@ -264,7 +263,7 @@ def test_the_study_figure_is_an_image(reference):
 
 def test_csv_logs_one_folder_per_run_and_per_arm(reference, tmp_path):
     _, out, _ = reference
-    other = _study(tmp_path, ["linear Q", "random"], runs=3, minutes=1.0, chunk_runs=2,
+    other = _study(tmp_path, ["linear Q", "random"], runs=3, minutes=1.5, chunk_runs=2,
                    extra="logger: csv\n")
     folder = tmp_path / "out"
     run_study(other, folder, workers=1, progress=False)
