@@ -85,7 +85,8 @@ class AgentConfig:
     ovf_storage: str = "auto"
     """layout of the OVF weights: "dense" (every feature's row held from the start), "sparse"
     (only the rows a run has written; the same values, docs/design.md "OVF storage") or "auto"
-    (sparse for the modalities with velocity_tiles, dense otherwise)"""
+    (the faster layout: dense for every agent measured so far; sparse halves the recommended
+    agent's memory at 0.43-0.81x its speed)"""
     exploration_bonus: float = 0.0
     """option: count-based exploration, adds this times 1 / sqrt(1 + n) to each action's
     desire-weighted value, n the TD updates so far of the state's (feature, action) rows

@@ -32,7 +32,6 @@ from neorl_torch.agent.ovf import (
 )
 from neorl_torch.compiled import from_alias
 from neorl_torch.nres.modalities import Modality
-from neorl_torch.nres.tile_map import ConjunctiveMap
 
 #: Tensordict key of the agent's action values [R, A] (written by forward, for logging).
 ACTION_VALUE = "action_value"
@@ -106,8 +105,8 @@ class NeoRLAgent(TensorDictModuleBase):
         implementation (str, optional): ``"compiled"`` or ``"reference"`` OVF layers
             (:mod:`neorl_torch.compiled`); None: the process default.
         ovf_storage (str): layout of the OVF weights, ``"dense"`` (every feature row held),
-            ``"sparse"`` (only the rows a run has written) or ``"auto"`` (sparse where a
-            modality has a conjunctive position x velocity map, :func:`ovf_storage_for`); the
+            ``"sparse"`` (only the rows a run has written) or ``"auto"`` (the faster layout,
+            dense for every agent measured so far: :func:`ovf_storage_for`); the
             same values either way (:mod:`neorl_torch.agent.ovf`).
 
     Reads the world-state keys its modalities need and writes ``"action"`` (LongTensor [R]),
@@ -530,16 +529,13 @@ OVF_STORAGES = ("auto", "dense", "sparse")
 def ovf_storage_for(ovf_storage: str, modality: Modality) -> str:
     """The OVF layer storage of a modality: ``ovf_storage``, with ``"auto"`` decided.
 
-    ``"auto"`` is sparse where the modality has a conjunctive position x velocity map (many of
-    its V^2 x position tiles are never visited: about half the dense bytes after 30 game
-    minutes, at about a fifth less speed) and dense otherwise (every tile is visited within
-    minutes, and the dense rows skip the bookkeeping); docs/design.md, "OVF storage", has the
-    measurements.
+    ``"auto"`` is the faster layout, which is dense for every agent measured so far: sparse
+    storage halves the recommended agent's memory (its position x velocity tiles are half
+    unvisited after 30 game minutes) but runs it at 0.43-0.81x the agent-steps per CPU second
+    (docs/design.md, "OVF storage"); ``ovf_storage: sparse`` asks for it.
     """
-    if ovf_storage != "auto":
-        return ovf_storage
-    conjunctive = any(isinstance(m, ConjunctiveMap) for m in modality.extra_maps)
-    return "sparse" if conjunctive else "dense"
+    del modality  # the layout would be chosen per modality once sparse wins somewhere
+    return "dense" if ovf_storage == "auto" else ovf_storage
 
 
 def _check_resolution_weights(

@@ -19,7 +19,7 @@ from neorl_torch.train.trainer import NeoRLTrainer
 WORLD = WaterWorldConfig()
 RUN_IDS = [0, 1, 2]
 AGENT = {"modalities": ["pc", "ovc"], "resolutions": [2, 3], "velocity_tiles": 3,
-         "step_size": "count", "exploration_bonus": 0.1}
+         "step_size": "count", "exploration_bonus": 0.1, "ovf_storage": "sparse"}
 #: Two runs saved by the code before sparse storage (a504118), with their actions and action
 #: values on 25 steps of fresh worlds (seed 11): tests/playback/data/dense-v2-agent/README.md.
 OLD_FILES = Path(__file__).parent / "data" / "dense-v2-agent"
@@ -75,7 +75,9 @@ def test_files_written_before_sparse_storage_load_and_act_as_they_did():
     expected = torch.load(OLD_FILES / "expected.pt", weights_only=True)
     loaded = load_agent(OLD_FILES)
     layer = loaded.agent.layers["pc"]
-    assert layer.storage == "sparse"  # the config's ovf_storage is "auto": velocity tiles
+    # The files' configs say nothing of storage, so "auto": dense, which these files are too;
+    # dense files into a sparse layer: tests/agent/test_ovf_storage.py's round trips.
+    assert layer.storage == "dense"
     raw = torch.stack([read_agent_file(OLD_FILES / f"run_{r:04d}.pt")["state"]["layers.pc.weights"]
                        for r in (0, 1)])
     assert raw.shape == (2, layer.num_parameters())  # the dense layout of the old code
@@ -86,7 +88,7 @@ def test_files_written_before_sparse_storage_load_and_act_as_they_did():
     reference = build_agent(dense, [0, 1], loaded.config["seed"], world=WORLD).layers["pc"]
     reference.weights.copy_(raw)
     assert torch.equal(layer.dense_weights(), reference.dense_weights())
-    assert (layer.used < raw.shape[1]).all()  # only the rows holding a non-zero weight
+    assert (layer.used == raw.shape[1]).all()  # a dense layer holds every row
     env = loaded.make_env(seed=11)
     td = env.reset()
     for t in range(expected["actions"].shape[0]):
