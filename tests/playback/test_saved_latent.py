@@ -92,12 +92,13 @@ def assert_acts_alike(live, loaded, env, td, steps: int = 15) -> None:
 
 
 def test_pc_maze_agent_with_velocity_tiles_saves_and_loads(tmp_path):
+    agent = {**RECOMMENDED, "ovf_storage": "sparse"}  # the smaller layout, saved and loaded
     live, env, td, folder = train_and_save(tmp_path, "neoRL PC", {"modality": "pc",
-                                                                  "agent": RECOMMENDED})
+                                                                  "agent": agent})
     loaded = load_agent(folder)
     assert [len(m.extra_maps) for m in loaded.policy.modalities] == [1]
     assert loaded.policy.exploration_bonus == 0.1
-    pooled = set(live.pooled_state_keys())  # velocity tiles: sparse OVF storage
+    pooled = set(live.pooled_state_keys())  # the sparse layers' pools
     assert pooled
     for name, value in live.state_dict().items():
         if name != "_extra_state":
@@ -112,7 +113,7 @@ def test_latent_save_load_acts_as_the_live_agent(trained_latent):
     live, env, td, folder = trained_latent
     loaded = load_agent(folder)
     assert loaded.task == "watermaze" and loaded.config["encoder"]["latent_dim"] > 0
-    pooled = set(live.pooled_state_keys())  # velocity tiles: sparse OVF storage
+    pooled = set(live.pooled_state_keys())  # sparse layers' pools (none with auto: dense)
     for name, value in live.state_dict().items():
         if name != "_extra_state":
             got = loaded.policy.state_dict()[name]
