@@ -200,7 +200,7 @@ class NeoRLAgent(TensorDictModuleBase):
                 m.name: OVFLayer(
                     m.navigation_map, m.extra_maps, coupling=coupling, num_runs=num_runs,
                     num_actions=num_actions, device=device, step_size=step_size,
-                    implementation=implementation, storage=ovf_storage_for(ovf_storage, m),
+                    implementation=implementation, storage=ovf_storage_for(ovf_storage),
                 )
                 for m in modalities
             }
@@ -526,15 +526,14 @@ class NeoRLAgent(TensorDictModuleBase):
 OVF_STORAGES = ("auto", "dense", "sparse")
 
 
-def ovf_storage_for(ovf_storage: str, modality: Modality) -> str:
-    """The OVF layer storage of a modality: ``ovf_storage``, with ``"auto"`` decided.
+def ovf_storage_for(ovf_storage: str) -> str:
+    """The OVF layers' storage: ``ovf_storage``, with ``"auto"`` decided.
 
     ``"auto"`` is the faster layout, which is dense for every agent measured so far: sparse
     storage halves the recommended agent's memory (its position x velocity tiles are half
     unvisited after 30 game minutes) but runs it at 0.43-0.81x the agent-steps per CPU second
     (docs/design.md, "OVF storage"); ``ovf_storage: sparse`` asks for it.
     """
-    del modality  # the layout would be chosen per modality once sparse wins somewhere
     return "dense" if ovf_storage == "auto" else ovf_storage
 
 
